@@ -1,0 +1,145 @@
+"""``python -m it2p_lite COMMAND``: reproduce, train, predict, bench, check-data, fetch-data."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _reproduce(args) -> int:
+    import torch
+    from . import data as D
+    from .evaluate import format_table, paper_table, plot_fig7b
+    torch.set_num_threads(args.threads)
+    ds = D.load_dataset(args.data)
+    t0 = time.time()
+    rows = paper_table(ds, samples=args.samples)
+    print(f"The paper's table on {len(ds.test_ids)} test images (T={args.samples} MC-dropout "
+          "samples for Text2Pickup; success = argmax within 20 px at 256 px):\n")
+    print(format_table(rows))
+    out = plot_fig7b(rows, Path(args.figures) / "fig7b_t2p_vs_baseline.png")
+    print(f"\nwrote {out} ({time.time() - t0:.0f} s)")
+    return 0
+
+
+def _train(args) -> int:
+    from .train import TrainConfig, fast_mode, ship, train
+    cfg = TrainConfig(model=args.model, size=args.config, seed=args.seed, device=args.device,
+                      threads=args.threads)
+    if args.epochs is not None:
+        cfg.epochs = args.epochs
+    elif args.model == "baseline":
+        cfg.epochs = 40
+    if fast_mode():
+        cfg.epochs, cfg.max_train_images = 1, 16
+    run_dir = Path(args.run_dir or REPO / "runs" / args.model)
+    summary = train(cfg, run_dir, progress=not args.no_progress)
+    acc = summary["test_accuracy"]
+    print(f"{args.model}: test accuracy {100 * acc:.2f}% on the 994 test commands after "
+          f"{summary['epoch']} epochs, {summary['wall_s'] / 60:.1f} min")
+    if args.ship:
+        command = "python -m it2p_lite train " + " ".join(sys.argv[2:])
+        path = ship(summary, args.model, command.strip())
+        print(f"shipped {path}")
+    return 0
+
+
+def _predict(args) -> int:
+    from .predict import predict_cases
+    n = predict_cases(args.cases, args.out, samples=args.samples)
+    print(f"wrote {n} predictions to {args.out}")
+    return 0
+
+
+def _check_data(args) -> int:
+    from . import data as D
+    problems = D.check_data(args.root)
+    if problems:
+        for p in problems[:20]:
+            print(f"error: {p}", file=sys.stderr)
+        if len(problems) > 20:
+            print(f"error: ... and {len(problems) - 20} more", file=sys.stderr)
+        return 1
+    root = D.find_data_root(args.root)
+    print(f"{root}: ok ({', '.join(f'{n} {k}' for k, (_s, n) in D.LAYOUT.items())})")
+    return 0
+
+
+def _fetch(args) -> int:
+    from .fetch import UPSTREAM, fetch_data
+    n = fetch_data(args.root, base=args.base or UPSTREAM, progress=not args.no_progress)
+    print(f"{args.root}: {n} files downloaded, all digests match")
+    return 0
+
+
+def _bench(args) -> int:
+    from .bench import main as bench_main
+    return bench_main(args)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m it2p_lite", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("reproduce", help="print the paper's table and write Fig. 7b")
+    r.add_argument("--samples", type=int, default=100, help="MC-dropout samples T (default 100)")
+    r.add_argument("--data", default=None, help="dataset folder (default: IT2P_DATA, data/, ../shared)")
+    r.add_argument("--figures", default=str(REPO / "figures"))
+    r.add_argument("--threads", type=int, default=2)
+    r.set_defaults(fn=_reproduce)
+
+    t = sub.add_parser("train", help="train a network and ship its weights")
+    t.add_argument("model", choices=["t2p", "baseline"])
+    t.add_argument("--epochs", type=int, default=None)
+    t.add_argument("--config", default="lite", choices=["lite", "paper"])
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--device", default="cpu")
+    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--run-dir", default=None, help="checkpoints (default runs/MODEL); resumes")
+    t.add_argument("--no-ship", dest="ship", action="store_false",
+                   help="do not write the weights into the package")
+    t.add_argument("--no-progress", action="store_true")
+    t.set_defaults(fn=_train)
+
+    pr = sub.add_parser("predict", help="predict a JSONL file of {image, command} cases")
+    pr.add_argument("--cases", required=True)
+    pr.add_argument("--out", required=True)
+    pr.add_argument("--samples", type=int, default=100)
+    pr.set_defaults(fn=_predict)
+
+    b = sub.add_parser("bench", help="time one interaction turn")
+    b.add_argument("--json", action="store_true", help="print only the JSON line")
+    b.add_argument("--samples", type=int, default=100)
+    b.add_argument("--repeats", type=int, default=20)
+    b.add_argument("--threads", type=int, default=2)
+    b.set_defaults(fn=_bench)
+
+    c = sub.add_parser("check-data", help="validate a dataset folder")
+    c.add_argument("root", nargs="?", default=None)
+    c.set_defaults(fn=_check_data)
+
+    f = sub.add_parser("fetch-data", help="download the dataset from the authors' repository")
+    f.add_argument("--root", default=str(REPO / "data" / "it2p-baxter"))
+    f.add_argument("--base", default=None, help=argparse.SUPPRESS)
+    f.add_argument("--no-progress", action="store_true")
+    f.set_defaults(fn=_fetch)
+    return p
+
+
+def main(argv=None) -> int:
+    from .data import DataError
+    from .fetch import FetchError
+    from .predict import CasesError
+    from .weights import WeightsError
+    args = parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except (DataError, FetchError, CasesError, WeightsError, ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130

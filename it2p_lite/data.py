@@ -1,0 +1,370 @@
+"""The Baxter tabletop dataset of the IT2P paper: folder discovery, the paper's split,
+ground-truth heatmaps, a safe reader for the question files, and a folder check.
+
+Introduced in lesson 00 (``notebooks/00_task_and_data.ipynb``).
+"""
+from __future__ import annotations
+
+import io
+import os
+import pickle
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+IMAGE_SIZE = 250  #: side of the dataset's square camera images (px)
+HEATMAP_SIZE = 64  #: side of the paper's heatmaps (n_m)
+GT_VARIANCE = 500.0  #: upstream's Gaussian covariance, px^2 at 250 px
+SUCCESS_PX_256 = 20.0  #: the paper's success radius at 256 px
+SUCCESS_PX = SUCCESS_PX_256 * IMAGE_SIZE / 256  #: the same radius at 250 px (19.53 px)
+
+#: The paper's 23 test images (upstream's fixed split, seed 1).
+TEST_IMAGES = (15, 19, 26, 31, 66, 76, 111, 124, 127, 138, 189, 195, 235, 270, 277, 318,
+               338, 367, 378, 390, 422, 445, 465)
+N_IMAGES = 478
+
+#: The 15 questions of the paper (n_q = 15), in DATASET.md's order.
+QUESTIONS = ("this", "red", "yellow", "green", "blue", "purple", "upper", "upperright",
+             "right", "lowerright", "lower", "lowerleft", "left", "upperleft", "middle")
+COLOURS = QUESTIONS[1:6]
+POSITIONS = QUESTIONS[6:]
+LABEL_FIXES = {"yelow": "yellow"}  # one upstream typo (question_ambiguous/0382.npz)
+
+#: What a folder must hold, as DATASET.md counts it: folder -> (suffix, number of files).
+LAYOUT = {
+    "train_img": (".jpg", 478),
+    "train_script": (".txt", 478),
+    "script_ambiguous": (".txt", 461),
+    "question_ambiguous": (".npz", 461),
+    "question_certain": (".npz", 478),
+    "test_simulator": (".txt", 23),
+}
+LINE_COUNTS = {"train_script": 20349, "test_simulator": 265}
+PAIR_COUNTS = {"question_ambiguous": 7119, "question_certain": 1394}
+
+_SHARED_DEFAULT = Path(__file__).resolve().parents[1].parent / "shared" / "it2p-baxter"
+_REPO_DEFAULT = Path(__file__).resolve().parents[1] / "data" / "it2p-baxter"
+
+
+class DataError(RuntimeError):
+    """A dataset folder or file is missing or not what DATASET.md describes."""
+
+
+def find_data_root(root: str | os.PathLike | None = None) -> Path:
+    """The dataset folder: ``root`` if given, else ``$IT2P_DATA``, else
+    ``data/it2p-baxter/`` in the repository, else ``../shared/it2p-baxter`` beside it."""
+    if root is not None:
+        candidates = [Path(root)]
+    elif os.environ.get("IT2P_DATA"):
+        candidates = [Path(os.environ["IT2P_DATA"])]
+    else:
+        candidates = [_REPO_DEFAULT, _SHARED_DEFAULT]
+    for c in candidates:
+        if (c / "train_img").is_dir():
+            return c
+    tried = ", ".join(str(c) for c in candidates)
+    raise DataError(f"no dataset found (tried {tried}); set IT2P_DATA to the folder that "
+                    "holds train_img/, or run `python -m it2p_lite fetch-data`")
+
+
+# ---------------------------------------------------------------- safe question files
+class _QuestionUnpickler(pickle.Unpickler):
+    """Accepts only what numpy needs to rebuild a 0-d object array holding plain
+    dicts, lists and strings; any other global (os.system, eval, ...) is refused."""
+
+    _ALLOWED = {
+        ("numpy.core.multiarray", "_reconstruct"),
+        ("numpy._core.multiarray", "_reconstruct"),
+        ("numpy", "ndarray"),
+        ("numpy", "dtype"),
+    }
+
+    def find_class(self, module, name):
+        if (module, name) in self._ALLOWED:
+            import importlib
+            if module.startswith("numpy.core"):
+                module = module.replace("numpy.core", "numpy._core", 1)
+            return getattr(importlib.import_module(module), name)
+        raise pickle.UnpicklingError(f"forbidden global {module}.{name}")
+
+
+MAX_NPZ_ENTRY = 16 * 1024 * 1024  # the largest upstream entry is a few kB
+
+
+def _check_structure(obj, path):
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if not isinstance(k, str):
+                raise DataError(f"{path}: key {k!r} is not a string")
+            _check_structure(v, path)
+    elif isinstance(obj, list):
+        for v in obj:
+            _check_structure(v, path)
+    elif not isinstance(obj, str):
+        raise DataError(f"{path}: unexpected {type(obj).__name__} in the question dict")
+
+
+def load_question_file(path: str | os.PathLike) -> dict[str, list[str]]:
+    """Read a ``question_*/NNNN.npz`` file safely: ``{command: [question labels]}``.
+
+    The file is a zip with one ``.npy`` entry whose payload is a pickle; it is read with a
+    restricted unpickler, so a tampered file raises :class:`DataError` and runs nothing."""
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+            if names != ["arr_0.npy"]:
+                raise DataError(f"{path}: expected one entry arr_0.npy, found {names}")
+            info = zf.getinfo("arr_0.npy")
+            if info.file_size > MAX_NPZ_ENTRY:
+                raise DataError(f"{path}: entry of {info.file_size} bytes is too large")
+            with zf.open(info) as f:
+                raw = f.read(MAX_NPZ_ENTRY + 1)
+        if len(raw) > MAX_NPZ_ENTRY:
+            raise DataError(f"{path}: entry is too large")
+        buf = io.BytesIO(raw)
+        version = np.lib.format.read_magic(buf)
+        if version == (1, 0):
+            shape, _, dtype = np.lib.format.read_array_header_1_0(buf)
+        elif version == (2, 0):
+            shape, _, dtype = np.lib.format.read_array_header_2_0(buf)
+        else:
+            raise DataError(f"{path}: unsupported .npy version {version}")
+        if dtype != np.dtype(object) or shape != ():
+            raise DataError(f"{path}: expected a 0-d object array, got {dtype} {shape}")
+        arr = _QuestionUnpickler(buf).load()
+    except DataError:
+        raise
+    except (pickle.UnpicklingError, zipfile.BadZipFile, ValueError, EOFError, OSError,
+            AttributeError, TypeError, IndexError, KeyError) as e:
+        raise DataError(f"{path}: refused ({e})") from None
+    if not isinstance(arr, np.ndarray) or arr.shape != () or arr.dtype != object:
+        raise DataError(f"{path}: payload is not a 0-d object array")
+    d = arr.item()
+    if not isinstance(d, dict):
+        raise DataError(f"{path}: payload is a {type(d).__name__}, not a dict")
+    _check_structure(d, path)
+    out = {}
+    for cmd, labels in d.items():
+        fixed = [LABEL_FIXES.get(q, q) for q in labels]
+        bad = [q for q in fixed if q not in QUESTIONS]
+        if bad:
+            raise DataError(f"{path}: unknown question label(s) {bad}")
+        out[cmd.strip()] = fixed
+    return out
+
+
+# ---------------------------------------------------------------- records
+@dataclass
+class Command:
+    """One unambiguous command with its target block's centre (column x, row y, 250 px)."""
+    image: int
+    text: str
+    x: float
+    y: float
+
+
+@dataclass
+class SimulatorCase:
+    """One ambiguous test case: the intended block, its colour and its position word."""
+    image: int
+    text: str
+    x: float
+    y: float
+    colour: str
+    position: str
+
+
+@dataclass
+class Dataset:
+    """All of the dataset's text, with images loaded on demand."""
+    root: Path
+    commands: dict[int, list[Command]] = field(default_factory=dict)
+    ambiguous: dict[int, list[str]] = field(default_factory=dict)
+    simulator: dict[int, list[SimulatorCase]] = field(default_factory=dict)
+
+    @property
+    def train_ids(self) -> list[int]:
+        return [i for i in range(N_IMAGES) if i not in TEST_IMAGES]
+
+    @property
+    def test_ids(self) -> list[int]:
+        return list(TEST_IMAGES)
+
+    def image_path(self, i: int) -> Path:
+        return self.root / "train_img" / f"{i:04d}.jpg"
+
+    def image(self, i: int) -> np.ndarray:
+        """The RGB image ``i`` as uint8 (250, 250, 3)."""
+        return read_image(self.image_path(i))
+
+    def test_commands(self) -> list[Command]:
+        return [c for i in self.test_ids for c in self.commands.get(i, [])]
+
+    def train_commands(self) -> list[Command]:
+        return [c for i in self.train_ids for c in self.commands.get(i, [])]
+
+    def simulator_cases(self) -> list[SimulatorCase]:
+        return [c for i in sorted(self.simulator) for c in self.simulator[i]]
+
+    def questions(self, kind: str, i: int) -> dict[str, list[str]]:
+        """Question labels of image ``i``; ``kind`` is ``"ambiguous"`` or ``"certain"``."""
+        p = self.root / f"question_{kind}" / f"{i:04d}.npz"
+        return load_question_file(p) if p.exists() else {}
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """Read an image file of any size and channel layout as uint8 RGB (H, W, 3)."""
+    import cv2
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: no such image file")
+    im = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if im is None or im.size == 0:
+        raise DataError(f"{path}: not a readable image")
+    return to_rgb_uint8(im, bgr=True, where=str(path))
+
+
+def to_rgb_uint8(im: np.ndarray, bgr: bool = False, where: str = "image") -> np.ndarray:
+    """Convert a grayscale / RGB / RGBA array (uint8, uint16 or float in [0, 1]) to uint8 RGB."""
+    import cv2
+    im = np.asarray(im)
+    if im.ndim == 3 and im.shape[2] == 1:
+        im = im[:, :, 0]
+    if im.ndim not in (2, 3) or (im.ndim == 3 and im.shape[2] not in (3, 4)) or im.size == 0:
+        raise DataError(f"{where}: expected an H x W, H x W x 3 or H x W x 4 image, "
+                        f"got shape {im.shape}")
+    if im.dtype == np.uint16:
+        im = (im // 257).astype(np.uint8)
+    elif im.dtype.kind == "f":
+        if not np.isfinite(im).all():
+            raise DataError(f"{where}: image holds NaN or infinite values")
+        im = (np.clip(im, 0, 1) * 255 + 0.5).astype(np.uint8)
+    elif im.dtype != np.uint8:
+        raise DataError(f"{where}: unsupported image dtype {im.dtype}")
+    if im.ndim == 2:
+        return cv2.cvtColor(im, cv2.COLOR_GRAY2RGB)
+    if im.shape[2] == 4:
+        return cv2.cvtColor(im, cv2.COLOR_BGRA2RGB if bgr else cv2.COLOR_RGBA2RGB)
+    return cv2.cvtColor(im, cv2.COLOR_BGR2RGB) if bgr else im.copy()
+
+
+def _read_lines(path: Path) -> list[str]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataError(f"{path}: unreadable ({e})") from None
+    return [ln.strip() for ln in text.splitlines() if ln.strip()]
+
+
+def parse_script_line(line: str, where: str) -> tuple[float, float, str]:
+    parts = line.split(" ", 2)
+    try:
+        return float(parts[0]), float(parts[1]), parts[2]
+    except (ValueError, IndexError):
+        raise DataError(f"{where}: expected 'X Y command', got {line!r}") from None
+
+
+def parse_simulator_line(line: str, where: str) -> tuple[float, float, str, str, str]:
+    parts = line.split(",")
+    if len(parts) != 5:
+        raise DataError(f"{where}: expected 'X,Y,command,colour,position', got {line!r}")
+    try:
+        return float(parts[0]), float(parts[1]), parts[2].strip(), parts[3].strip(), parts[4].strip()
+    except ValueError:
+        raise DataError(f"{where}: bad coordinates in {line!r}") from None
+
+
+def load_dataset(root: str | os.PathLike | None = None) -> Dataset:
+    """Read every command file of the dataset (images stay on disk)."""
+    root = find_data_root(root)
+    ds = Dataset(root=root)
+    for p in sorted((root / "train_script").glob("*.txt")):
+        i = int(p.stem)
+        ds.commands[i] = [Command(i, t, x, y) for n, ln in enumerate(_read_lines(p), 1)
+                          for x, y, t in [parse_script_line(ln, f"{p}:{n}")]]
+    for p in sorted((root / "script_ambiguous").glob("*.txt")):
+        ds.ambiguous[int(p.stem)] = _read_lines(p)
+    for p in sorted((root / "test_simulator").glob("*.txt")):
+        i = int(p.stem)
+        ds.simulator[i] = [SimulatorCase(i, t, x, y, c, w) for n, ln in enumerate(_read_lines(p), 1)
+                           for x, y, t, c, w in [parse_simulator_line(ln, f"{p}:{n}")]]
+    return ds
+
+
+# ---------------------------------------------------------------- heatmaps and pixels
+def gaussian_heatmap(x, y, size: int = HEATMAP_SIZE, image_size: int = IMAGE_SIZE,
+                     variance: float = GT_VARIANCE) -> np.ndarray:
+    """Ground-truth position heatmap M_p^gt of eq. (6): an isotropic Gaussian centred on
+    (x, y) with ``variance`` px^2 in the image, peak 1, sampled at the centres of a
+    ``size`` x ``size`` grid (what resizing the full-size map gives, to < 1e-3)."""
+    scalar = np.ndim(x) == 0
+    x = np.atleast_1d(np.asarray(x, dtype=np.float64))
+    y = np.atleast_1d(np.asarray(y, dtype=np.float64))
+    c = (np.arange(size) + 0.5) * image_size / size - 0.5
+    gx = np.exp(-(c[None, :] - x[:, None]) ** 2 / (2 * variance))
+    gy = np.exp(-(c[None, :] - y[:, None]) ** 2 / (2 * variance))
+    maps = (gy[:, :, None] * gx[:, None, :]).astype(np.float32)
+    return maps[0] if scalar else maps
+
+
+def heatmap_argmax(heatmap, image_size=(IMAGE_SIZE, IMAGE_SIZE)) -> tuple[float, float]:
+    """Pixel (x column, y row) in an image of ``image_size`` = (width, height) that the
+    heatmap's highest cell maps back to (centre of the cell)."""
+    h = np.asarray(heatmap)
+    r, c = np.unravel_index(int(np.argmax(h)), h.shape)
+    w, hh = image_size
+    return (c + 0.5) * w / h.shape[1] - 0.5, (r + 0.5) * hh / h.shape[0] - 0.5
+
+
+def is_success(px, py, x, y) -> bool:
+    """The paper's rule: within 20 px of the target at 256 px image size."""
+    return float(np.hypot(px - x, py - y)) * 256 / IMAGE_SIZE < SUCCESS_PX_256
+
+
+# ---------------------------------------------------------------- folder check
+def check_data(root: str | os.PathLike | None = None) -> list[str]:
+    """Validate a dataset folder against DATASET.md; returns a list of problems (empty = ok)."""
+    try:
+        root = find_data_root(root)
+    except DataError as e:
+        return [str(e)]
+    problems = []
+    for folder, (suffix, count) in LAYOUT.items():
+        d = root / folder
+        if not d.is_dir():
+            problems.append(f"{d}: folder missing")
+            continue
+        files = sorted(d.glob("*" + suffix))
+        if len(files) != count:
+            problems.append(f"{d}: {len(files)} {suffix} files, expected {count}")
+        lines = pairs = 0
+        for p in files:
+            try:
+                if suffix == ".jpg":
+                    im = read_image(p)
+                    if im.shape != (IMAGE_SIZE, IMAGE_SIZE, 3):
+                        problems.append(f"{p}: shape {im.shape}, expected 250x250x3")
+                elif suffix == ".npz":
+                    pairs += sum(len(v) for v in load_question_file(p).values())
+                elif folder == "train_script":
+                    ls = _read_lines(p)
+                    for n, ln in enumerate(ls, 1):
+                        parse_script_line(ln, f"{p}:{n}")
+                    lines += len(ls)
+                elif folder == "test_simulator":
+                    ls = _read_lines(p)
+                    for n, ln in enumerate(ls, 1):
+                        parse_simulator_line(ln, f"{p}:{n}")
+                    lines += len(ls)
+                else:
+                    _read_lines(p)
+            except DataError as e:
+                problems.append(str(e))
+        if folder in LINE_COUNTS and lines != LINE_COUNTS[folder] and len(files) == count:
+            problems.append(f"{d}: {lines} lines, expected {LINE_COUNTS[folder]}")
+        if folder in PAIR_COUNTS and pairs != PAIR_COUNTS[folder] and len(files) == count:
+            problems.append(f"{d}: {pairs} (command, question) pairs, expected {PAIR_COUNTS[folder]}")
+    return problems

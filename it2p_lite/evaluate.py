@@ -1,0 +1,133 @@
+"""The paper's table (Sec. IV-B, Fig. 7b): the baseline and Text2Pickup on the 994
+unambiguous test commands and on the 265 ambiguous simulator cases with no question.
+``python -m it2p_lite reproduce`` prints it beside the paper's numbers and draws Fig. 7b.
+
+Introduced in lesson 04 (``notebooks/04_uncertainty.ipynb``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import data as D
+from .baseline import summed_word_vectors
+from .hourglass import images_to_tensor
+from .train import CommandBank
+from .uncertainty import T_SAMPLES
+
+#: The paper's numbers (%): (system, case set) -> accuracy.
+PAPER = {("baseline", "unambiguous"): 66.10, ("baseline", "ambiguous"): 5.66,
+         ("t2p", "unambiguous"): 98.49, ("t2p", "ambiguous"): 45.66}
+NAMES = {"baseline": "Baseline (CNN + summed word vectors)", "t2p": "Text2Pickup (hourglass + LSTM)"}
+SETS = {"unambiguous": "994 unambiguous", "ambiguous": "265 ambiguous, no question"}
+
+
+@dataclass
+class Row:
+    system: str
+    cases: str
+    n: int
+    hits: int
+
+    @property
+    def accuracy(self) -> float:
+        return 100.0 * self.hits / self.n
+
+    @property
+    def paper(self) -> float | None:
+        return PAPER.get((self.system, self.cases))
+
+
+def test_cases(ds: D.Dataset, which: str):
+    """[(image id, command, x, y)] of a test set: ``unambiguous`` or ``ambiguous``."""
+    if which == "unambiguous":
+        return [(c.image, c.text, c.x, c.y) for c in ds.test_commands()]
+    if which == "ambiguous":
+        return [(c.image, c.text, c.x, c.y) for c in ds.simulator_cases()]
+    raise ValueError(f"unknown case set {which!r}")
+
+
+@torch.no_grad()
+def t2p_predictions(model, ds, cases, samples: int = T_SAMPLES, seed: int = 0):
+    """Argmax of M_p (MC dropout with ``samples`` passes; 0 = one pass, dropout off) per case."""
+    from .uncertainty import mc_dropout_heatmaps
+    model.eval()
+    bank, out, cache = CommandBank(), [], {}
+    for i, text, _x, _y in cases:
+        if i not in cache:
+            cache = {i: images_to_tensor([ds.image(i)], model.config.input_size)}
+        w, n = bank.batch([text])
+        if samples:
+            m_p, _ = mc_dropout_heatmaps(model, cache[i], w, n, samples, seed=seed)
+        else:
+            m_p = model(cache[i], w, n)[0]
+        out.append(D.heatmap_argmax(m_p.numpy()))
+    return out
+
+
+@torch.no_grad()
+def baseline_predictions(model, ds, cases):
+    model.eval()
+    bank, out = CommandBank(), []
+    for i, text, _x, _y in cases:
+        im = images_to_tensor([ds.image(i)], model.input_size)
+        w, n = bank.batch([text])
+        p = model(im, summed_word_vectors(w, n))[0]
+        out.append((float(p[0]) * D.IMAGE_SIZE, float(p[1]) * D.IMAGE_SIZE))
+    return out
+
+
+def score(system, which, preds, cases) -> Row:
+    hits = sum(D.is_success(px, py, x, y) for (px, py), (_i, _t, x, y) in zip(preds, cases))
+    return Row(system, which, len(cases), int(hits))
+
+
+def paper_table(ds=None, t2p=None, baseline=None, samples: int = T_SAMPLES) -> list[Row]:
+    """The four rows of Fig. 7b, from the shipped weights unless models are given."""
+    from .weights import load_baseline, load_t2p
+    ds = ds or D.load_dataset()
+    t2p = t2p or load_t2p()
+    baseline = baseline or load_baseline()
+    rows = []
+    for which in ("unambiguous", "ambiguous"):
+        cases = test_cases(ds, which)
+        rows.append(score("baseline", which, baseline_predictions(baseline, ds, cases), cases))
+        rows.append(score("t2p", which, t2p_predictions(t2p, ds, cases, samples), cases))
+    order = {"baseline": 0, "t2p": 1}
+    return sorted(rows, key=lambda r: (order[r.system], r.cases != "unambiguous"))
+
+
+def format_table(rows: list[Row]) -> str:
+    lines = [f"{'system':40s} {'cases':28s} {'ours':>8s} {'paper':>8s}"]
+    for r in rows:
+        paper = f"{r.paper:7.2f}%" if r.paper is not None else "      -"
+        lines.append(f"{NAMES.get(r.system, r.system):40s} {SETS.get(r.cases, r.cases):28s} "
+                     f"{r.accuracy:7.2f}% {paper}")
+    return "\n".join(lines)
+
+
+def plot_fig7b(rows: list[Row], path: str | Path):
+    """Bar chart of Fig. 7b: ours beside the paper's, per system and case set."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    labels = [f"{r.system}\n{r.cases}" for r in rows]
+    xs = np.arange(len(rows))
+    ax.bar(xs - 0.2, [r.accuracy for r in rows], 0.4, label="it2p-lite")
+    ax.bar(xs + 0.2, [r.paper or 0 for r in rows], 0.4, label="paper", color="lightgray")
+    for x, r in zip(xs, rows):
+        ax.text(x - 0.2, r.accuracy + 1, f"{r.accuracy:.1f}", ha="center", fontsize=8)
+    ax.set_xticks(xs, labels, fontsize=8)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 110)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title("Text2Pickup vs. the baseline (cf. Fig. 7b)")
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,96 @@
+"""Batch prediction, the stable interface other tools call:
+``python -m it2p_lite predict --cases IN.jsonl --out OUT.jsonl [--samples T]``.
+
+Each input line ``{"image": PATH, "command": TEXT}`` gives one output line, in order,
+``{"x": column, "y": row, "questions": [labels, best first]}`` in the input image's own
+pixels (argmax of M_p mapped back). Lines are read and written one at a time, so memory
+stays flat on any file size, and the lines before a bad one are kept.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import data as D
+from . import language as L
+from .hourglass import images_to_tensor
+from .uncertainty import T_SAMPLES, mc_dropout_heatmaps
+
+
+class CasesError(ValueError):
+    """A line of a cases file that cannot be predicted; the message names the line."""
+
+
+class Predictor:
+    """F_T with MC dropout, ready for single images: ``Predictor().predict(image, command)``."""
+
+    def __init__(self, model=None, samples: int = T_SAMPLES, seed: int = 0):
+        from .weights import load_t2p
+        if not isinstance(samples, int) or samples < 1:
+            raise ValueError(f"samples must be a positive integer, got {samples!r}")
+        self.model = model if model is not None else load_t2p()
+        self.samples, self.seed = samples, seed
+
+    def heatmaps(self, image, command: str):
+        """(M_p, M_u) as (64, 64) float32 arrays, and the image's (width, height).
+
+        ``image`` is a path or an array (gray, RGB or RGBA; uint8, uint16 or float)."""
+        im = D.read_image(image) if isinstance(image, (str, os.PathLike)) else D.to_rgb_uint8(image)
+        words, _unknown = L.embed_command(command)
+        w = torch.from_numpy(words)[None]
+        n = torch.tensor([len(words)])
+        x = images_to_tensor([im], self.model.config.input_size)
+        m_p, m_u = mc_dropout_heatmaps(self.model, x, w, n, self.samples, seed=self.seed)
+        return m_p.numpy(), m_u.numpy(), (im.shape[1], im.shape[0])
+
+    def predict(self, image, command: str) -> dict:
+        """``{"x", "y", "questions"}`` for one image and command (x, y in its own pixels)."""
+        m_p, _m_u, size = self.heatmaps(image, command)
+        x, y = D.heatmap_argmax(m_p, size)
+        return {"x": round(float(x), 2), "y": round(float(y), 2), "questions": []}
+
+
+def _parse_case(line: str, where: str, base: Path) -> tuple[str, str]:
+    try:
+        case = json.loads(line)
+    except json.JSONDecodeError as e:
+        raise CasesError(f"{where}: not valid JSON ({e.msg} at column {e.colno})") from None
+    if not isinstance(case, dict):
+        raise CasesError(f"{where}: expected an object with 'image' and 'command'")
+    for key in ("image", "command"):
+        if not isinstance(case.get(key), str):
+            raise CasesError(f"{where}: '{key}' must be a string")
+    path = Path(case["image"])
+    return str(path if path.is_absolute() else base / path), case["command"]
+
+
+def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int = T_SAMPLES,
+                  predictor: Predictor | None = None) -> int:
+    """Predict every line of ``cases`` into ``out`` (streamed); returns the number written.
+
+    Relative image paths are taken from the working directory. A bad line raises
+    :class:`CasesError` naming it; the lines before it are already written."""
+    predictor = predictor or Predictor(samples=samples)
+    n = 0
+    with open(cases, "rb") as fin, open(out, "w", encoding="utf-8") as fout:
+        for lineno, raw in enumerate(fin, 1):
+            where = f"{cases}:{lineno}"
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError as e:
+                raise CasesError(f"{where}: not UTF-8 text (byte {e.start})") from None
+            if not line.strip():
+                continue
+            image, command = _parse_case(line, where, Path.cwd())
+            try:
+                result = predictor.predict(image, command)
+            except (D.DataError, ValueError) as e:
+                raise CasesError(f"{where}: {e}") from None
+            fout.write(json.dumps(result) + "\n")
+            fout.flush()
+            n += 1
+    return n

@@ -1,0 +1,301 @@
+"""Training loops for Text2Pickup (eq. 6's MSE to a Gaussian heatmap) and the baseline,
+with seeds, a config dataclass, per-epoch test accuracy, atomic checkpoints that resume
+after an interruption, and shipped weights with a manifest.
+
+Introduced in lesson 03 (``notebooks/03_text2pickup.ipynb``).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from . import data as D
+from . import language as L
+from .baseline import Baseline, summed_word_vectors
+from .hourglass import CONFIGS, Text2Pickup, images_to_tensor
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+MANIFEST = WEIGHTS_DIR / "manifest.json"
+
+
+def fast_mode() -> bool:
+    """True when ``IT2P_FAST`` is set (CI and quick runs): loops shrink."""
+    return os.environ.get("IT2P_FAST", "") not in ("", "0")
+
+
+@dataclass
+class TrainConfig:
+    """Everything that decides a training run (recorded in checkpoints and the manifest)."""
+    model: str = "t2p"               #: "t2p" or "baseline"
+    size: str = "lite"               #: a key of hourglass.CONFIGS
+    epochs: int = 12
+    images_per_batch: int = 4
+    commands_per_image: int = 16
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 100
+    flip: bool = True                #: mirror augmentation with the position words swapped
+    seed: int = 0
+    threads: int = 2
+    device: str = "cpu"
+    max_train_images: int | None = None  #: a subset, for quick runs and tests
+    eval_every: int = 1
+
+    @property
+    def model_config(self):
+        return CONFIGS[self.size]
+
+
+def set_seed(seed: int, threads: int | None = None):
+    """Fix Python, NumPy and torch seeds (and torch's thread count)."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    if threads:
+        torch.set_num_threads(threads)
+
+
+# ---------------------------------------------------------------- tensors of the data
+class CommandBank:
+    """Word vectors of every command string seen so far (the vocabulary is tiny)."""
+
+    def __init__(self):
+        self.cache: dict[str, np.ndarray] = {}
+
+    def batch(self, texts):
+        embs = []
+        for t in texts:
+            e = self.cache.get(t)
+            if e is None:
+                e = self.cache[t] = L.embed_command(t)[0]
+            embs.append(e)
+        lengths = torch.tensor([len(e) for e in embs])
+        out = torch.zeros(len(embs), int(lengths.max()), L.EMBED_DIM)
+        for i, e in enumerate(embs):
+            out[i, : len(e)] = torch.from_numpy(e)
+        return out, lengths
+
+
+def load_images(ds: D.Dataset, ids, size: int) -> torch.Tensor:
+    return images_to_tensor([ds.image(i) for i in ids], size)
+
+
+def heatmap_targets(x, y, size=D.HEATMAP_SIZE) -> torch.Tensor:
+    return torch.from_numpy(D.gaussian_heatmap(np.asarray(x), np.asarray(y), size))
+
+
+# ---------------------------------------------------------------- evaluation
+@torch.no_grad()
+def t2p_points(model, images: torch.Tensor, bank: CommandBank, texts_per_image, mc=False):
+    """Argmax pixel (250 px) of F_T's heatmap for each image's list of commands."""
+    model.eval()
+    out = []
+    for k, texts in enumerate(texts_per_image):
+        if not texts:
+            out.append([])
+            continue
+        feats = model.encode_image(images[k: k + 1])
+        w, n = bank.batch(texts)
+        heat = model.decode(feats, model.encoder(w, n), mc=mc)
+        out.append([D.heatmap_argmax(hm.numpy()) for hm in heat])
+    return out
+
+
+@torch.no_grad()
+def baseline_points(model, images, bank, texts_per_image):
+    model.eval()
+    out = []
+    for k, texts in enumerate(texts_per_image):
+        if not texts:
+            out.append([])
+            continue
+        w, n = bank.batch(texts)
+        p = model(images[k: k + 1].expand(len(texts), -1, -1, -1), summed_word_vectors(w, n))
+        out.append([(float(a) * D.IMAGE_SIZE, float(b) * D.IMAGE_SIZE) for a, b in p])
+    return out
+
+
+def accuracy(points, targets) -> float:
+    """Share of predictions within the paper's 20 px (at 256 px) of their targets."""
+    hits = [D.is_success(px, py, x, y) for pp, tt in zip(points, targets)
+            for (px, py), (x, y) in zip(pp, tt)]
+    return float(np.mean(hits)) if hits else float("nan")
+
+
+def test_accuracy(model, kind, images, bank, ds) -> float:
+    texts = [[c.text for c in ds.commands[i]] for i in ds.test_ids]
+    targets = [[(c.x, c.y) for c in ds.commands[i]] for i in ds.test_ids]
+    fn = t2p_points if kind == "t2p" else baseline_points
+    return accuracy(fn(model, images, bank, texts), targets)
+
+
+# ---------------------------------------------------------------- checkpoints
+def atomic_save(obj, path: Path):
+    """torch.save to a temporary file, fsync, then rename: never a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        torch.save(obj, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def build_model(cfg: TrainConfig):
+    if cfg.model == "t2p":
+        return Text2Pickup(cfg.model_config)
+    if cfg.model == "baseline":
+        return Baseline(cfg.model_config.input_size)
+    raise ValueError(f"unknown model {cfg.model!r} (choose t2p or baseline)")
+
+
+# ---------------------------------------------------------------- the loop
+def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = None,
+          progress: bool = True, log=print) -> dict:
+    """Train (or resume) a run in ``run_dir``; returns its summary with per-epoch history."""
+    from tqdm import tqdm
+
+    run_dir = Path(run_dir)
+    ckpt_path = run_dir / "checkpoint.pt"
+    set_seed(cfg.seed, cfg.threads)
+    ds = ds or D.load_dataset()
+    size = cfg.model_config.input_size
+    train_ids = ds.train_ids[: cfg.max_train_images] if cfg.max_train_images else ds.train_ids
+    train_ids = [i for i in train_ids if ds.commands.get(i)]
+    images = load_images(ds, train_ids, size)
+    test_images = load_images(ds, ds.test_ids, size)
+    bank = CommandBank()
+    model = build_model(cfg).to(cfg.device)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps_per_epoch = math.ceil(len(train_ids) / cfg.images_per_batch)
+    total = steps_per_epoch * cfg.epochs
+
+    def lr_at(step):  # linear warm-up, then cosine to zero
+        if step < cfg.warmup_steps:
+            return (step + 1) / cfg.warmup_steps
+        return 0.5 * (1 + math.cos(math.pi * (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps)))
+
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_at)
+    state = {"epoch": 0, "history": [], "wall_s": 0.0}
+    if ckpt_path.exists():
+        ck = torch.load(ckpt_path, weights_only=False, map_location="cpu")
+        if ck["config"] != asdict(cfg):
+            raise RuntimeError(f"{ckpt_path} was written by another configuration; "
+                               "use another --run-dir or delete it")
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["scheduler"])
+        state = ck["state"]
+        random.setstate(ck["rng"]["python"])
+        np.random.set_state(ck["rng"]["numpy"])
+        torch.set_rng_state(ck["rng"]["torch"])
+        log(f"resumed from {ckpt_path} after epoch {state['epoch']}")
+
+    rng = np.random.default_rng(cfg.seed)
+    for epoch in range(state["epoch"], cfg.epochs):
+        t0 = time.time()
+        rng = np.random.default_rng([cfg.seed, epoch])
+        order = rng.permutation(len(train_ids))
+        model.train()
+        losses = []
+        bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.epochs}",
+                   disable=not progress, file=sys.stderr, leave=False)
+        for s in bar:
+            sel = order[s * cfg.images_per_batch:(s + 1) * cfg.images_per_batch]
+            ims, texts, xs, ys, index = [], [], [], [], []
+            for k, j in enumerate(sel):
+                hflip = cfg.flip and rng.random() < 0.5
+                vflip = cfg.flip and rng.random() < 0.5
+                im = images[j]
+                if hflip:
+                    im = im.flip(-1)
+                if vflip:
+                    im = im.flip(-2)
+                ims.append(im)
+                cmds = ds.commands[train_ids[j]]
+                pick = rng.choice(len(cmds), cfg.commands_per_image, replace=len(cmds) < cfg.commands_per_image)
+                for p in pick:
+                    c = cmds[p]
+                    texts.append(L.mirror_command(c.text, hflip, vflip) if (hflip or vflip) else c.text)
+                    xs.append(D.IMAGE_SIZE - 1 - c.x if hflip else c.x)
+                    ys.append(D.IMAGE_SIZE - 1 - c.y if vflip else c.y)
+                    index.append(k)
+            ims = torch.stack(ims)
+            w, n = bank.batch(texts)
+            index = torch.tensor(index)
+            if cfg.model == "t2p":
+                pred = model(ims, w, n, index)
+                loss = F.mse_loss(pred, heatmap_targets(xs, ys))
+            else:
+                pred = model(ims, summed_word_vectors(w, n), index)
+                target = torch.tensor(np.stack([xs, ys], 1) / D.IMAGE_SIZE, dtype=torch.float32)
+                loss = F.mse_loss(pred, target)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            losses.append(loss.item())
+            if s % 10 == 0:
+                bar.set_postfix(loss=f"{np.mean(losses[-50:]):.5f}")
+        bar.close()
+        acc = None
+        if (epoch + 1) % cfg.eval_every == 0 or epoch + 1 == cfg.epochs:
+            acc = test_accuracy(model, cfg.model, test_images, bank, ds)
+        state["wall_s"] += time.time() - t0
+        state["epoch"] = epoch + 1
+        state["history"].append({"epoch": epoch + 1, "loss": float(np.mean(losses)),
+                                 "test_accuracy": acc, "wall_s": round(state["wall_s"], 1)})
+        log(f"epoch {epoch + 1}/{cfg.epochs}  loss {np.mean(losses):.6f}  "
+            + (f"test accuracy {100 * acc:.2f}%  " if acc is not None else "")
+            + f"({state['wall_s'] / 60:.1f} min)")
+        atomic_save({"config": asdict(cfg), "model": model.state_dict(),
+                     "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                     "state": state,
+                     "rng": {"python": random.getstate(), "numpy": np.random.get_state(),
+                             "torch": torch.get_rng_state()}}, ckpt_path)
+    return {"config": asdict(cfg), "model": model, **state,
+            "test_accuracy": state["history"][-1]["test_accuracy"] if state["history"] else None}
+
+
+def ship(summary: dict, name: str, command: str):
+    """Write the trained weights into the package (``weights/NAME.pt``) and record them in
+    the manifest: command, seed, wall time, accuracy, sha256."""
+    WEIGHTS_DIR.mkdir(exist_ok=True)
+    path = WEIGHTS_DIR / f"{name}.pt"
+    sd = {k: v.detach().cpu() for k, v in summary["model"].state_dict().items()}
+    atomic_save({"config": summary["config"], "state_dict": sd}, path)
+    manifest = json.loads(MANIFEST.read_text()) if MANIFEST.exists() else {}
+    manifest[name] = {
+        "file": path.name, "sha256": sha256(path), "bytes": path.stat().st_size,
+        "command": command, "seed": summary["config"]["seed"],
+        "config": summary["config"],
+        "model_config": CONFIGS[summary["config"]["size"]].to_dict(),
+        "epochs": summary["epoch"], "wall_minutes": round(summary["wall_s"] / 60, 2),
+        "machine": f"{os.cpu_count()} CPU cores, torch {torch.__version__}",
+        "test_accuracy": summary["test_accuracy"],
+        "history": summary["history"],
+    }
+    tmp = MANIFEST.with_suffix(".tmp")
+    tmp.write_text(json.dumps(manifest, indent=1) + "\n")
+    os.replace(tmp, MANIFEST)
+    return path

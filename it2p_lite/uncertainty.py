@@ -1,0 +1,46 @@
+"""MC-dropout heatmaps (eqs. 2-4): T stochastic passes of F_T give the position heatmap
+M_p (their mean) and the uncertainty heatmap M_u (their standard deviation); the UCB map
+of eq. (5) is M_c = M_p + beta * M_u.
+
+Introduced in lesson 04 (``notebooks/04_uncertainty.ipynb``).
+"""
+from __future__ import annotations
+
+import torch
+
+T_SAMPLES = 100  #: the paper's T
+BETA = 2.0       #: the paper's beta in eq. (5)
+
+
+def mean_and_std(samples: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eqs. (2)-(4) over the first axis: M_p = mean, M_u = sqrt(E[M^2] - M_p^2)."""
+    m_p = samples.mean(dim=0)
+    var = (samples * samples).mean(dim=0) - m_p * m_p
+    return m_p, var.clamp_min(0).sqrt()
+
+
+@torch.no_grad()
+def mc_dropout_heatmaps(model, image: torch.Tensor, words: torch.Tensor, lengths: torch.Tensor,
+                        samples: int = T_SAMPLES, seed: int | None = None):
+    """M_p, M_u (each (n_m, n_m)) for one image (1, 3, n_i, n_i) and one command.
+
+    The bottom-up path and the LSTM do not depend on the dropout mask: they run once, and
+    only the top-down path runs ``samples`` times, as one batch. With ``seed`` the masks
+    are drawn from that seed (torch's global generator is left as it was)."""
+    if samples < 1:
+        raise ValueError(f"samples must be at least 1, got {samples}")
+    model.eval()
+    feats = model.encode_image(image)
+    h = model.encoder(words, lengths)
+    if h.shape[0] != 1:
+        raise ValueError("mc_dropout_heatmaps takes one command at a time")
+    with torch.random.fork_rng(devices=[], enabled=seed is not None):
+        if seed is not None:
+            torch.manual_seed(seed)
+        heat = model.decode(feats, h.expand(samples, -1), mc=True)
+    return mean_and_std(heat)
+
+
+def ucb_map(m_p: torch.Tensor, m_u: torch.Tensor, beta: float = BETA) -> torch.Tensor:
+    """Eq. (5): M_c = M_p + beta * M_u."""
+    return m_p + beta * m_u

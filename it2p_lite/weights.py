@@ -1,0 +1,66 @@
+"""The shipped, trained networks: ``load_t2p()`` and ``load_baseline()`` read
+``it2p_lite/weights/*.pt`` after checking each file's sha256 against the manifest, with
+``torch.load(weights_only=True)`` so a checkpoint can hold tensors only, never code."""
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from pathlib import Path
+
+import torch
+
+from .baseline import Baseline
+from .hourglass import ModelConfig, Text2Pickup
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+MANIFEST = WEIGHTS_DIR / "manifest.json"
+
+
+class WeightsError(RuntimeError):
+    """A shipped weight file is missing, altered or truncated."""
+
+
+def manifest() -> dict:
+    if not MANIFEST.exists():
+        raise WeightsError(f"{MANIFEST} is missing: train with `python -m it2p_lite train t2p`")
+    return json.loads(MANIFEST.read_text())
+
+
+def load_state(name: str, directory: Path | None = None) -> tuple[dict, dict]:
+    """(entry of the manifest, checkpoint dict) for shipped weights ``name``, verified."""
+    directory = Path(directory) if directory else WEIGHTS_DIR
+    entries = json.loads((directory / "manifest.json").read_text()) if directory != WEIGHTS_DIR else manifest()
+    if name not in entries:
+        raise WeightsError(f"no weights named {name!r} in the manifest (have: {', '.join(entries)})")
+    entry = entries[name]
+    path = directory / entry["file"]
+    if not path.exists():
+        raise WeightsError(f"{path} is missing")
+    from .train import sha256
+    digest = sha256(path)
+    if digest != entry["sha256"]:
+        raise WeightsError(f"{path}: sha256 {digest[:12]}... does not match the manifest's "
+                           f"{entry['sha256'][:12]}... (altered or truncated file)")
+    try:
+        ck = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as e:  # noqa: BLE001 - any unpickling failure means a bad file
+        raise WeightsError(f"{path}: cannot be read as weights ({type(e).__name__}: {e})") from None
+    return entry, ck
+
+
+@lru_cache(maxsize=4)
+def load_t2p(name: str = "t2p") -> Text2Pickup:
+    """The shipped Text2Pickup network, in eval mode."""
+    entry, ck = load_state(name)
+    model = Text2Pickup(ModelConfig(**entry["model_config"]))
+    model.load_state_dict(ck["state_dict"])
+    return model.eval()
+
+
+@lru_cache(maxsize=2)
+def load_baseline(name: str = "baseline") -> Baseline:
+    """The shipped baseline network, in eval mode."""
+    entry, ck = load_state(name)
+    model = Baseline(entry["model_config"]["input_size"])
+    model.load_state_dict(ck["state_dict"])
+    return model.eval()

@@ -1,0 +1,102 @@
+import io
+import os
+import pickle
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from it2p_lite import data as D
+
+
+def test_counts_and_split(dataset):
+    assert len(dataset.commands) == 478
+    assert sum(len(v) for v in dataset.commands.values()) == 20349
+    assert len(dataset.test_commands()) == 994
+    assert len(dataset.simulator_cases()) == 265
+    assert len(dataset.train_ids) == 455 and set(dataset.train_ids).isdisjoint(dataset.test_ids)
+
+
+def test_questions_read_safely(dataset):
+    q = dataset.questions("ambiguous", 0)
+    assert q["pick up the left block"] == ["yellow", "blue"]
+    fixed = dataset.questions("ambiguous", 382)
+    assert all(l in D.QUESTIONS for v in fixed.values() for l in v)  # 'yelow' is mended
+
+
+def test_gaussian_heatmap_matches_resized_full_map():
+    yy, xx = np.mgrid[0:250, 0:250]
+    full = np.exp(-((xx - 100.3) ** 2 + (yy - 57) ** 2) / (2 * D.GT_VARIANCE)).astype(np.float32)
+    ref = cv2.resize(full, (64, 64), interpolation=cv2.INTER_LINEAR)
+    ours = D.gaussian_heatmap(100.3, 57)
+    assert ours.shape == (64, 64) and ours.max() <= 1
+    assert np.abs(ours - ref).max() < 1e-3
+
+
+def test_argmax_maps_back_and_success_radius():
+    px, py = D.heatmap_argmax(D.gaussian_heatmap(200, 30))
+    assert D.is_success(px, py, 200, 30)
+    assert D.is_success(0, 0, 19.0, 0) and not D.is_success(0, 0, 19.6, 0)
+
+
+def _npz_with(payload: bytes, path: Path):
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "|O", "fortran_order": False, "shape": ()})
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("arr_0.npy", np.lib.format.magic(1, 0) + header.getvalue() + payload)
+
+
+class _RunsCommand:
+    def __reduce__(self):
+        return (os.system, ("touch /tmp/it2p_pwned",))
+
+
+def test_tampered_pickle_is_refused_and_runs_nothing(tmp_path):
+    p = tmp_path / "0000.npz"
+    _npz_with(pickle.dumps(_RunsCommand(), protocol=2), p)
+    with pytest.raises(D.DataError, match=str(p)):
+        D.load_question_file(p)
+    assert not Path("/tmp/it2p_pwned").exists()
+
+
+def test_unexpected_class_is_refused(tmp_path):
+    p = tmp_path / "0001.npz"
+    _npz_with(pickle.dumps(np.array(Path("x"), dtype=object), protocol=2), p)
+    with pytest.raises(D.DataError, match="forbidden|refused"):
+        D.load_question_file(p)
+
+
+def test_plain_question_file_round_trips(tmp_path):
+    p = tmp_path / "0002.npz"
+    np.savez(p, {"pick up the block\n": ["red", "upper"]})
+    assert D.load_question_file(p) == {"pick up the block": ["red", "upper"]}
+
+
+def test_check_data_cli_ok_and_names_bad_file(dataset, tmp_path):
+    ok = subprocess.run([sys.executable, "-m", "it2p_lite", "check-data", str(dataset.root)],
+                        capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    bad = tmp_path / "it2p-baxter"
+    for folder in D.LAYOUT:
+        (bad / folder).mkdir(parents=True)
+        for f in (dataset.root / folder).iterdir():
+            (bad / folder / f.name).symlink_to(f)
+    (bad / "train_img" / "0007.jpg").unlink()
+    (bad / "train_img" / "0007.jpg").write_bytes(b"not a jpeg")
+    r = subprocess.run([sys.executable, "-m", "it2p_lite", "check-data", str(bad)],
+                       capture_output=True, text=True)
+    assert r.returncode != 0
+    assert "0007.jpg" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_images_of_any_layout_convert():
+    for im in (np.zeros((5, 7), np.uint8), np.zeros((5, 7, 4), np.uint8),
+               np.zeros((5, 7, 3), np.uint16), np.ones((5, 7, 3), np.float32)):
+        out = D.to_rgb_uint8(im)
+        assert out.shape == (5, 7, 3) and out.dtype == np.uint8
+    with pytest.raises(D.DataError, match="NaN"):
+        D.to_rgb_uint8(np.full((4, 4, 3), np.nan, np.float32))

@@ -1,0 +1,83 @@
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from it2p_lite import language as L
+from it2p_lite.hourglass import LITE, Text2Pickup, upsample2x
+from it2p_lite.lstm import LSTMEncoder, lstm_cell
+from it2p_lite.uncertainty import mc_dropout_heatmaps, mean_and_std, ucb_map
+
+
+def test_tokenize_and_unknown_words():
+    assert L.tokenize("Pick up the RED block!") == ["pick", "up", "the", "red", "block"]
+    vecs, unknown = L.embed_command("pick up the qwzxvbk block")
+    assert vecs.shape == (4, 50) and unknown == ["qwzxvbk"]
+    with pytest.raises(ValueError, match="no words"):
+        L.embed_command("   ")
+    with pytest.raises(ValueError, match="vocabulary"):
+        L.embed_command("qwzxvbk zzqxjv")
+
+
+def test_glove_neighbours_make_sense():
+    near = [w for w, _ in L.glove().nearest("red", k=10)]
+    assert {"yellow", "blue"} & set(near)
+
+
+def test_mirror_command_swaps_position_words():
+    assert L.mirror_command("pick up the upper left block", True, False) == "pick up the upper right block"
+    assert L.mirror_command("pick up the leftmost block at the top", True, True) == \
+        "pick up the rightmost block at the bottom"
+
+
+def test_hand_lstm_cell_matches_torch():
+    torch.manual_seed(0)
+    enc = LSTMEncoder(50, 16)
+    x = torch.randn(3, 7, 50)
+    lengths = torch.tensor([7, 4, 1])
+    lstm = enc.lstm
+    out = []
+    for b in range(3):
+        h = c = torch.zeros(16)
+        for t in range(int(lengths[b])):
+            h, c = lstm_cell(x[b, t], h, c, lstm.weight_ih_l0, lstm.weight_hh_l0,
+                             lstm.bias_ih_l0, lstm.bias_hh_l0)
+        out.append(h)
+    assert torch.allclose(enc(x, lengths), torch.stack(out), atol=1e-5)
+
+
+def test_upsample_is_nearest():
+    x = torch.randn(2, 3, 4, 5)
+    assert torch.equal(upsample2x(x), F.interpolate(x, scale_factor=2, mode="nearest"))
+
+
+def test_text2pickup_shapes_and_shared_encoder():
+    torch.manual_seed(0)
+    m = Text2Pickup(LITE).eval()
+    im = torch.rand(2, 3, 64, 64)
+    w, n = torch.randn(3, 5, 50), torch.tensor([5, 3, 2])
+    idx = torch.tensor([0, 1, 1])
+    with torch.no_grad():
+        out = m(im, w, n, idx)
+        one = m(im[1:2], w[1:2], n[1:2])
+    assert out.shape == (3, 64, 64)
+    assert torch.allclose(out[1], one[0], atol=1e-5)
+
+
+def test_mc_dropout_equations():
+    s = torch.randn(100, 4, 4)
+    m_p, m_u = mean_and_std(s)
+    assert torch.allclose(m_p, s.mean(0), atol=1e-6)
+    assert torch.allclose(m_u, s.std(0, unbiased=False), atol=1e-4)
+    assert torch.allclose(ucb_map(m_p, m_u), m_p + 2 * m_u)
+
+
+def test_mc_dropout_heatmaps_seeded():
+    torch.manual_seed(0)
+    m = Text2Pickup(LITE)
+    im, w, n = torch.rand(1, 3, 64, 64), torch.randn(1, 5, 50), torch.tensor([5])
+    a = mc_dropout_heatmaps(m, im, w, n, 10, seed=3)
+    b = mc_dropout_heatmaps(m, im, w, n, 10, seed=3)
+    assert torch.equal(a[0], b[0]) and (a[1] > 0).any()
+    with pytest.raises(ValueError):
+        mc_dropout_heatmaps(m, im, w, n, 0)
