@@ -32,7 +32,7 @@ def _train(args) -> int:
     if args.epochs is not None:
         cfg.epochs = args.epochs
     elif args.model == "baseline":
-        cfg.epochs = 40
+        cfg.epochs = 150
     if fast_mode():
         cfg.epochs, cfg.max_train_images = 1, 16
     run_dir = Path(args.run_dir or REPO / "runs" / args.model)

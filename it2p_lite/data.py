@@ -297,7 +297,7 @@ def load_dataset(root: str | os.PathLike | None = None) -> Dataset:
 # ---------------------------------------------------------------- heatmaps and pixels
 def gaussian_heatmap(x, y, size: int = HEATMAP_SIZE, image_size: int = IMAGE_SIZE,
                      variance: float = GT_VARIANCE) -> np.ndarray:
-    """Ground-truth position heatmap M_p^gt of eq. (6): an isotropic Gaussian centred on
+    """Ground-truth position heatmap M_p^gt in the loss of eq. (2): an isotropic Gaussian centred on
     (x, y) with ``variance`` px^2 in the image, peak 1, sampled at the centres of a
     ``size`` x ``size`` grid (what resizing the full-size map gives, to < 1e-3)."""
     scalar = np.ndim(x) == 0

@@ -106,7 +106,7 @@ class Text2Pickup(nn.Module):
         """Top-down path: heatmap logits (N, n_m, n_m) for commands h (N, hidden) on the
         images ``index`` (N,) of ``feats`` (or on its single image, when ``index`` is None).
 
-        Channel dropout (rate d_r) is on in training and when ``mc`` is set (eqs. 2-4)."""
+        Channel dropout (rate d_r) is on in training and when ``mc`` is set (eqs. 3-5)."""
         if index is not None:
             feats = [f[index] for f in feats]
         drop = self.training or mc

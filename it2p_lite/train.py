@@ -1,4 +1,4 @@
-"""Training loops for Text2Pickup (eq. 6's MSE to a Gaussian heatmap) and the baseline,
+"""Training loops for Text2Pickup (eq. 2's MSE to a Gaussian heatmap) and the baseline,
 with seeds, a config dataclass, per-epoch test accuracy, atomic checkpoints that resume
 after an interruption, and shipped weights with a manifest.
 
@@ -39,7 +39,7 @@ class TrainConfig:
     """Everything that decides a training run (recorded in checkpoints and the manifest)."""
     model: str = "t2p"               #: "t2p" or "baseline"
     size: str = "lite"               #: a key of hourglass.CONFIGS
-    epochs: int = 12
+    epochs: int = 20
     images_per_batch: int = 4
     commands_per_image: int = 16
     lr: float = 2e-3
@@ -265,14 +265,14 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
         state["epoch"] = epoch + 1
         state["history"].append({"epoch": epoch + 1, "loss": float(np.mean(losses)),
                                  "test_accuracy": acc, "wall_s": round(state["wall_s"], 1)})
-        log(f"epoch {epoch + 1}/{cfg.epochs}  loss {np.mean(losses):.6f}  "
-            + (f"test accuracy {100 * acc:.2f}%  " if acc is not None else "")
-            + f"({state['wall_s'] / 60:.1f} min)")
         atomic_save({"config": asdict(cfg), "model": model.state_dict(),
                      "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                      "state": state,
                      "rng": {"python": random.getstate(), "numpy": np.random.get_state(),
                              "torch": torch.get_rng_state()}}, ckpt_path)
+        log(f"epoch {epoch + 1}/{cfg.epochs}  loss {np.mean(losses):.6f}  "
+            + (f"test accuracy {100 * acc:.2f}%  " if acc is not None else "")
+            + f"({state['wall_s'] / 60:.1f} min)")
     return {"config": asdict(cfg), "model": model, **state,
             "test_accuracy": state["history"][-1]["test_accuracy"] if state["history"] else None}
 

@@ -1,6 +1,6 @@
-"""MC-dropout heatmaps (eqs. 2-4): T stochastic passes of F_T give the position heatmap
+"""MC-dropout heatmaps (eqs. 3-5): T stochastic passes of F_T give the position heatmap
 M_p (their mean) and the uncertainty heatmap M_u (their standard deviation); the UCB map
-of eq. (5) is M_c = M_p + beta * M_u.
+of eq. (6) is M_c = M_p + beta * M_u.
 
 Introduced in lesson 04 (``notebooks/04_uncertainty.ipynb``).
 """
@@ -9,11 +9,11 @@ from __future__ import annotations
 import torch
 
 T_SAMPLES = 100  #: the paper's T
-BETA = 2.0       #: the paper's beta in eq. (5)
+BETA = 2.0       #: the paper's beta in eq. (6)
 
 
 def mean_and_std(samples: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Eqs. (2)-(4) over the first axis: M_p = mean, M_u = sqrt(E[M^2] - M_p^2)."""
+    """Eqs. (3)-(5) over the first axis: M_p = mean, M_u = sqrt(E[M^2] - M_p^2)."""
     m_p = samples.mean(dim=0)
     var = (samples * samples).mean(dim=0) - m_p * m_p
     return m_p, var.clamp_min(0).sqrt()
@@ -42,5 +42,5 @@ def mc_dropout_heatmaps(model, image: torch.Tensor, words: torch.Tensor, lengths
 
 
 def ucb_map(m_p: torch.Tensor, m_u: torch.Tensor, beta: float = BETA) -> torch.Tensor:
-    """Eq. (5): M_c = M_p + beta * M_u."""
+    """Eq. (6): M_c = M_p + beta * M_u."""
     return m_p + beta * m_u

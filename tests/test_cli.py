@@ -1,0 +1,82 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from it2p_lite import fetch
+from it2p_lite.predict import CasesError, Predictor, predict_cases
+
+
+def run(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "it2p_lite", *args], capture_output=True,
+                          text=True, **kw)
+
+
+def test_predict_cli_matches_api_in_each_image_own_pixels(dataset, tmp_path):
+    import cv2
+    cmd = dataset.commands[15][0]
+    big = tmp_path / "big.png"
+    cv2.imwrite(str(big), cv2.resize(cv2.imread(str(dataset.image_path(15))), (500, 400)))
+    cases = tmp_path / "cases.jsonl"
+    cases.write_text(json.dumps({"image": str(dataset.image_path(15)), "command": cmd.text}) + "\n"
+                     + json.dumps({"image": str(big), "command": cmd.text}) + "\n")
+    out = tmp_path / "out.jsonl"
+    r = run("predict", "--cases", str(cases), "--out", str(out), "--samples", "10")
+    assert r.returncode == 0, r.stderr
+    rows = [json.loads(l) for l in out.read_text().splitlines()]
+    assert len(rows) == 2 and rows[0]["questions"] == []
+    api = Predictor(samples=10).predict(str(dataset.image_path(15)), cmd.text)
+    assert rows[0] == api
+    assert abs(rows[0]["x"] - cmd.x) < 20 and abs(rows[0]["y"] - cmd.y) < 20
+    assert abs(rows[1]["x"] - 2 * rows[0]["x"]) < 8 and abs(rows[1]["y"] - 1.6 * rows[0]["y"]) < 8
+
+
+def test_predict_names_the_bad_line_and_keeps_earlier_ones(dataset, tmp_path):
+    cases = tmp_path / "cases.jsonl"
+    good = json.dumps({"image": str(dataset.image_path(19)), "command": "pick up the red block"})
+    cases.write_text(good + "\n" + json.dumps({"image": "nope.jpg", "command": "pick up it"}) + "\n")
+    out = tmp_path / "out.jsonl"
+    r = run("predict", "--cases", str(cases), "--out", str(out), "--samples", "5")
+    assert r.returncode == 2 and "cases.jsonl:2" in r.stderr and "nope.jpg" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert len(out.read_text().splitlines()) == 1
+    cases.write_text(good + "\n{not json\n")
+    with pytest.raises(CasesError, match=":2: not valid JSON"):
+        predict_cases(cases, out, samples=5)
+
+
+def test_bench_json_last_line(dataset):
+    r = run("bench", "--json", "--samples", "10", "--repeats", "2")
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    assert result["turn_ms"] > 0 and result["samples"] == 10
+
+
+def test_fetch_verifies_resumes_and_never_leaves_bad_files(dataset, tmp_path):
+    base = dataset.root.as_uri() + "/"
+    files = ["train_script/0000.txt", "train_img/0000.jpg"]
+    dest = tmp_path / "data"
+    assert fetch.fetch_data(dest, base=base, progress=False, only=files) == 2
+    assert fetch.fetch_data(dest, base=base, progress=False, only=files) == 0  # already there
+    assert (dest / files[1]).read_bytes() == (dataset.root / files[1]).read_bytes()
+    # a source whose bytes differ is refused and leaves no file under the final name
+    evil = tmp_path / "evil" / "train_script"
+    evil.mkdir(parents=True)
+    (evil / "0001.txt").write_text("0 0 pick up the block\n")
+    with pytest.raises(fetch.FetchError, match="differs"):
+        fetch.fetch_data(dest, base=(tmp_path / "evil").as_uri() + "/", progress=False,
+                         only=["train_script/0001.txt"])
+    assert not (dest / "train_script" / "0001.txt").exists()
+    assert not list(dest.rglob("*.part"))
+
+
+def test_fetch_refuses_network_under_tests(tmp_path):
+    with pytest.raises(fetch.FetchError, match="network"):
+        fetch.fetch_data(tmp_path, progress=False, only=["train_script/0000.txt"])
+
+
+def test_check_data_missing_folder_is_clear(tmp_path):
+    r = run("check-data", str(tmp_path))
+    assert r.returncode == 1 and "no dataset found" in r.stderr and "Traceback" not in r.stderr
