@@ -5,6 +5,7 @@ Introduced in lesson 00 (``notebooks/00_task_and_data.ipynb``).
 """
 from __future__ import annotations
 
+import hashlib
 import io
 import os
 import pickle
@@ -67,6 +68,15 @@ def find_data_root(root: str | os.PathLike | None = None) -> Path:
     tried = ", ".join(str(c) for c in candidates)
     raise DataError(f"no dataset found (tried {tried}); set IT2P_DATA to the folder that "
                     "holds train_img/, or run `python -m it2p_lite fetch-data`")
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex sha256 digest of a file (used for the dataset and the shipped weights)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 # ---------------------------------------------------------------- safe question files

@@ -55,6 +55,9 @@ class Residual(nn.Module):
 def upsample2x(x: torch.Tensor) -> torch.Tensor:
     """Nearest-neighbour 2x upsampling, as ``F.interpolate(x, scale_factor=2)``."""
     n, c, h, w = x.shape
+    if x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous():
+        y = x.permute(0, 2, 3, 1)[:, :, None, :, None, :].expand(n, h, 2, w, 2, c)
+        return y.reshape(n, 2 * h, 2 * w, c).permute(0, 3, 1, 2)  # stays channels-last
     return x[:, :, :, None, :, None].expand(n, c, h, 2, w, 2).reshape(n, c, 2 * h, 2 * w)
 
 

@@ -6,7 +6,6 @@ Introduced in lesson 03 (``notebooks/03_text2pickup.ipynb``).
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -24,9 +23,8 @@ from . import data as D
 from . import language as L
 from .baseline import Baseline, summed_word_vectors
 from .hourglass import CONFIGS, Text2Pickup, images_to_tensor
+from .weights import MANIFEST, WEIGHTS_DIR, sha256
 
-WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
-MANIFEST = WEIGHTS_DIR / "manifest.json"
 
 
 def fast_mode() -> bool:
@@ -151,14 +149,6 @@ def atomic_save(obj, path: Path):
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
-
-
-def sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def build_model(cfg: TrainConfig):

@@ -49,6 +49,10 @@ def test_hand_lstm_cell_matches_torch():
 def test_upsample_is_nearest():
     x = torch.randn(2, 3, 4, 5)
     assert torch.equal(upsample2x(x), F.interpolate(x, scale_factor=2, mode="nearest"))
+    cl = x.contiguous(memory_format=torch.channels_last)
+    y = upsample2x(cl)
+    assert torch.equal(y, F.interpolate(x, scale_factor=2, mode="nearest"))
+    assert y.is_contiguous(memory_format=torch.channels_last)
 
 
 def test_text2pickup_shapes_and_shared_encoder():
@@ -81,3 +85,14 @@ def test_mc_dropout_heatmaps_seeded():
     assert torch.equal(a[0], b[0]) and (a[1] > 0).any()
     with pytest.raises(ValueError):
         mc_dropout_heatmaps(m, im, w, n, 0)
+
+
+def test_paper_configuration_builds_at_the_papers_size():
+    from it2p_lite.hourglass import PAPER, count_parameters
+    m = Text2Pickup(PAPER).eval()
+    assert (PAPER.input_size, PAPER.channels, PAPER.depth, PAPER.heatmap_size) == (256, 256, 4, 64)
+    assert count_parameters(m) > 10 * count_parameters(Text2Pickup(LITE))
+    with torch.no_grad():
+        out = m(torch.rand(1, 3, 256, 256), torch.randn(2, 4, 50), torch.tensor([4, 2]),
+                torch.tensor([0, 0]))
+    assert out.shape == (2, 64, 64)

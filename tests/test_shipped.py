@@ -1,0 +1,49 @@
+"""The shipped weights: verified on load, and as good as the manifest says."""
+import json
+import shutil
+
+import pytest
+import torch
+
+from it2p_lite import evaluate, weights
+
+
+def test_manifest_records_how_weights_were_made():
+    m = weights.manifest()
+    for name in ("t2p", "baseline"):
+        e = m[name]
+        assert e["command"].startswith("python -m it2p_lite train " + name)
+        assert {"seed", "wall_minutes", "test_accuracy", "sha256"} <= set(e)
+    assert m["t2p"]["wall_minutes"] <= 15
+
+
+def test_shipped_t2p_beats_the_paper_on_the_994_commands(dataset):
+    cases = evaluate.test_cases(dataset, "unambiguous")
+    assert len(cases) == 994
+    row = evaluate.score("t2p", "unambiguous",
+                         evaluate.t2p_predictions(weights.load_t2p(), dataset, cases, samples=0), cases)
+    assert row.accuracy >= 98.49
+
+
+def test_shipped_baseline_is_near_the_paper(dataset):
+    cases = evaluate.test_cases(dataset, "unambiguous")
+    row = evaluate.score("baseline", "unambiguous",
+                         evaluate.baseline_predictions(weights.load_baseline(), dataset, cases), cases)
+    assert 50 <= row.accuracy <= 90
+
+
+def test_altered_or_truncated_weights_are_refused(tmp_path, monkeypatch):
+    for f in ("manifest.json", "t2p.pt"):
+        shutil.copy(weights.WEIGHTS_DIR / f, tmp_path / f)
+    data = (tmp_path / "t2p.pt").read_bytes()
+    (tmp_path / "t2p.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(weights.WeightsError, match="does not match"):
+        weights.load_state("t2p", tmp_path)
+    # a file that matches its digest but is not a weights-only checkpoint is refused too
+    torch.save({"f": print}, tmp_path / "t2p.pt")
+    m = json.loads((tmp_path / "manifest.json").read_text())
+    from it2p_lite.weights import sha256
+    m["t2p"]["sha256"] = sha256(tmp_path / "t2p.pt")
+    (tmp_path / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(weights.WeightsError, match="cannot be read"):
+        weights.load_state("t2p", tmp_path)
