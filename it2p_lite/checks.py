@@ -11,11 +11,444 @@ def passed(what: str) -> None:
 
 
 # ---- lesson 00: the task and the data
+def _as_float_array(a, what):
+    import numpy as np
+    try:
+        return np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise AssertionError(f"{what} should be a numeric array, got {type(a).__name__}") from None
+
+
+def check_gaussian_heatmap(fn) -> None:
+    """``fn(x, y, size)`` -> the (size, size) ground-truth heatmap M_p^gt of eq. (2): a Gaussian
+    of variance 500 px^2 around (x, y) in the 250 px image, peak 1, sampled at the centres
+    of a size x size grid (compared with ``data.gaussian_heatmap``)."""
+    import numpy as np
+
+    from . import data as D
+    cases = [(125.0, 125.0, 64), (0.0, 0.0, 64), (249.0, 10.0, 64), (100.3, 57.0, 64),
+             (60.0, 200.0, 32), (-30.0, 300.0, 16)]
+    for x, y, size in cases:
+        ref = D.gaussian_heatmap(x, y, size=size).astype(np.float64)
+        got = _as_float_array(fn(x, y, size), f"fn({x}, {y}, {size})")
+        assert got.shape == ref.shape, \
+            f"fn({x}, {y}, {size}) has shape {got.shape}, expected {ref.shape}"
+        err = float(np.abs(got - ref).max())
+        if err > 2e-3:
+            if np.argmax(got) != np.argmax(ref) and np.argmax(got.T) == np.argmax(ref):
+                hint = " (the peak is mirrored: x is the column, y the row)"
+            elif got.sum() < 0.8 * ref.sum() or got.sum() > 1.25 * ref.sum():
+                hint = (f" (your map sums to {got.sum():.1f}, the reference's to {ref.sum():.1f}: "
+                        "is the variance 500 px^2, i.e. std about 22.4 px?)")
+            elif abs(got.max() - ref.max()) > 0.05:
+                hint = (f" (your peak is {got.max():.3f}, the reference's {ref.max():.3f}: "
+                        "exp(-d^2 / (2 variance)) with no normalising factor)")
+            else:
+                hint = " (check the cell centres: cell k sits at pixel (k + 0.5) * 250 / size - 0.5)"
+            raise AssertionError(f"fn({x}, {y}, {size}) differs from the reference by up to "
+                                 f"{err:.4f}{hint}")
+    passed("gaussian_heatmap matches data.gaussian_heatmap on 6 targets, incl. corners and off-image")
+
+
+def check_heatmap_to_pixel(fn) -> None:
+    """``fn(heatmap)`` -> (x column, y row) in the 250 px image of the heatmap's highest
+    cell (its centre), compared with ``data.heatmap_argmax``."""
+    import numpy as np
+
+    from . import data as D
+    rng = np.random.default_rng(0)
+    maps = [D.gaussian_heatmap(200, 30), D.gaussian_heatmap(10, 240), D.gaussian_heatmap(125, 125),
+            D.gaussian_heatmap(77, 160, size=32), rng.random((64, 64)), rng.random((16, 16))]
+    for k, m in enumerate(maps):
+        ref = D.heatmap_argmax(m)
+        got = fn(m.copy())
+        try:
+            gx, gy = (float(v) for v in got)
+        except (TypeError, ValueError):
+            raise AssertionError(f"fn should return a pair (x, y), got {got!r}") from None
+        if abs(gx - ref[0]) > 1e-3 or abs(gy - ref[1]) > 1e-3:
+            hint = ""
+            if abs(gx - ref[1]) < 1e-3 and abs(gy - ref[0]) < 1e-3:
+                hint = " (x and y are swapped: x is the column, y the row)"
+            elif abs(abs(gx - ref[0]) - (0.5 * 250 / m.shape[1] - 0.5)) < 1e-2:
+                hint = " (off by half a cell: map to the cell's centre, (c + 0.5) * 250 / n - 0.5)"
+            raise AssertionError(f"map {k} ({m.shape[0]}x{m.shape[1]}): got ({gx:.2f}, {gy:.2f}), "
+                                 f"expected ({ref[0]:.2f}, {ref[1]:.2f}){hint}")
+    passed("heatmap_to_pixel maps 6 heatmaps (64, 32 and 16 cells) back to the right pixel")
+
+
+def check_is_success(fn) -> None:
+    """``fn(px, py, x, y)`` -> True when the prediction lies within 20 px of the target at
+    256 px image size (coordinates are given at 250 px), like ``data.is_success``."""
+    from . import data as D
+    cases = [(100, 100, 100, 100), (0, 0, 19.0, 0), (0, 0, 19.5, 0), (0, 0, 19.56, 0),
+             (0, 0, 0, 19.8), (50, 50, 63.7, 63.7), (50, 50, 64.1, 64.1), (10, 200, 240, 30),
+             (120.0, 80.0, 120.0, 99.0), (120.0, 80.0, 120.0, 100.0)]
+    for px, py, x, y in cases:
+        ref = D.is_success(px, py, x, y)
+        got = fn(px, py, x, y)
+        assert bool(got) == ref, (
+            f"fn({px}, {py}, {x}, {y}) returned {got!r}, expected {ref}: the distance is "
+            f"{((px - x) ** 2 + (py - y) ** 2) ** 0.5:.2f} px at 250 px; the radius is 20 px "
+            f"at 256 px, i.e. {D.SUCCESS_PX:.2f} px at 250 px")
+    passed("is_success agrees with data.is_success on 10 cases, incl. the 19.53 px edge")
+
 
 # ---- lesson 01: word embeddings
+def check_tokenize(fn) -> None:
+    """``fn(command)`` -> lower-case alphabetic words, like ``language.tokenize``."""
+    from . import language as L
+    cases = ["pick up the red block", "Pick up the RED block!", "  pick   up\tthe block \n",
+             "pick up the block, on the left.", "the 2nd block from the left", "",
+             "don't pick the upper-left one", "PURPLE"]
+    for c in cases:
+        ref = L.tokenize(c)
+        got = fn(c)
+        assert isinstance(got, list), f"fn({c!r}) should return a list, got {type(got).__name__}"
+        assert got == ref, f"fn({c!r}) returned {got}, expected {ref}"
+    passed("tokenize agrees with language.tokenize on 8 commands, incl. punctuation, digits and ''")
+
+
+def check_cosine_similarity(fn) -> None:
+    """``fn(a, b)`` -> the cosine of the angle between two vectors (a float in [-1, 1])."""
+    import numpy as np
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=50), rng.normal(size=50)
+    cases = [(a, b), (a, 3.0 * a), (a, -a), (5.0 * a, b), (np.array([1.0, 0.0]), np.array([0.0, 2.0])),
+             (np.array([3.0, 4.0]), np.array([4.0, 3.0])), (rng.normal(size=300), rng.normal(size=300))]
+    for k, (u, v) in enumerate(cases):
+        ref = float(u @ v / (np.linalg.norm(u) * np.linalg.norm(v)))
+        got = fn(u.copy(), v.copy())
+        try:
+            got = float(got)
+        except (TypeError, ValueError):
+            raise AssertionError(f"case {k}: fn should return one number, got {got!r}") from None
+        if abs(got - ref) > 1e-5:
+            hint = ""
+            if abs(got - float(u @ v)) < 1e-5:
+                hint = " (that is the plain dot product: divide by both vectors' lengths)"
+            raise AssertionError(f"case {k}: got {got:.4f}, expected {ref:.4f}{hint}")
+    passed("cosine_similarity is right on 7 pairs, incl. scaled, opposite and orthogonal vectors")
+
+
+def check_pca_2d(fn) -> None:
+    """``fn(X)`` -> (n, 2): the rows of X projected on its two main principal directions
+    (X centred first). A column's sign is free."""
+    import numpy as np
+    rng = np.random.default_rng(2)
+    xs = [rng.normal(size=(30, 5)) * np.array([5.0, 2.0, 1.0, 0.5, 0.1]) + 10.0,
+          rng.normal(size=(41, 50)) + rng.normal(size=50) * 3]
+    for k, x in enumerate(xs):
+        xc = x - x.mean(0)
+        _, _, vt = np.linalg.svd(xc, full_matrices=False)
+        ref = xc @ vt[:2].T
+        got = np.asarray(fn(x.copy()), dtype=np.float64)
+        assert got.shape == ref.shape, f"case {k}: shape {got.shape}, expected {ref.shape}"
+        for j in range(2):
+            err = min(np.abs(got[:, j] - ref[:, j]).max(), np.abs(got[:, j] + ref[:, j]).max())
+            if err > 1e-4:
+                hint = ""
+                if abs(got[:, j].mean()) > 1e-3:
+                    hint = " (the projected points do not have mean 0: centre X first)"
+                raise AssertionError(f"case {k}: component {j + 1} is off by up to {err:.4f} "
+                                     f"(signs are ignored){hint}")
+    passed("pca_2d matches an SVD of the centred data on 2 sets, up to the sign of each axis")
+
 
 # ---- lesson 02: the LSTM
+def check_lstm_cell(fn) -> None:
+    """``fn(x, h, c, w_ih, w_hh, b_ih, b_hh)`` -> (h_t, c_t): one LSTM step with torch's
+    gate order (input, forget, cell, output), compared with ``lstm.lstm_cell``."""
+    import torch
+
+    from .lstm import lstm_cell
+    g = torch.Generator().manual_seed(0)
+    for n_in, hid, batch in [(5, 3, 4), (50, 8, 2), (7, 4, None)]:
+        shape = (batch,) if batch else ()
+        w_ih = torch.randn(4 * hid, n_in, generator=g)
+        w_hh = torch.randn(4 * hid, hid, generator=g)
+        b_ih, b_hh = torch.randn(4 * hid, generator=g), torch.randn(4 * hid, generator=g)
+        x = torch.randn(*shape, n_in, generator=g)
+        for h, c in [(torch.zeros(*shape, hid), torch.zeros(*shape, hid)),
+                     (torch.randn(*shape, hid, generator=g), torch.randn(*shape, hid, generator=g))]:
+            rh, rc = lstm_cell(x, h, c, w_ih, w_hh, b_ih, b_hh)
+            out = fn(x.clone(), h.clone(), c.clone(), w_ih, w_hh, b_ih, b_hh)
+            assert isinstance(out, tuple) and len(out) == 2, "fn should return a pair (h_t, c_t)"
+            gh, gc = (torch.as_tensor(v) for v in out)
+            assert gh.shape == rh.shape and gc.shape == rc.shape, \
+                f"shapes {tuple(gh.shape)}, {tuple(gc.shape)}, expected {tuple(rh.shape)} twice"
+            if not torch.allclose(gc, rc, atol=1e-5):
+                raise AssertionError(
+                    f"c_t is wrong (input {n_in}, hidden {hid}): c_t = sigmoid(f) * c_(t-1) + "
+                    "sigmoid(i) * tanh(g), with the 4 * hidden gate rows in the order i, f, g, o")
+            if not torch.allclose(gh, rh, atol=1e-5):
+                raise AssertionError(f"c_t is right but h_t is wrong (input {n_in}, hidden {hid}): "
+                                     "h_t = sigmoid(o) * tanh(c_t)")
+    passed("lstm_cell matches lstm.lstm_cell for 3 sizes, batched and not, from zero and random states")
+
+
+def check_last_valid_state(fn) -> None:
+    """``fn(outputs, lengths)`` -> (B, H): for each command b the output at its last real
+    word, ``outputs[b, lengths[b] - 1]`` (outputs is (B, L, H), padded at the end)."""
+    import torch
+    g = torch.Generator().manual_seed(1)
+    for lengths in [[5, 3, 1], [4, 4], [1], [2, 7, 7, 3]]:
+        lengths = torch.tensor(lengths)
+        out = torch.randn(len(lengths), int(lengths.max()), 6, generator=g)
+        ref = torch.stack([out[b, int(n) - 1] for b, n in enumerate(lengths)])
+        got = torch.as_tensor(fn(out.clone(), lengths.clone()))
+        assert got.shape == ref.shape, f"lengths {lengths.tolist()}: shape {tuple(got.shape)}, " \
+                                       f"expected {tuple(ref.shape)}"
+        if not torch.allclose(got, ref):
+            hint = ""
+            if torch.allclose(got, out[:, -1]):
+                hint = " (that is the last padded step: shorter commands end earlier)"
+            raise AssertionError(f"lengths {lengths.tolist()}: wrong rows picked{hint}")
+    passed("last_valid_state picks the last real step for 4 batches, incl. length 1 and no padding")
+
+
+def check_lstm_param_count(fn) -> None:
+    """``fn(embed_dim, hidden)`` -> the number of learnable numbers in a one-layer
+    ``torch.nn.LSTM(embed_dim, hidden)`` (weights and both biases)."""
+    from torch import nn
+    for e, h in [(50, 256), (50, 32), (1, 1), (300, 128)]:
+        ref = sum(p.numel() for p in nn.LSTM(e, h).parameters())
+        got = fn(e, h)
+        if got != ref:
+            hint = ""
+            if got == 4 * h * (e + h) + 4 * h:
+                hint = " (torch keeps two bias vectors, b_ih and b_hh)"
+            elif got in (h * (e + h) + 2 * h, h * (e + h) + h):
+                hint = " (there are four gates, each with its own weights)"
+            raise AssertionError(f"fn({e}, {h}) = {got}, expected {ref}{hint}")
+    passed("lstm_param_count is right for 4 sizes, incl. the encoder's 50 -> 256")
+
 
 # ---- lesson 03: the hourglass and Text2Pickup
+def check_upsample2x(fn) -> None:
+    """``fn(x)`` -> nearest-neighbour 2x upsampling of a (N, C, H, W) tensor: every cell
+    becomes a 2 x 2 block of copies, like ``hourglass.upsample2x`` and
+    ``F.interpolate(x, scale_factor=2, mode="nearest")``."""
+    import torch
+    import torch.nn.functional as F
+
+    from .hourglass import upsample2x
+    g = torch.Generator().manual_seed(3)
+    shapes = [(1, 1, 2, 2), (2, 3, 4, 5), (1, 32, 8, 8), (3, 2, 1, 1), (1, 1, 1, 7), (4, 1, 6, 3)]
+    for shape in shapes:
+        x = torch.randn(*shape, generator=g)
+        ref = upsample2x(x)
+        got = fn(x.clone())
+        try:
+            got = torch.as_tensor(got, dtype=ref.dtype)
+        except (TypeError, ValueError, RuntimeError):
+            raise AssertionError(f"fn should return a tensor, got {type(got).__name__}") from None
+        assert tuple(got.shape) == tuple(ref.shape), (
+            f"input {shape}: output shape {tuple(got.shape)}, expected {tuple(ref.shape)} "
+            "(height and width double, batch and channels stay)")
+        if not torch.allclose(got, ref, atol=1e-6):
+            hint = ""
+            if min(shape[2:]) > 1:
+                bil = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
+                if torch.allclose(got, bil, atol=1e-5):
+                    hint = " (that is bilinear interpolation: nearest copies each value, it mixes none)"
+            if not hint and torch.allclose(got, x.repeat(1, 1, 2, 2), atol=1e-6):
+                hint = (" (that tiles the whole map twice; each cell must become a 2 x 2 block: "
+                        "repeat_interleave, not repeat)")
+            raise AssertionError(f"input {shape}: values differ from nearest 2x upsampling{hint}")
+    passed("upsample2x equals nearest 2x upsampling on 6 shapes, incl. 1 x 1 and non-square maps")
+
+
+def check_heatmap_loss(fn) -> None:
+    """``fn(pred, xs, ys)`` -> the training loss: the mean squared difference between the
+    predicted heatmaps ``pred`` (N, 64, 64) and the Gaussian targets of ``data.gaussian_heatmap``
+    centred on (xs[k], ys[k]) (250 px coordinates), as ``train.train`` computes it. The
+    result must be a scalar tensor that carries the gradient back to ``pred``."""
+    import numpy as np
+    import torch
+    import torch.nn.functional as F
+
+    from . import data as D
+    g = torch.Generator().manual_seed(4)
+    cases = [([125.0], [125.0]), ([30.0, 200.0, 77.5], [60.0, 10.0, 249.0]),
+             ([0.0, 249.0], [249.0, 0.0]), ([100.0, 100.0, 180.0, 40.0], [20.0, 20.0, 90.0, 240.0])]
+    for k, (xs, ys) in enumerate(cases):
+        target = torch.from_numpy(D.gaussian_heatmap(np.array(xs), np.array(ys)))
+        # the first case is a perfect prediction (loss 0), the others are noisy
+        pred = target.clone() if k == 0 else target + 0.3 * torch.randn(target.shape, generator=g)
+        pred.requires_grad_(True)
+        ref = F.mse_loss(pred.detach(), target)
+        got = fn(pred, list(xs), list(ys))
+        assert isinstance(got, torch.Tensor), \
+            f"case {k}: fn should return a torch tensor (so that it can be back-propagated), " \
+            f"got {type(got).__name__}"
+        assert got.numel() == 1, f"case {k}: the loss should be one number, got shape {tuple(got.shape)}"
+        assert got.requires_grad, f"case {k}: the loss carries no gradient: compute it from pred " \
+                                  "with torch operations (no .numpy(), no .detach())"
+        got = float(got.detach())
+        if abs(got - float(ref)) > 1e-5 * max(1.0, float(ref)):
+            n = target.numel()
+            swapped = F.mse_loss(pred.detach(), torch.from_numpy(D.gaussian_heatmap(np.array(ys), np.array(xs))))
+            if k > 0 and abs(got - float(ref) * n) < 1e-3 * float(ref) * n:
+                hint = (f" (that is the sum, the paper's squared norm; the loop takes the mean, "
+                        f"{n} times smaller, so the learning rate does not depend on the batch size)")
+            elif k > 0 and abs(got - float(ref) ** 0.5) < 1e-5:
+                hint = " (that is the root of the mean squared error: leave out the sqrt)"
+            elif k > 0 and abs(got - float((pred.detach() - target).abs().mean())) < 1e-5:
+                hint = " (that is the mean absolute error: square the differences)"
+            elif abs(got - float(swapped)) < 1e-5:
+                hint = " (x and y are swapped: x is the column, y the row)"
+            else:
+                hint = ""
+            raise AssertionError(f"case {k} ({len(xs)} heatmaps): loss {got:.6f}, "
+                                 f"expected {float(ref):.6f}{hint}")
+    passed("heatmap_loss matches F.mse_loss to the Gaussian targets on 4 batches, incl. a perfect prediction")
+
+
+def check_mirror_example(fn) -> None:
+    """``fn(command, x, y, hflip, vflip)`` -> (command', x', y'): the training example as
+    the mirrored image shows it. A left-right flip swaps left/right words and sends column
+    x to 249 - x; an up-down flip swaps upper/lower words and row y to 249 - y (pixels are
+    numbered 0..249). Compared with ``language.mirror_command``."""
+    from . import language as L
+    cases = [("pick up the upper left block", 40.0, 30.0, True, False),
+             ("pick up the upper left block", 40.0, 30.0, False, True),
+             ("pick up the upper left block", 40.0, 30.0, True, True),
+             ("pick up the red block", 125.0, 200.0, True, True),
+             ("pick up the leftmost block at the bottom", 0.0, 249.0, True, True),
+             ("pick up the block on the right", 210.5, 99.0, False, False),
+             ("pick up the lower right block which color is blue", 180.0, 170.0, False, True)]
+    for command, x, y, hflip, vflip in cases:
+        ref = (L.mirror_command(command, hflip, vflip) if (hflip or vflip) else command,
+               249.0 - x if hflip else x, 249.0 - y if vflip else y)
+        got = fn(command, x, y, hflip, vflip)
+        where = f"fn({command!r}, {x}, {y}, hflip={hflip}, vflip={vflip})"
+        try:
+            gc, gx, gy = got
+            gx, gy = float(gx), float(gy)
+        except (TypeError, ValueError):
+            raise AssertionError(f"{where} should return (command, x, y), got {got!r}") from None
+        if L.tokenize(str(gc)) != L.tokenize(ref[0]):
+            raise AssertionError(f"{where}: command {gc!r}, expected {ref[0]!r} "
+                                 "(language.mirror_command swaps the words of the flipped axis)")
+        if abs(gx - ref[1]) > 1e-6 or abs(gy - ref[2]) > 1e-6:
+            hint = ""
+            if abs(gx - ref[1]) == 1.0 or abs(gy - ref[2]) == 1.0:
+                hint = " (off by one: pixels run from 0 to 249, so the mirror of x is 249 - x)"
+            elif (hflip != vflip) and abs(gx - ref[2]) < 1e-6 and abs(gy - ref[1]) < 1e-6:
+                hint = " (x and y are swapped)"
+            elif hflip != vflip:
+                hint = " (a left-right flip changes only x, an up-down flip only y)"
+            raise AssertionError(f"{where}: target ({gx}, {gy}), expected ({ref[1]}, {ref[2]}){hint}")
+    passed("mirror_example rewrites the command and the target for 7 flips, incl. none and both")
+
 
 # ---- lesson 04: MC-dropout uncertainty
+def check_mean_and_std(fn) -> None:
+    """``fn(samples)`` -> (M_p, M_u) over the first axis of a (T, H, W) tensor of T sampled
+    heatmaps: the mean (eq. 3) and the square root of the predictive variance
+    E[M^2] - M_p^2 (eqs. 4-5), i.e. the standard deviation that divides by T, not T - 1."""
+    import torch
+    g = torch.Generator().manual_seed(5)
+    cases = [torch.randn(100, 8, 8, generator=g),
+             torch.rand(5, 64, 64, generator=g) * 0.5 - 0.1,
+             torch.randn(2, 3, 4, generator=g),
+             torch.randn(1, 4, 4, generator=g),                 # T = 1: no spread at all
+             torch.full((7, 5, 5), 0.37),  # identical samples (E[M^2] - M_p^2 < 0 in float32)
+             torch.randn(50, 6, 7, generator=g) * 0.01 + 0.8]    # a small spread on a large mean
+    for k, s in enumerate(cases):
+        d = s.double()
+        ref_p = d.mean(0)
+        ref_u = ((d - ref_p) ** 2).mean(0).sqrt()
+        out = fn(s.clone())
+        assert isinstance(out, (tuple, list)) and len(out) == 2, "fn should return a pair (M_p, M_u)"
+        gp, gu = (torch.as_tensor(v).double() for v in out)
+        T = s.shape[0]
+        assert gp.shape == ref_p.shape and gu.shape == ref_u.shape, (
+            f"case {k} (T = {T}): shapes {tuple(gp.shape)} and {tuple(gu.shape)}, expected "
+            f"{tuple(ref_p.shape)} for both (average over the T samples, axis 0)")
+        if not torch.allclose(gp, ref_p, atol=1e-5):
+            raise AssertionError(f"case {k} (T = {T}): M_p is off by up to "
+                                 f"{float((gp - ref_p).abs().max()):.2e}: it is the mean over axis 0")
+        if torch.isnan(gu).any():
+            raise AssertionError(
+                f"case {k} (T = {T}): M_u holds NaN"
+                + (" (torch.std divides by T - 1, which is 0 for one sample)" if T == 1 else
+                   " (rounding can make E[M^2] - M_p^2 slightly negative: clamp it at 0 before the sqrt)"))
+        if not torch.allclose(gu, ref_u, atol=2e-4):
+            hint = ""
+            if T > 1 and torch.allclose(gu, ref_u * (T / (T - 1)) ** 0.5, atol=2e-4):
+                hint = " (that is the unbiased std, divided by T - 1: eq. 4 averages over T)"
+            elif torch.allclose(gu, ref_u ** 2, atol=2e-4):
+                hint = " (that is the variance: M_u is its square root, eq. 5)"
+            raise AssertionError(f"case {k} (T = {T}): M_u is off by up to "
+                                 f"{float((gu - ref_u).abs().max()):.2e}{hint}")
+    passed("mean_and_std gives M_p and M_u on 6 sample sets, incl. T = 1 and identical samples")
+
+
+def check_ucb_map(fn) -> None:
+    """``fn(m_p, m_u, beta=2.0)`` -> M_c = M_p + beta * M_u (eq. 6), like
+    ``uncertainty.ucb_map``; called once without beta to test the paper's default."""
+    import torch
+
+    from .uncertainty import BETA, ucb_map
+    g = torch.Generator().manual_seed(6)
+    m_p, m_u = torch.rand(64, 64, generator=g), torch.rand(64, 64, generator=g) * 0.2
+    cases = [(m_p, m_u, 2.0), (m_p, m_u, 0.0), (m_p, m_u, 0.5), (m_p, torch.zeros(64, 64), 3.0),
+             (torch.rand(8, 8, generator=g) - 0.5, torch.rand(8, 8, generator=g), 10.0), (m_p, m_u, None)]
+    for k, (p, u, beta) in enumerate(cases):
+        ref = ucb_map(p, u, BETA if beta is None else beta)
+        got = fn(p.clone(), u.clone()) if beta is None else fn(p.clone(), u.clone(), beta)
+        got = torch.as_tensor(got, dtype=ref.dtype)
+        call = "fn(m_p, m_u)" if beta is None else f"fn(m_p, m_u, beta={beta})"
+        assert got.shape == ref.shape, f"{call}: shape {tuple(got.shape)}, expected {tuple(ref.shape)}"
+        if not torch.allclose(got, ref, atol=1e-5):
+            b = BETA if beta is None else beta
+            hint = ""
+            if torch.allclose(got, b * p + u, atol=1e-5):
+                hint = " (beta scales M_p here: it multiplies the uncertainty M_u)"
+            elif beta is None:
+                hint = f" (the default beta should be the paper's {BETA})"
+            elif torch.allclose(got, p - b * u, atol=1e-5):
+                hint = " (an upper bound adds the uncertainty)"
+            raise AssertionError(f"{call} differs from M_p + beta * M_u by up to "
+                                 f"{float((got - ref).abs().max()):.3f}{hint}")
+    passed("ucb_map gives M_p + beta * M_u for 6 calls, incl. beta = 0 and the default beta = 2")
+
+
+def check_success_rate(fn) -> None:
+    """``fn(predictions, targets)`` -> the percentage (0-100) of predicted pixels (px, py)
+    that lie within 20 px of their target (x, y) at 256 px image size; all coordinates are
+    at 250 px, so the radius there is 20 * 250 / 256 = 19.53 px (``data.is_success``)."""
+    import numpy as np
+
+    from . import data as D
+    rng = np.random.default_rng(7)
+    t = rng.uniform(0, 250, size=(200, 2))
+    ang = rng.uniform(0, 2 * np.pi, 200)
+    r = rng.uniform(0, 40, 200)
+    p = t + np.stack([r * np.cos(ang), r * np.sin(ang)], 1)
+    cases = [([(10.0, 10.0)], [(10.0, 10.0)]),
+             ([(0.0, 0.0), (0.0, 0.0)], [(19.0, 0.0), (0.0, 19.8)]),   # 19.8 px: inside at 250, outside at 256
+             ([(50.0, 50.0), (200.0, 30.0), (120.0, 80.0)], [(240.0, 240.0), (10.0, 200.0), (120.0, 99.0)]),
+             ([tuple(a) for a in p], [tuple(b) for b in t]),
+             ([(5.0, 5.0)] * 4, [(5.0, 5.0), (5.0, 24.0), (5.0, 25.0), (24.0, 24.0)])]
+    for k, (preds, targets) in enumerate(cases):
+        hits = [D.is_success(px, py, x, y) for (px, py), (x, y) in zip(preds, targets)]
+        ref = 100.0 * sum(hits) / len(hits)
+        got = fn(list(preds), list(targets))
+        try:
+            got = float(got)
+        except (TypeError, ValueError):
+            raise AssertionError(f"case {k}: fn should return one number, got {got!r}") from None
+        if abs(got - ref) > 1e-6:
+            d = np.hypot(*(np.array(preds) - np.array(targets)).T)
+            loose = 100.0 * float(np.mean(d < 20.0))
+            hint = ""
+            if abs(got * 100 - ref) < 1e-6 and ref != 0:
+                hint = " (that is a fraction: give a percentage, 0 to 100)"
+            elif abs(got - loose) < 1e-6:
+                hint = (f" (20 px is the radius at 256 px; the coordinates are at 250 px, "
+                        f"where it is {D.SUCCESS_PX:.2f} px)")
+            raise AssertionError(f"case {k} ({len(preds)} predictions): {got:.2f}%, expected {ref:.2f}%{hint}")
+    passed("success_rate agrees with the 20 px rule on 5 lists, incl. the 19.53 px edge")

@@ -47,7 +47,7 @@ def _npz_with(payload: bytes, path: Path):
     header = io.BytesIO()
     np.lib.format.write_array_header_1_0(header, {"descr": "|O", "fortran_order": False, "shape": ()})
     with zipfile.ZipFile(path, "w") as zf:
-        zf.writestr("arr_0.npy", np.lib.format.magic(1, 0) + header.getvalue() + payload)
+        zf.writestr("arr_0.npy", header.getvalue() + payload)
 
 
 class _RunsCommand:
@@ -58,15 +58,16 @@ class _RunsCommand:
 def test_tampered_pickle_is_refused_and_runs_nothing(tmp_path):
     p = tmp_path / "0000.npz"
     _npz_with(pickle.dumps(_RunsCommand(), protocol=2), p)
-    with pytest.raises(D.DataError, match=str(p)):
+    with pytest.raises(D.DataError, match=f"{p}.*forbidden global (posix|os).system"):
         D.load_question_file(p)
     assert not Path("/tmp/it2p_pwned").exists()
 
 
 def test_unexpected_class_is_refused(tmp_path):
     p = tmp_path / "0001.npz"
-    _npz_with(pickle.dumps(np.array(Path("x"), dtype=object), protocol=2), p)
-    with pytest.raises(D.DataError, match="forbidden|refused"):
+    import collections
+    _npz_with(pickle.dumps(collections.OrderedDict(a=["red"]), protocol=2), p)
+    with pytest.raises(D.DataError, match="forbidden global collections.OrderedDict"):
         D.load_question_file(p)
 
 
