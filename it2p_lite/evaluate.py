@@ -15,7 +15,7 @@ import torch
 from . import data as D
 from .baseline import summed_word_vectors
 from .hourglass import images_to_tensor
-from .train import CommandBank
+from .language import CommandBank
 from .uncertainty import T_SAMPLES
 
 #: The paper's numbers (%): (system, case set) -> accuracy.
@@ -50,34 +50,58 @@ def test_cases(ds: D.Dataset, which: str):
     raise ValueError(f"unknown case set {which!r}")
 
 
+def _by_image(cases):
+    """Runs of consecutive cases on the same image: [(image id, [case index, ...])]."""
+    runs = []
+    for k, case in enumerate(cases):
+        if runs and runs[-1][0] == case[0]:
+            runs[-1][1].append(k)
+        else:
+            runs.append((case[0], [k]))
+    return runs
+
+
 @torch.no_grad()
 def t2p_predictions(model, ds, cases, samples: int = T_SAMPLES, seed: int = 0):
-    """Argmax of M_p (MC dropout with ``samples`` passes; 0 = one pass, dropout off) per case."""
+    """Argmax pixel (250 px) of M_p per case: MC dropout with ``samples`` passes, or with
+    ``samples=0`` one pass with dropout off (all of an image's commands in one batch)."""
     from .uncertainty import mc_dropout_heatmaps
     model.eval()
-    bank, out, cache = CommandBank(), [], {}
-    for i, text, _x, _y in cases:
-        if i not in cache:
-            cache = {i: images_to_tensor([ds.image(i)], model.config.input_size)}
-        w, n = bank.batch([text])
+    bank, out = CommandBank(), [None] * len(cases)
+    for image, ks in _by_image(cases):
+        im = images_to_tensor([ds.image(image)], model.config.input_size)
         if samples:
-            m_p, _ = mc_dropout_heatmaps(model, cache[i], w, n, samples, seed=seed)
+            for k in ks:
+                m_p, _ = mc_dropout_heatmaps(model, im, *bank.batch([cases[k][1]]), samples, seed=seed)
+                out[k] = D.heatmap_argmax(m_p.numpy())
         else:
-            m_p = model(cache[i], w, n)[0]
-        out.append(D.heatmap_argmax(m_p.numpy()))
+            w, n = bank.batch([cases[k][1] for k in ks])
+            heat = model.decode(model.encode_image(im), model.encoder(w, n))
+            for k, hm in zip(ks, heat):
+                out[k] = D.heatmap_argmax(hm.numpy())
     return out
 
 
 @torch.no_grad()
 def baseline_predictions(model, ds, cases):
+    """The baseline's regressed pixel (250 px) per case."""
     model.eval()
-    bank, out = CommandBank(), []
-    for i, text, _x, _y in cases:
-        im = images_to_tensor([ds.image(i)], model.input_size)
-        w, n = bank.batch([text])
-        p = model(im, summed_word_vectors(w, n))[0]
-        out.append((float(p[0]) * D.IMAGE_SIZE, float(p[1]) * D.IMAGE_SIZE))
+    bank, out = CommandBank(), [None] * len(cases)
+    for image, ks in _by_image(cases):
+        im = images_to_tensor([ds.image(image)], model.input_size)
+        w, n = bank.batch([cases[k][1] for k in ks])
+        p = model(im.expand(len(ks), -1, -1, -1), summed_word_vectors(w, n))
+        for k, (a, b) in zip(ks, p.tolist()):
+            out[k] = (a * D.IMAGE_SIZE, b * D.IMAGE_SIZE)
     return out
+
+
+def unambiguous_accuracy(model, kind: str, ds) -> float:
+    """Share (0-1) of the 994 test commands a ``t2p`` or ``baseline`` model gets right
+    (one deterministic pass): the number training prints after each epoch."""
+    cases = test_cases(ds, "unambiguous")
+    preds = t2p_predictions(model, ds, cases, 0) if kind == "t2p" else baseline_predictions(model, ds, cases)
+    return score(kind, "unambiguous", preds, cases).hits / len(cases)
 
 
 def score(system, which, preds, cases) -> Row:

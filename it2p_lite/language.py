@@ -10,6 +10,7 @@ import re
 from functools import lru_cache
 
 import numpy as np
+import torch
 
 EMBED_DIM = 50
 MAX_WORDS = 64  #: commands are cut to this many known words (the dataset's longest has 15)
@@ -94,6 +95,27 @@ def embed_batch(commands: list[str], table: GloVe | None = None):
     for i, e in enumerate(embs):
         out[i, : len(e)] = e
     return out, lengths
+
+
+class CommandBank:
+    """Padded word-vector tensors for batches of commands, caching each command's vectors
+    (the dataset's commands repeat a lot): ``words, lengths = bank.batch(texts)``."""
+
+    def __init__(self):
+        self.cache: dict[str, np.ndarray] = {}
+
+    def batch(self, texts):
+        embs = []
+        for t in texts:
+            e = self.cache.get(t)
+            if e is None:
+                e = self.cache[t] = embed_command(t)[0]
+            embs.append(e)
+        lengths = torch.tensor([len(e) for e in embs])
+        out = torch.zeros(len(embs), int(lengths.max()), EMBED_DIM)
+        for i, e in enumerate(embs):
+            out[i, : len(e)] = torch.from_numpy(e)
+        return out, lengths
 
 
 #: Words a mirror image swaps (used for flip augmentation in training).

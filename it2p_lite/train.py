@@ -12,7 +12,7 @@ import os
 import random
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,9 @@ import torch.nn.functional as F
 from . import data as D
 from . import language as L
 from .baseline import Baseline, summed_word_vectors
+from .evaluate import unambiguous_accuracy
 from .hourglass import CONFIGS, Text2Pickup, images_to_tensor
+from .language import CommandBank
 from .weights import MANIFEST, WEIGHTS_DIR, sha256
 
 
@@ -65,77 +67,12 @@ def set_seed(seed: int, threads: int | None = None):
 
 
 # ---------------------------------------------------------------- tensors of the data
-class CommandBank:
-    """Word vectors of every command string seen so far (the vocabulary is tiny)."""
-
-    def __init__(self):
-        self.cache: dict[str, np.ndarray] = {}
-
-    def batch(self, texts):
-        embs = []
-        for t in texts:
-            e = self.cache.get(t)
-            if e is None:
-                e = self.cache[t] = L.embed_command(t)[0]
-            embs.append(e)
-        lengths = torch.tensor([len(e) for e in embs])
-        out = torch.zeros(len(embs), int(lengths.max()), L.EMBED_DIM)
-        for i, e in enumerate(embs):
-            out[i, : len(e)] = torch.from_numpy(e)
-        return out, lengths
-
-
 def load_images(ds: D.Dataset, ids, size: int) -> torch.Tensor:
     return images_to_tensor([ds.image(i) for i in ids], size)
 
 
 def heatmap_targets(x, y, size=D.HEATMAP_SIZE) -> torch.Tensor:
     return torch.from_numpy(D.gaussian_heatmap(np.asarray(x), np.asarray(y), size))
-
-
-# ---------------------------------------------------------------- evaluation
-@torch.no_grad()
-def t2p_points(model, images: torch.Tensor, bank: CommandBank, texts_per_image, mc=False):
-    """Argmax pixel (250 px) of F_T's heatmap for each image's list of commands."""
-    model.eval()
-    out = []
-    for k, texts in enumerate(texts_per_image):
-        if not texts:
-            out.append([])
-            continue
-        feats = model.encode_image(images[k: k + 1])
-        w, n = bank.batch(texts)
-        heat = model.decode(feats, model.encoder(w, n), mc=mc)
-        out.append([D.heatmap_argmax(hm.numpy()) for hm in heat])
-    return out
-
-
-@torch.no_grad()
-def baseline_points(model, images, bank, texts_per_image):
-    model.eval()
-    out = []
-    for k, texts in enumerate(texts_per_image):
-        if not texts:
-            out.append([])
-            continue
-        w, n = bank.batch(texts)
-        p = model(images[k: k + 1].expand(len(texts), -1, -1, -1), summed_word_vectors(w, n))
-        out.append([(float(a) * D.IMAGE_SIZE, float(b) * D.IMAGE_SIZE) for a, b in p])
-    return out
-
-
-def accuracy(points, targets) -> float:
-    """Share of predictions within the paper's 20 px (at 256 px) of their targets."""
-    hits = [D.is_success(px, py, x, y) for pp, tt in zip(points, targets)
-            for (px, py), (x, y) in zip(pp, tt)]
-    return float(np.mean(hits)) if hits else float("nan")
-
-
-def test_accuracy(model, kind, images, bank, ds) -> float:
-    texts = [[c.text for c in ds.commands[i]] for i in ds.test_ids]
-    targets = [[(c.x, c.y) for c in ds.commands[i]] for i in ds.test_ids]
-    fn = t2p_points if kind == "t2p" else baseline_points
-    return accuracy(fn(model, images, bank, texts), targets)
 
 
 # ---------------------------------------------------------------- checkpoints
@@ -173,7 +110,6 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
     train_ids = ds.train_ids[: cfg.max_train_images] if cfg.max_train_images else ds.train_ids
     train_ids = [i for i in train_ids if ds.commands.get(i)]
     images = load_images(ds, train_ids, size)
-    test_images = load_images(ds, ds.test_ids, size)
     bank = CommandBank()
     model = build_model(cfg).to(cfg.device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -250,7 +186,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
         bar.close()
         acc = None
         if (epoch + 1) % cfg.eval_every == 0 or epoch + 1 == cfg.epochs:
-            acc = test_accuracy(model, cfg.model, test_images, bank, ds)
+            acc = unambiguous_accuracy(model, cfg.model, ds)
         state["wall_s"] += time.time() - t0
         state["epoch"] = epoch + 1
         state["history"].append({"epoch": epoch + 1, "loss": float(np.mean(losses)),

@@ -1,0 +1,70 @@
+"""The answering simulator of the paper (Sec. IV-C; rules in DATASET.md), which plays the
+human for the 265 ambiguous test cases: it answers the robot's question about the block
+it meant, and its answer's words are appended to the command.
+
+Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from . import data as D
+from .language import tokenize
+
+#: The label's words, as appended to the command ("upperright" -> "upper right").
+QUESTION_WORDS = {q: [q] for q in D.QUESTIONS}
+QUESTION_WORDS.update({"upperright": ["upper", "right"], "lowerright": ["lower", "right"],
+                       "lowerleft": ["lower", "left"], "upperleft": ["upper", "left"],
+                       "this": []})
+
+
+def question_text(label: str) -> str:
+    """How the robot asks: ``"upperright"`` -> ``"Upper right one?"``."""
+    if label not in QUESTION_WORDS:
+        raise ValueError(f"unknown question {label!r}; the 15 are {', '.join(D.QUESTIONS)}")
+    words = QUESTION_WORDS[label] or ["this"]
+    return " ".join(words).capitalize() + " one?"
+
+
+@dataclass
+class Answer:
+    """What the simulated human says: ``words`` to append, or the end of the case."""
+    question: str
+    words: list[str]
+    text: str            #: the answer as said ("yes", "purple", "lower left", ...)
+    ok: bool             #: False: the case has failed
+    done: bool = False   #: True: no more network runs ("This one?" ends the case)
+    reason: str = ""
+
+
+def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str],
+           pointed: tuple[float, float] | None = None) -> Answer:
+    """Answer ``question`` for ``case`` given the current ``command`` and the questions
+    ``valid`` for the original command (``question_ambiguous``). ``pointed`` is the pixel
+    the robot would pick now (needed for "This one?")."""
+    if question not in QUESTION_WORDS:
+        raise ValueError(f"unknown question {question!r}")
+    if question not in valid:
+        return Answer(question, [], "", False, True, "not a question that resolves this command")
+    qwords = QUESTION_WORDS[question]
+    if set(qwords) & set(tokenize(command)):
+        return Answer(question, [], "", False, True, "repeats what the command already says")
+    if question == "this":
+        if pointed is None:
+            raise ValueError("'This one?' needs the pixel the robot points at")
+        hit = D.is_success(pointed[0], pointed[1], case.x, case.y)
+        return Answer(question, [], "yes" if hit else "no", hit, True,
+                      "" if hit else "the robot pointed at another block")
+    if question in D.COLOURS:
+        said = "yes" if question == case.colour else case.colour
+        return Answer(question, [case.colour], said, True)
+    positions = case.position.split()
+    if question in positions:
+        return Answer(question, list(qwords), "yes", True)
+    words = QUESTION_WORDS[positions[0]]
+    return Answer(question, list(words), " ".join(words), True)
+
+
+def extend_command(command: str, ans: Answer) -> str:
+    """The command with the answer's words appended (the paper's C + answer)."""
+    return " ".join([command.strip(), *ans.words]) if ans.words else command.strip()
