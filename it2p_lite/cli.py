@@ -33,12 +33,16 @@ def _train(args) -> int:
         cfg.epochs = args.epochs
     elif args.model == "baseline":
         cfg.epochs = 150
+    elif args.model == "qgn":
+        cfg.epochs = 30
     if fast_mode():
         cfg.epochs, cfg.max_train_images = 1, 16
     run_dir = Path(args.run_dir or REPO / "runs" / args.model)
     summary = train(cfg, run_dir, progress=not args.no_progress)
     acc = summary["test_accuracy"]
-    print(f"{args.model}: test accuracy {100 * acc:.2f}% on the 994 test commands after "
+    what = ("test commands whose best question is a valid one" if args.model == "qgn"
+            else "the 994 test commands")
+    print(f"{args.model}: test accuracy {100 * acc:.2f}% on {what} after "
           f"{summary['epoch']} epochs, {summary['wall_s'] / 60:.1f} min")
     if args.ship:
         command = "python -m it2p_lite train " + " ".join(sys.argv[2:])
@@ -92,7 +96,7 @@ def parser() -> argparse.ArgumentParser:
     r.set_defaults(fn=_reproduce)
 
     t = sub.add_parser("train", help="train a network and ship its weights")
-    t.add_argument("model", choices=["t2p", "baseline"])
+    t.add_argument("model", choices=["t2p", "baseline", "qgn"])
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--config", default="lite", choices=["lite", "paper"])
     t.add_argument("--seed", type=int, default=0)

@@ -9,6 +9,10 @@ Introduced in lesson 05 (``notebooks/05_questions.ipynb``).
 """
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -49,3 +53,140 @@ def rank_questions(scores: torch.Tensor) -> list[str]:
     """The 15 question labels, best first, for one row of V_Q."""
     order = torch.argsort(scores.flatten(), descending=True).tolist()
     return [D.QUESTIONS[k] for k in order]
+
+
+# ---------------------------------------------------------------- training data
+#: How a mirror image changes a position question (colours and "this" stay).
+HORIZONTAL_LABELS = {"left": "right", "right": "left", "upperleft": "upperright",
+                     "upperright": "upperleft", "lowerleft": "lowerright", "lowerright": "lowerleft"}
+VERTICAL_LABELS = {"upper": "lower", "lower": "upper", "upperleft": "lowerleft",
+                   "lowerleft": "upperleft", "upperright": "lowerright", "lowerright": "upperright"}
+
+
+def question_examples(ds: D.Dataset, ids) -> list[tuple[int, str, list[str]]]:
+    """(image, command, valid question labels) from ``question_ambiguous`` and
+    ``question_certain`` (whose only label is ``this``) of the images ``ids``."""
+    out = []
+    for i in ids:
+        for kind in ("ambiguous", "certain"):
+            for command, labels in ds.questions(kind, i).items():
+                out.append((i, command, labels))
+    return out
+
+
+@torch.no_grad()
+def heatmap_cache(t2p, ds: D.Dataset, examples, samples: int = 100, seed: int = 0,
+                  path=None, progress: bool = True) -> dict[tuple[int, str], tuple]:
+    """M_p and M_u (float16, 64x64) from the shipped F_T for each (image, command) of
+    ``examples``, computed once with MC dropout and cached in ``path`` (tensors only)."""
+    from tqdm import tqdm
+
+    from .hourglass import images_to_tensor
+    from .language import CommandBank
+    from .uncertainty import mc_dropout_heatmaps
+    keys = sorted({(i, c) for i, c, _ in examples})
+    cache = {}
+    if path is not None and Path(path).exists():
+        saved = torch.load(path, weights_only=True)
+        cache = {(int(i), c): (p, u) for (i, c), p, u in
+                 zip(zip(saved["images"].tolist(), saved["commands"]), saved["m_p"], saved["m_u"])} \
+            if "commands" in saved else {}
+    todo = [k for k in keys if k not in cache]
+    bank, image, tensor = CommandBank(), None, None
+    for i, command in tqdm(todo, desc="M_p, M_u", disable=not progress or not todo):
+        if i != image:
+            image, tensor = i, images_to_tensor([ds.image(i)], t2p.config.input_size)
+        w, n = bank.batch([command])
+        m_p, m_u = mc_dropout_heatmaps(t2p, tensor, w, n, samples, seed=seed)
+        cache[(i, command)] = (m_p.half(), m_u.half())
+    if path is not None and todo:
+        from .train import atomic_save
+        items = sorted(cache.items())
+        atomic_save({"images": torch.tensor([k[0] for k, _ in items]),
+                     "commands": [k[1] for k, _ in items],
+                     "m_p": torch.stack([v[0] for _, v in items]),
+                     "m_u": torch.stack([v[1] for _, v in items])}, path)
+    return cache
+
+
+def heatmap_cache_path() -> Path:
+    """Where M_p / M_u of the shipped F_T are cached: keyed by its weights' digest, so a
+    retrained F_T never reuses stale maps (``IT2P_CACHE`` overrides the folder)."""
+    from .weights import manifest
+    root = Path(os.environ.get("IT2P_CACHE") or Path.home() / ".cache" / "it2p-lite")
+    return root / f"heatmaps-{manifest()['t2p']['sha256'][:12]}.pt"
+
+
+class QuestionTask:
+    """Batches and loss for F_Q: cross-entropy over the 15 questions for every (command,
+    valid question) pair, with M_p, M_u from the shipped F_T, mirrored at random (maps,
+    image, command words and position labels together)."""
+
+    def __init__(self, cfg, ds: D.Dataset, model):
+        from .hourglass import images_to_tensor
+        from .language import CommandBank
+        from .weights import load_t2p
+        self.cfg, self.ds, self.model = cfg, ds, model
+        ids = ds.train_ids[: cfg.max_train_images] if cfg.max_train_images else ds.train_ids
+        self.train_examples = question_examples(ds, ids)
+        test_ids = ds.test_ids[:4] if cfg.max_train_images else ds.test_ids
+        self.test_examples = question_examples(ds, test_ids)
+        self.pairs = [(i, c, q) for i, c, labels in self.train_examples for q in labels]
+        t2p = load_t2p()
+        self.maps = heatmap_cache(t2p, ds, self.train_examples + self.test_examples,
+                                  path=heatmap_cache_path(), progress=True)
+        size = model.heatmap_size
+        all_ids = sorted({i for i, _, _ in self.train_examples + self.test_examples})
+        self.images = dict(zip(all_ids, images_to_tensor([ds.image(i) for i in all_ids], size)))
+        self.bank = CommandBank()
+        self.batch = cfg.images_per_batch * cfg.commands_per_image
+        self.steps_per_epoch = max(1, len(self.pairs) // self.batch)
+
+    def inputs(self, keys, hflips=None, vflips=None):
+        """(M_c, image, words, lengths) for a list of (image, command) keys."""
+        from .language import mirror_command
+        from .uncertainty import ucb_map
+        mcs, ims, texts = [], [], []
+        for k, (i, c) in enumerate(keys):
+            m_p, m_u = self.maps[(i, c)]
+            m_c, im = ucb_map(m_p.float(), m_u.float()), self.images[i]
+            h = bool(hflips[k]) if hflips is not None else False
+            v = bool(vflips[k]) if vflips is not None else False
+            if h:
+                m_c, im = m_c.flip(-1), im.flip(-1)
+            if v:
+                m_c, im = m_c.flip(-2), im.flip(-2)
+            mcs.append(m_c)
+            ims.append(im)
+            texts.append(mirror_command(c, h, v) if (h or v) else c)
+        w, n = self.bank.batch(texts)
+        return torch.stack(mcs), torch.stack(ims), w, n
+
+    def start_epoch(self, rng):
+        self.order = rng.permutation(len(self.pairs))
+
+    def loss(self, step: int, rng) -> torch.Tensor:
+        sel = [self.pairs[j] for j in self.order[step * self.batch:(step + 1) * self.batch]]
+        flip = self.cfg.flip
+        hf = rng.random(len(sel)) < 0.5 if flip else np.zeros(len(sel), bool)
+        vf = rng.random(len(sel)) < 0.5 if flip else np.zeros(len(sel), bool)
+        labels = []
+        for (_, _, q), h, v in zip(sel, hf, vf):
+            q = HORIZONTAL_LABELS.get(q, q) if h else q
+            q = VERTICAL_LABELS.get(q, q) if v else q
+            labels.append(D.QUESTIONS.index(q))
+        m_c, im, w, n = self.inputs([(i, c) for i, c, _ in sel], hf, vf)
+        return F.cross_entropy(self.model(m_c, im, w, n), torch.tensor(labels))
+
+    @torch.no_grad()
+    def evaluate(self) -> float:
+        """Share of test commands whose best-scored question is one of their valid ones."""
+        self.model.eval()
+        hits = 0
+        for k in range(0, len(self.test_examples), 256):
+            chunk = self.test_examples[k:k + 256]
+            scores = self.model(*self.inputs([(i, c) for i, c, _ in chunk]))
+            for (_, _, labels), best in zip(chunk, scores.argmax(1).tolist()):
+                hits += D.QUESTIONS[best] in labels
+        self.model.train()
+        return hits / max(1, len(self.test_examples))

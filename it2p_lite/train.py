@@ -37,7 +37,7 @@ def fast_mode() -> bool:
 @dataclass
 class TrainConfig:
     """Everything that decides a training run (recorded in checkpoints and the manifest)."""
-    model: str = "t2p"               #: "t2p" or "baseline"
+    model: str = "t2p"               #: "t2p", "baseline" or "qgn"
     size: str = "lite"               #: a key of hourglass.CONFIGS
     epochs: int = 20
     images_per_batch: int = 4
@@ -93,28 +93,86 @@ def build_model(cfg: TrainConfig):
         return Text2Pickup(cfg.model_config)
     if cfg.model == "baseline":
         return Baseline(cfg.model_config.input_size)
-    raise ValueError(f"unknown model {cfg.model!r} (choose t2p or baseline)")
+    if cfg.model == "qgn":
+        from .questions import QuestionNet
+        return QuestionNet(cfg.model_config.heatmap_size)
+    raise ValueError(f"unknown model {cfg.model!r} (choose t2p, baseline or qgn)")
 
 
 # ---------------------------------------------------------------- the loop
+class PickupTask:
+    """Batches and loss for Text2Pickup (eq. 2) and the baseline: a batch holds a few
+    images, each with several of its commands, so the image half runs once per image."""
+
+    def __init__(self, cfg: TrainConfig, ds: D.Dataset, model):
+        self.cfg, self.ds, self.model = cfg, ds, model
+        ids = ds.train_ids[: cfg.max_train_images] if cfg.max_train_images else ds.train_ids
+        self.ids = [i for i in ids if ds.commands.get(i)]
+        self.images = load_images(ds, self.ids, cfg.model_config.input_size)
+        self.bank = CommandBank()
+        self.steps_per_epoch = math.ceil(len(self.ids) / cfg.images_per_batch)
+
+    def start_epoch(self, rng):
+        self.order = rng.permutation(len(self.ids))
+
+    def loss(self, step: int, rng) -> torch.Tensor:
+        cfg = self.cfg
+        sel = self.order[step * cfg.images_per_batch:(step + 1) * cfg.images_per_batch]
+        ims, texts, xs, ys, index = [], [], [], [], []
+        for k, j in enumerate(sel):
+            hflip = cfg.flip and rng.random() < 0.5
+            vflip = cfg.flip and rng.random() < 0.5
+            im = self.images[j]
+            if hflip:
+                im = im.flip(-1)
+            if vflip:
+                im = im.flip(-2)
+            ims.append(im)
+            cmds = self.ds.commands[self.ids[j]]
+            pick = rng.choice(len(cmds), cfg.commands_per_image,
+                              replace=len(cmds) < cfg.commands_per_image)
+            for p in pick:
+                c = cmds[p]
+                texts.append(L.mirror_command(c.text, hflip, vflip) if (hflip or vflip) else c.text)
+                xs.append(D.IMAGE_SIZE - 1 - c.x if hflip else c.x)
+                ys.append(D.IMAGE_SIZE - 1 - c.y if vflip else c.y)
+                index.append(k)
+        ims = torch.stack(ims)
+        w, n = self.bank.batch(texts)
+        index = torch.tensor(index)
+        if cfg.model == "t2p":
+            return F.mse_loss(self.model(ims, w, n, index), heatmap_targets(xs, ys))
+        pred = self.model(ims, summed_word_vectors(w, n), index)
+        target = torch.tensor(np.stack([xs, ys], 1) / D.IMAGE_SIZE, dtype=torch.float32)
+        return F.mse_loss(pred, target)
+
+    def evaluate(self) -> float:
+        return unambiguous_accuracy(self.model, self.cfg.model, self.ds)
+
+
+def build_task(cfg: TrainConfig, ds: D.Dataset, model):
+    if cfg.model == "qgn":
+        from .questions import QuestionTask
+        return QuestionTask(cfg, ds, model)
+    return PickupTask(cfg, ds, model)
+
+
 def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = None,
           progress: bool = True, log=print) -> dict:
-    """Train (or resume) a run in ``run_dir``; returns its summary with per-epoch history."""
+    """Train (or resume) a run in ``run_dir``; returns its summary with per-epoch history.
+
+    After every epoch the model, optimiser, schedule, history and random states are saved
+    atomically to ``run_dir/checkpoint.pt``; the same call resumes from there."""
     from tqdm import tqdm
 
     run_dir = Path(run_dir)
     ckpt_path = run_dir / "checkpoint.pt"
     set_seed(cfg.seed, cfg.threads)
     ds = ds or D.load_dataset()
-    size = cfg.model_config.input_size
-    train_ids = ds.train_ids[: cfg.max_train_images] if cfg.max_train_images else ds.train_ids
-    train_ids = [i for i in train_ids if ds.commands.get(i)]
-    images = load_images(ds, train_ids, size)
-    bank = CommandBank()
     model = build_model(cfg).to(cfg.device)
+    task = build_task(cfg, ds, model)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    steps_per_epoch = math.ceil(len(train_ids) / cfg.images_per_batch)
-    total = steps_per_epoch * cfg.epochs
+    total = task.steps_per_epoch * cfg.epochs
 
     def lr_at(step):  # linear warm-up, then cosine to zero
         if step < cfg.warmup_steps:
@@ -137,45 +195,16 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
         torch.set_rng_state(ck["rng"]["torch"])
         log(f"resumed from {ckpt_path} after epoch {state['epoch']}")
 
-    rng = np.random.default_rng(cfg.seed)
     for epoch in range(state["epoch"], cfg.epochs):
         t0 = time.time()
         rng = np.random.default_rng([cfg.seed, epoch])
-        order = rng.permutation(len(train_ids))
+        task.start_epoch(rng)
         model.train()
         losses = []
-        bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.epochs}",
+        bar = tqdm(range(task.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.epochs}",
                    disable=not progress, file=sys.stderr, leave=False)
         for s in bar:
-            sel = order[s * cfg.images_per_batch:(s + 1) * cfg.images_per_batch]
-            ims, texts, xs, ys, index = [], [], [], [], []
-            for k, j in enumerate(sel):
-                hflip = cfg.flip and rng.random() < 0.5
-                vflip = cfg.flip and rng.random() < 0.5
-                im = images[j]
-                if hflip:
-                    im = im.flip(-1)
-                if vflip:
-                    im = im.flip(-2)
-                ims.append(im)
-                cmds = ds.commands[train_ids[j]]
-                pick = rng.choice(len(cmds), cfg.commands_per_image, replace=len(cmds) < cfg.commands_per_image)
-                for p in pick:
-                    c = cmds[p]
-                    texts.append(L.mirror_command(c.text, hflip, vflip) if (hflip or vflip) else c.text)
-                    xs.append(D.IMAGE_SIZE - 1 - c.x if hflip else c.x)
-                    ys.append(D.IMAGE_SIZE - 1 - c.y if vflip else c.y)
-                    index.append(k)
-            ims = torch.stack(ims)
-            w, n = bank.batch(texts)
-            index = torch.tensor(index)
-            if cfg.model == "t2p":
-                pred = model(ims, w, n, index)
-                loss = F.mse_loss(pred, heatmap_targets(xs, ys))
-            else:
-                pred = model(ims, summed_word_vectors(w, n), index)
-                target = torch.tensor(np.stack([xs, ys], 1) / D.IMAGE_SIZE, dtype=torch.float32)
-                loss = F.mse_loss(pred, target)
+            loss = task.loss(s, rng)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -186,7 +215,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
         bar.close()
         acc = None
         if (epoch + 1) % cfg.eval_every == 0 or epoch + 1 == cfg.epochs:
-            acc = unambiguous_accuracy(model, cfg.model, ds)
+            acc = task.evaluate()
         state["wall_s"] += time.time() - t0
         state["epoch"] = epoch + 1
         state["history"].append({"epoch": epoch + 1, "loss": float(np.mean(losses)),
