@@ -1,5 +1,6 @@
 """``python -m it2p_lite bench --json``: the time of one interaction turn on this machine:
-image and command in, T MC-dropout samples, M_p and M_u out (median after warm-up)."""
+image and command in, T MC-dropout samples, M_p and M_u, and F_Q's question ranking out
+(median after warm-up)."""
 from __future__ import annotations
 
 import json
@@ -25,12 +26,13 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
         t0 = time.perf_counter()
         m_p, m_u, _ = pred.heatmaps(im, command)
         D.heatmap_argmax(m_p)
+        pred.rank_questions(m_p, m_u)
         if k >= warmup:
             times.append(1000 * (time.perf_counter() - t0))
     return {"turn_ms": round(statistics.median(times), 1), "min_ms": round(min(times), 1),
             "max_ms": round(max(times), 1), "samples": samples, "repeats": repeats,
             "threads": threads, "input_size": pred.model.config.input_size,
-            "questions": False, "torch": torch.__version__}
+            "questions": pred.qgn is not None, "torch": torch.__version__}
 
 
 def main(args) -> int:

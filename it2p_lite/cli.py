@@ -13,22 +13,34 @@ def _reproduce(args) -> int:
     import torch
     from . import data as D
     from .evaluate import format_table, paper_table, plot_fig7b
+    from .weights import manifest
     torch.set_num_threads(args.threads)
     ds = D.load_dataset(args.data)
     t0 = time.time()
     rows = paper_table(ds, samples=args.samples)
     print(f"The paper's table on {len(ds.test_ids)} test images (T={args.samples} MC-dropout "
           "samples for Text2Pickup; success = argmax within 20 px at 256 px):\n")
+    figures = Path(args.figures)
+    written = [plot_fig7b(rows, figures / "fig7b_t2p_vs_baseline.png")]
+    if "qgn" in manifest():
+        from .interact import Robot
+        from .evaluate import interactive_rows
+        asked = interactive_rows(ds, Robot(samples=args.samples or 100))
+        rows = rows + asked
+        written.append(plot_fig7b([r for r in rows if r.cases != "unambiguous"],
+                                  figures / "fig8_interactive.png",
+                                  title="Asking one question (cf. Fig. 8)"))
     print(format_table(rows))
-    out = plot_fig7b(rows, Path(args.figures) / "fig7b_t2p_vs_baseline.png")
-    print(f"\nwrote {out} ({time.time() - t0:.0f} s)")
+    for out in written:
+        print(f"wrote {out.relative_to(REPO) if out.is_relative_to(REPO) else out}")
+    print(f"({time.time() - t0:.0f} s)")
     return 0
 
 
 def _train(args) -> int:
     from .train import TrainConfig, fast_mode, ship, train
     cfg = TrainConfig(model=args.model, size=args.config, seed=args.seed, device=args.device,
-                      threads=args.threads)
+                      threads=args.threads, question_loss=args.question_loss)
     if args.epochs is not None:
         cfg.epochs = args.epochs
     elif args.model == "baseline":
@@ -106,6 +118,9 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--no-ship", dest="ship", action="store_false",
                    help="do not write the weights into the package")
     t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--question-loss", default="pairs", choices=["pairs", "any-valid"],
+                   help="F_Q's loss: one cross-entropy per valid question (the paper's), or "
+                        "the log of the total probability of the valid questions")
     t.set_defaults(fn=_train)
 
     pr = sub.add_parser("predict", help="predict a JSONL file of {image, command} cases")

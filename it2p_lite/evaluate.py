@@ -20,9 +20,14 @@ from .uncertainty import T_SAMPLES
 
 #: The paper's numbers (%): (system, case set) -> accuracy.
 PAPER = {("baseline", "unambiguous"): 66.10, ("baseline", "ambiguous"): 5.66,
-         ("t2p", "unambiguous"): 98.49, ("t2p", "ambiguous"): 45.66}
-NAMES = {"baseline": "Baseline (CNN + summed word vectors)", "t2p": "Text2Pickup (hourglass + LSTM)"}
-SETS = {"unambiguous": "994 unambiguous", "ambiguous": "265 ambiguous, no question"}
+         ("t2p", "unambiguous"): 98.49, ("t2p", "ambiguous"): 45.66,
+         ("it2p", "one question"): 88.68}
+NAMES = {"baseline": "Baseline (CNN + summed word vectors)", "t2p": "Text2Pickup (hourglass + LSTM)",
+         "it2p": "Interactive T2P (F_Q's best question)",
+         "it2p-lookahead": "Interactive T2P (look-ahead question)"}
+SETS = {"unambiguous": "994 unambiguous", "ambiguous": "265 ambiguous, no question",
+        "one question": "265 ambiguous, one question",
+        "multi-turn": "265 ambiguous, <=3 questions"}
 
 
 @dataclass
@@ -31,6 +36,8 @@ class Row:
     cases: str
     n: int
     hits: int
+    questions: float = 0.0  #: mean number of questions asked per case
+    refused: int = 0        #: cases where the simulator refused the question
 
     @property
     def accuracy(self) -> float:
@@ -124,17 +131,49 @@ def paper_table(ds=None, t2p=None, baseline=None, samples: int = T_SAMPLES) -> l
     return sorted(rows, key=lambda r: (order[r.system], r.cases != "unambiguous"))
 
 
+def interactive_rows(ds=None, robot=None, choosers=("learned",), multi_turn: bool = False,
+                     cases=None) -> list[Row]:
+    """The IT2P row of Fig. 8: each of the 265 ambiguous cases (or ``cases``) gets F_Q's
+    best question, the simulator's answer, and a second run of F_T. ``"lookahead"`` in
+    ``choosers`` adds the look-ahead's one question; ``multi_turn`` adds a dialogue of at
+    most 3 questions per chooser (``dialogue.play_dialogue``)."""
+    from .dialogue import play_dialogue, play_lookahead_one_question
+    from .interact import Robot, play_one_question
+    ds = ds or D.load_dataset()
+    robot = robot or Robot()
+    cases = ds.simulator_cases() if cases is None else cases
+    system = {"learned": "it2p", "lookahead": "it2p-lookahead"}
+    games = [(system[c], "one question", {"learned": play_one_question,
+                                          "lookahead": play_lookahead_one_question}[c])
+             for c in choosers]
+    if multi_turn:
+        games += [(system[c], "multi-turn", lambda r, d, case, c=c: play_dialogue(r, d, case, c))
+                  for c in choosers]
+    rows = []
+    for name, which, play in games:
+        episodes = [play(robot, ds, c) for c in cases]
+        rows.append(Row(name, which, len(episodes), sum(e.success for e in episodes),
+                        questions=float(np.mean([len(e.questions) for e in episodes])),
+                        refused=sum(e.refused for e in episodes)))
+    return rows
+
+
 def format_table(rows: list[Row]) -> str:
-    lines = [f"{'system':40s} {'cases':28s} {'ours':>8s} {'paper':>8s}"]
+    asks = any(r.questions for r in rows)
+    head = f"{'system':40s} {'cases':28s} {'ours':>8s} {'paper':>8s}"
+    lines = [head + ("  questions  refused" if asks else "")]
     for r in rows:
         paper = f"{r.paper:7.2f}%" if r.paper is not None else "      -"
-        lines.append(f"{NAMES.get(r.system, r.system):40s} {SETS.get(r.cases, r.cases):28s} "
-                     f"{r.accuracy:7.2f}% {paper}")
+        line = (f"{NAMES.get(r.system, r.system):40s} {SETS.get(r.cases, r.cases):28s} "
+                f"{r.accuracy:7.2f}% {paper}")
+        if asks:
+            line += f"  {r.questions:9.2f}  {r.refused:7d}"
+        lines.append(line)
     return "\n".join(lines)
 
 
-def plot_fig7b(rows: list[Row], path: str | Path):
-    """Bar chart of Fig. 7b: ours beside the paper's, per system and case set."""
+def plot_fig7b(rows: list[Row], path: str | Path, title="Text2Pickup vs. the baseline (cf. Fig. 7b)"):
+    """Bar chart of Fig. 7b (or 8): ours beside the paper's, per system and case set."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -149,7 +188,7 @@ def plot_fig7b(rows: list[Row], path: str | Path):
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 110)
     ax.legend(loc="upper left", fontsize=8)
-    ax.set_title("Text2Pickup vs. the baseline (cf. Fig. 7b)")
+    ax.set_title(title)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

@@ -17,7 +17,8 @@ import torch
 from . import data as D
 from . import language as L
 from .hourglass import images_to_tensor
-from .uncertainty import T_SAMPLES, mc_dropout_heatmaps
+from .questions import rank_questions
+from .uncertainty import T_SAMPLES, mc_dropout_heatmaps, ucb_map
 
 
 class CasesError(ValueError):
@@ -27,11 +28,14 @@ class CasesError(ValueError):
 class Predictor:
     """F_T with MC dropout, ready for single images: ``Predictor().predict(image, command)``."""
 
-    def __init__(self, model=None, samples: int = T_SAMPLES, seed: int = 0):
-        from .weights import load_t2p
+    def __init__(self, model=None, samples: int = T_SAMPLES, seed: int = 0, qgn="shipped"):
+        from .weights import load_qgn, load_t2p, manifest
         if not isinstance(samples, int) or samples < 1:
             raise ValueError(f"samples must be a positive integer, got {samples!r}")
         self.model = model if model is not None else load_t2p()
+        if qgn == "shipped":
+            qgn = load_qgn() if "qgn" in manifest() else None
+        self.qgn = qgn  #: the question network F_Q, or None (then no questions are ranked)
         self.samples, self.seed = samples, seed
 
     def heatmaps(self, image, command: str):
@@ -44,13 +48,25 @@ class Predictor:
         n = torch.tensor([len(words)])
         x = images_to_tensor([im], self.model.config.input_size)
         m_p, m_u = mc_dropout_heatmaps(self.model, x, w, n, self.samples, seed=self.seed)
+        self._last = (im, w, n)
         return m_p.numpy(), m_u.numpy(), (im.shape[1], im.shape[0])
+
+    @torch.no_grad()
+    def rank_questions(self, m_p, m_u) -> list[str]:
+        """The 15 question labels ranked by F_Q's V_Q for the last ``heatmaps`` call."""
+        if self.qgn is None:
+            return []
+        im, w, n = self._last
+        image = images_to_tensor([im], self.qgn.heatmap_size)
+        m_c = ucb_map(torch.as_tensor(m_p), torch.as_tensor(m_u))[None]
+        return rank_questions(self.qgn(m_c, image, w, n)[0])
 
     def predict(self, image, command: str) -> dict:
         """``{"x", "y", "questions"}`` for one image and command (x, y in its own pixels)."""
-        m_p, _m_u, size = self.heatmaps(image, command)
+        m_p, m_u, size = self.heatmaps(image, command)
         x, y = D.heatmap_argmax(m_p, size)
-        return {"x": round(float(x), 2), "y": round(float(y), 2), "questions": []}
+        return {"x": round(float(x), 2), "y": round(float(y), 2),
+                "questions": self.rank_questions(m_p, m_u)}
 
 
 def _parse_case(line: str, where: str, base: Path) -> tuple[str, str]:

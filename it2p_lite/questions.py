@@ -120,9 +120,10 @@ def heatmap_cache_path() -> Path:
 class QuestionTask:
     """Batches and loss for F_Q: cross-entropy over the 15 questions for every (command,
     valid question) pair, with M_p, M_u from the shipped F_T, mirrored at random (maps,
-    image, command words and position labels together)."""
+    image, command words and position labels together). ``progress=False`` hides the bar
+    of the M_p / M_u computation (``train.train(..., progress=False)`` passes it on)."""
 
-    def __init__(self, cfg, ds: D.Dataset, model):
+    def __init__(self, cfg, ds: D.Dataset, model, progress: bool = True):
         from .hourglass import images_to_tensor
         from .language import CommandBank
         from .weights import load_t2p
@@ -131,16 +132,21 @@ class QuestionTask:
         self.train_examples = question_examples(ds, ids)
         test_ids = ds.test_ids[:4] if cfg.max_train_images else ds.test_ids
         self.test_examples = question_examples(ds, test_ids)
-        self.pairs = [(i, c, q) for i, c, labels in self.train_examples for q in labels]
+        if cfg.question_loss == "pairs":  # the paper: one cross-entropy term per valid question
+            self.items = [(i, c, [q]) for i, c, labels in self.train_examples for q in labels]
+        elif cfg.question_loss == "any-valid":  # -log of the total probability of the valid ones
+            self.items = self.train_examples
+        else:
+            raise ValueError(f"unknown question_loss {cfg.question_loss!r} (pairs or any-valid)")
         t2p = load_t2p()
         self.maps = heatmap_cache(t2p, ds, self.train_examples + self.test_examples,
-                                  path=heatmap_cache_path(), progress=True)
+                                  path=heatmap_cache_path(), progress=progress)
         size = model.heatmap_size
         all_ids = sorted({i for i, _, _ in self.train_examples + self.test_examples})
         self.images = dict(zip(all_ids, images_to_tensor([ds.image(i) for i in all_ids], size)))
         self.bank = CommandBank()
         self.batch = cfg.images_per_batch * cfg.commands_per_image
-        self.steps_per_epoch = max(1, len(self.pairs) // self.batch)
+        self.steps_per_epoch = max(1, len(self.items) // self.batch)
 
     def inputs(self, keys, hflips=None, vflips=None):
         """(M_c, image, words, lengths) for a list of (image, command) keys."""
@@ -163,20 +169,23 @@ class QuestionTask:
         return torch.stack(mcs), torch.stack(ims), w, n
 
     def start_epoch(self, rng):
-        self.order = rng.permutation(len(self.pairs))
+        self.order = rng.permutation(len(self.items))
 
     def loss(self, step: int, rng) -> torch.Tensor:
-        sel = [self.pairs[j] for j in self.order[step * self.batch:(step + 1) * self.batch]]
+        sel = [self.items[j] for j in self.order[step * self.batch:(step + 1) * self.batch]]
         flip = self.cfg.flip
         hf = rng.random(len(sel)) < 0.5 if flip else np.zeros(len(sel), bool)
         vf = rng.random(len(sel)) < 0.5 if flip else np.zeros(len(sel), bool)
-        labels = []
-        for (_, _, q), h, v in zip(sel, hf, vf):
-            q = HORIZONTAL_LABELS.get(q, q) if h else q
-            q = VERTICAL_LABELS.get(q, q) if v else q
-            labels.append(D.QUESTIONS.index(q))
+        valid = torch.zeros(len(sel), len(D.QUESTIONS), dtype=torch.bool)
+        for k, ((_, _, labels), h, v) in enumerate(zip(sel, hf, vf)):
+            for q in labels:
+                q = HORIZONTAL_LABELS.get(q, q) if h else q
+                q = VERTICAL_LABELS.get(q, q) if v else q
+                valid[k, D.QUESTIONS.index(q)] = True
         m_c, im, w, n = self.inputs([(i, c) for i, c, _ in sel], hf, vf)
-        return F.cross_entropy(self.model(m_c, im, w, n), torch.tensor(labels))
+        logits = self.model(m_c, im, w, n)
+        chosen = logits.masked_fill(~valid, float("-inf")).logsumexp(1)
+        return (logits.logsumexp(1) - chosen).mean()  # = cross-entropy for one label
 
     @torch.no_grad()
     def evaluate(self) -> float:

@@ -51,6 +51,7 @@ class TrainConfig:
     device: str = "cpu"
     max_train_images: int | None = None  #: a subset, for quick runs and tests
     eval_every: int = 1
+    question_loss: str = "pairs"     #: F_Q: "pairs" (the paper's) or "any-valid"
 
     @property
     def model_config(self):
@@ -150,10 +151,10 @@ class PickupTask:
         return unambiguous_accuracy(self.model, self.cfg.model, self.ds)
 
 
-def build_task(cfg: TrainConfig, ds: D.Dataset, model):
+def build_task(cfg: TrainConfig, ds: D.Dataset, model, progress: bool = True):
     if cfg.model == "qgn":
         from .questions import QuestionTask
-        return QuestionTask(cfg, ds, model)
+        return QuestionTask(cfg, ds, model, progress=progress)
     return PickupTask(cfg, ds, model)
 
 
@@ -170,7 +171,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
     set_seed(cfg.seed, cfg.threads)
     ds = ds or D.load_dataset()
     model = build_model(cfg).to(cfg.device)
-    task = build_task(cfg, ds, model)
+    task = build_task(cfg, ds, model, progress=progress)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     total = task.steps_per_epoch * cfg.epochs
 

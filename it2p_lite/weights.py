@@ -67,3 +67,13 @@ def load_baseline(name: str = "baseline") -> Baseline:
     model = Baseline(entry["model_config"]["input_size"])
     model.load_state_dict(ck["state_dict"])
     return model.eval()
+
+
+@lru_cache(maxsize=2)
+def load_qgn(name: str = "qgn"):
+    """The shipped question network F_Q, in eval mode."""
+    from .questions import QuestionNet
+    _entry, ck = load_state(name)
+    model = QuestionNet()
+    model.load_state_dict(ck["state_dict"])
+    return model.eval()

@@ -25,7 +25,8 @@ def test_predict_cli_matches_api_in_each_image_own_pixels(dataset, tmp_path):
     r = run("predict", "--cases", str(cases), "--out", str(out), "--samples", "10")
     assert r.returncode == 0, r.stderr
     rows = [json.loads(l) for l in out.read_text().splitlines()]
-    assert len(rows) == 2 and rows[0]["questions"] == []
+    from it2p_lite.data import QUESTIONS
+    assert len(rows) == 2 and sorted(rows[0]["questions"]) == sorted(QUESTIONS)
     api = Predictor(samples=10).predict(str(dataset.image_path(15)), cmd.text)
     assert rows[0] == api
     assert abs(rows[0]["x"] - cmd.x) < 20 and abs(rows[0]["y"] - cmd.y) < 20
