@@ -11,18 +11,24 @@ import torch.nn.functional as F
 from torch import nn
 
 
+def conv_pool_stack(cin: int, filters=(16, 32, 64)) -> nn.Sequential:
+    """The paper's small CNN (Fig. 4 and Fig. 7a): a 3x3 conv, ReLU and 2x2 max-pool per
+    entry of ``filters``."""
+    layers = []
+    for f in filters:
+        layers += [nn.Conv2d(cin, f, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2)]
+        cin = f
+    return nn.Sequential(*layers)
+
+
 class Baseline(nn.Module):
     """Image (B, 3, 64, 64) and summed word vectors (B, 50) -> (x, y) in [0, 1]."""
 
     def __init__(self, input_size: int = 64, filters=(16, 32, 64), hidden: int = 256):
         super().__init__()
-        layers, cin = [], 3
-        for f in filters:
-            layers += [nn.Conv2d(cin, f, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2)]
-            cin = f
-        self.cnn = nn.Sequential(*layers)
+        self.cnn = conv_pool_stack(3, filters)
         side = input_size >> len(filters)
-        self.fc = nn.Sequential(nn.Linear(cin * side * side + 50, hidden), nn.ReLU(),
+        self.fc = nn.Sequential(nn.Linear(filters[-1] * side * side + 50, hidden), nn.ReLU(),
                                 nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 2))
         self.input_size = input_size
 

@@ -16,7 +16,7 @@ from . import data as D
 from .baseline import summed_word_vectors
 from .hourglass import images_to_tensor
 from .language import CommandBank
-from .uncertainty import T_SAMPLES
+from .uncertainty import T_SAMPLES, mc_dropout_heatmaps
 
 #: The paper's numbers (%): (system, case set) -> accuracy.
 PAPER = {("baseline", "unambiguous"): 66.10, ("baseline", "ambiguous"): 5.66,
@@ -72,7 +72,6 @@ def _by_image(cases):
 def t2p_predictions(model, ds, cases, samples: int = T_SAMPLES, seed: int = 0):
     """Argmax pixel (250 px) of M_p per case: MC dropout with ``samples`` passes, or with
     ``samples=0`` one pass with dropout off (all of an image's commands in one batch)."""
-    from .uncertainty import mc_dropout_heatmaps
     model.eval()
     bank, out = CommandBank(), [None] * len(cases)
     for image, ks in _by_image(cases):

@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from . import data as D
+from .baseline import conv_pool_stack
 from .lstm import LSTMEncoder
 
 
@@ -27,13 +28,9 @@ class QuestionNet(nn.Module):
     def __init__(self, heatmap_size: int = D.HEATMAP_SIZE, hidden: int = 256,
                  filters=(16, 32, 64), n_questions: int = len(D.QUESTIONS), dropout: float = 0.2):
         super().__init__()
-        layers, cin = [], 4
-        for f in filters:
-            layers += [nn.Conv2d(cin, f, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2)]
-            cin = f
-        self.cnn = nn.Sequential(*layers)
+        self.cnn = conv_pool_stack(4, filters)
         side = heatmap_size >> len(filters)
-        self.f2 = nn.Linear(cin * side * side, hidden)
+        self.f2 = nn.Linear(filters[-1] * side * side, hidden)
         self.encoder = LSTMEncoder(50, hidden)
         self.f3 = nn.Linear(2 * hidden, hidden)
         self.out = nn.Linear(hidden, n_questions)
