@@ -22,15 +22,28 @@ def _reproduce(args) -> int:
           "samples for Text2Pickup; success = argmax within 20 px at 256 px):\n")
     figures = Path(args.figures)
     written = [plot_fig7b(rows, figures / "fig7b_t2p_vs_baseline.png")]
+    notes = []
     if "qgn" in manifest():
+        from .evaluate import ask_or_act_row, interactive_rows
         from .interact import Robot
-        from .evaluate import interactive_rows
-        asked = interactive_rows(ds, Robot(samples=args.samples or 100))
-        rows = rows + asked
-        written.append(plot_fig7b([r for r in rows if r.cases != "unambiguous"],
+        robot = Robot(samples=args.samples or 100)
+        asked = interactive_rows(ds, robot)
+        aoa, res = ask_or_act_row(ds, robot, level=args.level)
+        rows = rows + asked + [aoa]
+        written.append(plot_fig7b([r for r in rows if r.cases not in ("unambiguous", "all")],
                                   figures / "fig8_interactive.png",
-                                  title="Asking one question (cf. Fig. 8)"))
+                                  title="Asking questions (cf. Fig. 8)"))
+        notes.append(
+            f"Ask or act: threshold {res.tau:.3f} on 1 - P(\"This one?\") of the grounded chooser, "
+            f"from {res.n_calibration} commands of held-out training images "
+            f"for a {100 * res.level:.0f}% level; asked on {res.asked_ambiguous} of "
+            f"{res.n_ambiguous} ambiguous cases and {res.asked_unambiguous} of "
+            f"{res.n_unambiguous} unambiguous commands ({100 * res.needless_rate:.1f}% needless); "
+            f"{res.acted_wrong} of the {res.n} cases picked without asking missed "
+            f"({100 * res.acted_wrong / res.n:.2f}%, the level allows {100 * (1 - res.level):.0f}%).")
     print(format_table(rows))
+    for note in notes:
+        print(note)
     for out in written:
         print(f"wrote {out.relative_to(REPO) if out.is_relative_to(REPO) else out}")
     print(f"({time.time() - t0:.0f} s)")
@@ -40,19 +53,22 @@ def _reproduce(args) -> int:
 def _train(args) -> int:
     from .train import TrainConfig, fast_mode, ship, train
     cfg = TrainConfig(model=args.model, size=args.config, seed=args.seed, device=args.device,
-                      threads=args.threads, question_loss=args.question_loss)
+                      threads=args.threads, question_loss=args.question_loss,
+                      question_inputs=args.question_inputs)
     if args.epochs is not None:
         cfg.epochs = args.epochs
     elif args.model == "baseline":
         cfg.epochs = 150
     elif args.model == "qgn":
         cfg.epochs = 30
+    elif args.model == "chooser":
+        cfg.epochs, cfg.lr = 40, 5e-3
     if fast_mode():
         cfg.epochs, cfg.max_train_images = 1, 16
     run_dir = Path(args.run_dir or REPO / "runs" / args.model)
     summary = train(cfg, run_dir, progress=not args.no_progress)
     acc = summary["test_accuracy"]
-    what = ("test commands whose best question is a valid one" if args.model == "qgn"
+    what = ("test commands whose best question is a valid one" if args.model in ("qgn", "chooser")
             else "the 994 test commands")
     print(f"{args.model}: test accuracy {100 * acc:.2f}% on {what} after "
           f"{summary['epoch']} epochs, {summary['wall_s'] / 60:.1f} min")
@@ -105,10 +121,12 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--data", default=None, help="dataset folder (default: IT2P_DATA, data/, ../shared)")
     r.add_argument("--figures", default=str(REPO / "figures"))
     r.add_argument("--threads", type=int, default=2)
+    r.add_argument("--level", type=float, default=0.98,
+                   help="success level of ask-or-act's acts without a question (default 0.98)")
     r.set_defaults(fn=_reproduce)
 
     t = sub.add_parser("train", help="train a network and ship its weights")
-    t.add_argument("model", choices=["t2p", "baseline", "qgn"])
+    t.add_argument("model", choices=["t2p", "baseline", "qgn", "chooser"])
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--config", default="lite", choices=["lite", "paper"])
     t.add_argument("--seed", type=int, default=0)
@@ -121,6 +139,9 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--question-loss", default="pairs", choices=["pairs", "any-valid"],
                    help="F_Q's loss: one cross-entropy per valid question (the paper's), or "
                         "the log of the total probability of the valid questions")
+    t.add_argument("--question-inputs", default="paper", choices=["paper", "candidates"],
+                   help="F_Q's image input: M_c and the image (the paper's), or also the image "
+                        "seen through M_c")
     t.set_defaults(fn=_train)
 
     pr = sub.add_parser("predict", help="predict a JSONL file of {image, command} cases")

@@ -202,21 +202,28 @@ def known_kinds(command: str, answered: list[str] = ()) -> set[str]:
     return known | {"position" for q in answered if q in D.POSITIONS}
 
 
+#: Learned choosers -> the Robot method that scores the 15 questions.
+CHOOSERS = {"learned": "question_scores", "grounded": "grounded_scores",
+            "combined": "combined_scores"}
+
+
 def choose(robot, chooser: str, command: str, m_p, m_u, this: bool = True,
-           skip: set[str] = frozenset()) -> str | None:
+           skip: set[str] = frozenset(), exclude=()) -> str | None:
     """The robot's next question: ``"learned"`` (F_Q's best label, V_Q from the UCB map of
-    eq. 6) or ``"lookahead"``; never one that repeats a command word or is of a kind in
-    ``skip`` ("colour", "position"), nor "This one?" unless ``this``; None if none is left."""
+    eq. 6), ``"grounded"`` (``grounded.GroundedChooser``), ``"combined"`` (the two as a
+    product of experts, ``grounded.combined_scores``) or ``"lookahead"``; never one that repeats a command word, is of a kind in
+    ``skip`` ("colour", "position") or in ``exclude``, nor "This one?" unless ``this``;
+    None if none is left."""
     if chooser == "lookahead":
         ranked = lookahead(robot, command, m_p, m_u).ranked()
-    elif chooser == "learned":
+    elif chooser in CHOOSERS:
         from .questions import rank_questions
-        ranked = rank_questions(robot.question_scores(command, m_p, m_u))
+        ranked = rank_questions(getattr(robot, CHOOSERS[chooser])(command, m_p, m_u))
     else:
-        raise ValueError(f"unknown chooser {chooser!r} (learned or lookahead)")
+        raise ValueError(f"unknown chooser {chooser!r} ({', '.join([*CHOOSERS, 'lookahead'])})")
     kind = lambda q: "colour" if q in D.COLOURS else "position"
-    return next((q for q in ranked if (q == "this" and this) or
-                 (q != "this" and not repeats(q, command) and kind(q) not in skip)), None)
+    return next((q for q in ranked if q not in exclude and ((q == "this" and this) or
+                 (q != "this" and not repeats(q, command) and kind(q) not in skip))), None)
 
 
 def confident(m_p, m_u) -> bool:
@@ -227,27 +234,32 @@ def confident(m_p, m_u) -> bool:
 
 
 def play_dialogue(robot, ds: D.Dataset, case: D.SimulatorCase, chooser: str = "lookahead",
-                  max_questions: int = MAX_QUESTIONS, stop: bool = True, confirm: bool = False):
-    """Multi-turn IT2P on one case: until M_p is ``confident`` (if ``stop``), ask
-    ``chooser``'s best question (at most ``max_questions``), append the answer, run F_T
-    again; then pick M_p's argmax. It also ends when no question could tell anything new
-    (``known_kinds``). "This one?" is asked only with ``confirm`` ("yes" = success, "no"
-    or refused = failure)."""
+                  max_questions: int = MAX_QUESTIONS, stop: bool = True, confirm: bool = False,
+                  skip_known: bool = True, valid: list[str] | None = None):
+    """IT2P on one case, the one loop every row of the table plays: until M_p is
+    ``confident`` (if ``stop``), ask ``chooser``'s best question (at most
+    ``max_questions``), append the answer, run F_T again; then pick M_p's argmax.
+
+    "This one?" is asked only with ``confirm`` ("yes" = success, "no" or refused =
+    failure). With ``skip_known`` it also ends when no question could tell anything new
+    (``known_kinds``). ``valid``: the questions the simulator accepts (default: the case's
+    list in ``question_ambiguous``)."""
     from .interact import Episode
-    valid = ds.questions("ambiguous", case.image).get(case.text, [])  # the simulator's secret
+    if valid is None:  # the simulator's secret, never shown to the robot
+        valid = ds.questions("ambiguous", case.image).get(case.text, [])
     robot.look(ds.image(case.image))
     ep = Episode(case, command=case.text)
     m_p, m_u = robot.heatmaps(ep.command)
     while len(ep.questions) < max_questions and not (stop and confident(m_p, m_u)):
-        q = choose(robot, chooser, ep.command, m_p, m_u, this=confirm,
-                   skip=known_kinds(ep.command, ep.questions))
+        skip = known_kinds(ep.command, ep.questions) if skip_known else set()
+        q = choose(robot, chooser, ep.command, m_p, m_u, this=confirm, skip=skip)
         if q is None:
             break
         ep.questions.append(q)
         ans = answer(case, q, ep.command, valid, pointed=robot.point(m_p))
         ep.answers.append(ans)
         if not ans.ok or ans.done:
-            ep.refused = not ans.ok and not ans.text  # refused, not "no" to "This one?"
+            ep.refused = ans.refused
             ep.point, ep.success = robot.point(m_p), ans.ok
             return ep
         ep.command = extend_command(ep.command, ans)
@@ -258,8 +270,9 @@ def play_dialogue(robot, ds: D.Dataset, case: D.SimulatorCase, chooser: str = "l
 
 
 def play_lookahead_one_question(robot, ds: D.Dataset, case: D.SimulatorCase):
-    """Like ``interact.play_one_question``, with the look-ahead's best question."""
-    return play_dialogue(robot, ds, case, "lookahead", max_questions=1, stop=False, confirm=True)
+    """``interact.play_one_question`` with the look-ahead's best question."""
+    from .interact import play_one_question
+    return play_one_question(robot, ds, case, "lookahead")
 
 
 # ---------------------------------------------------------------- thresholds

@@ -21,13 +21,21 @@ from .uncertainty import T_SAMPLES, mc_dropout_heatmaps
 #: The paper's numbers (%): (system, case set) -> accuracy.
 PAPER = {("baseline", "unambiguous"): 66.10, ("baseline", "ambiguous"): 5.66,
          ("t2p", "unambiguous"): 98.49, ("t2p", "ambiguous"): 45.66,
-         ("it2p", "one question"): 88.68}
+         ("it2p", "one question"): 88.68, ("it2p-grounded", "one question"): 88.68,
+         ("it2p-combined", "one question"): 88.68}
 NAMES = {"baseline": "Baseline (CNN + summed word vectors)", "t2p": "Text2Pickup (hourglass + LSTM)",
-         "it2p": "Interactive T2P (F_Q's best question)",
-         "it2p-lookahead": "Interactive T2P (look-ahead question)"}
+         "it2p": "Interactive T2P (F_Q, the paper's)",
+         "it2p-grounded": "Interactive T2P (grounded chooser)",
+         "it2p-combined": "Interactive T2P (F_Q x grounded)",
+         "it2p-lookahead": "Interactive T2P (look-ahead)",
+         "ask-or-act": "Ask or act (conformal, F_Q x grounded)"}
+#: chooser (``dialogue.choose``) -> system name in the table
+SYSTEMS = {"learned": "it2p", "grounded": "it2p-grounded", "combined": "it2p-combined",
+           "lookahead": "it2p-lookahead"}
 SETS = {"unambiguous": "994 unambiguous", "ambiguous": "265 ambiguous, no question",
         "one question": "265 ambiguous, one question",
-        "multi-turn": "265 ambiguous, <=3 questions"}
+        "multi-turn": "265 ambiguous, <=3 questions",
+        "all": "all 1259, ask or act"}
 
 
 @dataclass
@@ -130,24 +138,21 @@ def paper_table(ds=None, t2p=None, baseline=None, samples: int = T_SAMPLES) -> l
     return sorted(rows, key=lambda r: (order[r.system], r.cases != "unambiguous"))
 
 
-def interactive_rows(ds=None, robot=None, choosers=("learned",), multi_turn: bool = False,
-                     cases=None) -> list[Row]:
-    """The IT2P row of Fig. 8: each of the 265 ambiguous cases (or ``cases``) gets F_Q's
-    best question, the simulator's answer, and a second run of F_T. ``"lookahead"`` in
-    ``choosers`` adds the look-ahead's one question; ``multi_turn`` adds a dialogue of at
-    most 3 questions per chooser (``dialogue.play_dialogue``)."""
-    from .dialogue import play_dialogue, play_lookahead_one_question
+def interactive_rows(ds=None, robot=None, choosers=("learned", "grounded", "combined", "lookahead"),
+                     multi_turn=("combined", "lookahead"), cases=None) -> list[Row]:
+    """The interactive rows of Fig. 8 on the 265 ambiguous cases (or ``cases``): for each
+    chooser of ``choosers`` (``dialogue.choose``), one question, the simulator's answer and
+    a second run of F_T; for each of ``multi_turn``, a dialogue of at most 3 questions that
+    stops once the robot is confident (``dialogue.play_dialogue``)."""
+    from .dialogue import play_dialogue
     from .interact import Robot, play_one_question
     ds = ds or D.load_dataset()
     robot = robot or Robot()
     cases = ds.simulator_cases() if cases is None else cases
-    system = {"learned": "it2p", "lookahead": "it2p-lookahead"}
-    games = [(system[c], "one question", {"learned": play_one_question,
-                                          "lookahead": play_lookahead_one_question}[c])
+    games = [(SYSTEMS[c], "one question", lambda r, d, case, c=c: play_one_question(r, d, case, c))
              for c in choosers]
-    if multi_turn:
-        games += [(system[c], "multi-turn", lambda r, d, case, c=c: play_dialogue(r, d, case, c))
-                  for c in choosers]
+    games += [(SYSTEMS[c], "multi-turn", lambda r, d, case, c=c: play_dialogue(r, d, case, c))
+              for c in (multi_turn or ())]
     rows = []
     for name, which, play in games:
         episodes = [play(robot, ds, c) for c in cases]
@@ -155,6 +160,21 @@ def interactive_rows(ds=None, robot=None, choosers=("learned",), multi_turn: boo
                         questions=float(np.mean([len(e.questions) for e in episodes])),
                         refused=sum(e.refused for e in episodes)))
     return rows
+
+
+def ask_or_act_row(ds=None, robot=None, level: float = 0.98, calibration=None, cases=None,
+                   chooser: str = "combined"):
+    """(Row, AskOrActResult) of calibrated ask-or-act on all 1,259 test cases (or
+    ``cases``), with the threshold from training images (``ask_or_act.calibration_set``)."""
+    from .ask_or_act import calibration_set, evaluate_ask_or_act
+    from .interact import Robot
+    ds = ds or D.load_dataset()
+    robot = robot or Robot()
+    calibration = calibration or calibration_set(ds, robot.t2p, robot.chooser)
+    res = evaluate_ask_or_act(robot, ds, calibration, level, chooser=chooser, cases=cases)
+    row = Row("ask-or-act", "all", res.n, res.success,
+              questions=(res.asked_unambiguous + res.asked_ambiguous) / res.n, refused=res.refused)
+    return row, res
 
 
 def format_table(rows: list[Row]) -> str:

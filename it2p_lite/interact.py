@@ -6,6 +6,8 @@ Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
 """
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,22 +16,52 @@ import torch
 from . import data as D
 from .hourglass import images_to_tensor
 from .language import CommandBank
-from .questions import rank_questions
-from .simulator import Answer, answer, extend_command
+from .simulator import Answer
 from .uncertainty import BETA, T_SAMPLES, mc_dropout_heatmaps, ucb_map
 
 
 class Robot:
     """F_T with MC dropout and F_Q, on one image at a time."""
 
+    MAPS_KEPT = 1024  #: (M_p, M_u) pairs kept (32 KB each): the table's games share them
+
     def __init__(self, t2p=None, qgn=None, samples: int = T_SAMPLES, seed: int = 0,
-                 beta: float = BETA):
+                 beta: float = BETA, chooser=None):
         from .weights import load_qgn, load_t2p
         self.t2p = t2p if t2p is not None else load_t2p()
         self._qgn, self._load_qgn = qgn, load_qgn
+        self._chooser = chooser
         self.samples, self.seed, self.beta = samples, seed, beta
         self.bank = CommandBank()
         self._image_id, self._tensors, self._feats = None, None, None
+        self._maps: OrderedDict = OrderedDict()  # (image digest, command) -> (M_p, M_u)
+
+    @property
+    def chooser(self):
+        """The grounded question chooser (``grounded``), loaded on first use."""
+        if self._chooser is None:
+            from .weights import load_chooser
+            self._chooser = load_chooser()
+        return self._chooser
+
+    @torch.no_grad()
+    def grounded_scores(self, command: str, m_p, m_u) -> torch.Tensor:
+        """The grounded chooser's logits (15,) for the command: F_T's maps of the command
+        with each question's words and of the 14 canonical commands, in one batch."""
+        from .dialogue import augmented_commands, augmented_heatmaps
+        from .grounded import CANONICAL, question_features
+        cmds = augmented_commands(command)
+        heat = augmented_heatmaps(self.t2p, self.features(), self.bank, cmds + CANONICAL)
+        f, g = question_features(command, m_p, m_u, heat[:len(cmds)], heat[len(cmds):])
+        self.chooser.eval()
+        return self.chooser(f[None], g[None])[0]
+
+    @torch.no_grad()
+    def combined_scores(self, command: str, m_p, m_u) -> torch.Tensor:
+        """F_Q's V_Q and the grounded chooser's logits as a product of experts (15,)."""
+        from .grounded import combined_scores
+        return combined_scores(self.question_scores(command, m_p, m_u),
+                               self.grounded_scores(command, m_p, m_u), command)
 
     @property
     def qgn(self):
@@ -39,10 +71,14 @@ class Robot:
         return self._qgn
 
     def look(self, image) -> None:
-        """Set the scene: an RGB uint8 image (H, W, 3)."""
+        """Set the scene: an RGB uint8 image (H, W, 3). Looking again at the same image
+        keeps its encoding."""
         im = D.to_rgb_uint8(image)
+        digest = hashlib.sha1(im.tobytes()).hexdigest()
+        if digest == self._image_id:
+            return
         self.size = (im.shape[1], im.shape[0])
-        self._image, self._feats = im, None
+        self._image, self._feats, self._image_id = im, None, digest
         self._tensors = [images_to_tensor([im], self.t2p.config.input_size), None]
 
     @torch.no_grad()
@@ -55,9 +91,18 @@ class Robot:
 
     @torch.no_grad()
     def heatmaps(self, command: str):
-        """(M_p, M_u) for the current image and ``command`` (eqs. 3-5)."""
+        """(M_p, M_u) for the current image and ``command`` (eqs. 3-5). The seeded MC
+        samples make them a function of the two, so the last MAPS_KEPT are kept."""
+        key = (self._image_id, command, self.samples, self.seed)
+        if key in self._maps:
+            self._maps.move_to_end(key)
+            return self._maps[key]
         w, n = self.bank.batch([command])
-        return mc_dropout_heatmaps(self.t2p, self._tensors[0], w, n, self.samples, seed=self.seed)
+        maps = mc_dropout_heatmaps(self.t2p, self._tensors[0], w, n, self.samples, seed=self.seed)
+        self._maps[key] = maps
+        if len(self._maps) > self.MAPS_KEPT:
+            self._maps.popitem(last=False)
+        return maps
 
     @torch.no_grad()
     def question_scores(self, command: str, m_p, m_u) -> torch.Tensor:
@@ -83,27 +128,13 @@ class Episode:
     command: str = ""
     point: tuple[float, float] = (np.nan, np.nan)
     success: bool = False
-    refused: bool = False  #: the simulator refused a question (invalid or repeating)
+    refused: bool = False  #: the simulator refused a question (``Answer.refused``)
 
 
-def play_one_question(robot: Robot, ds: D.Dataset, case: D.SimulatorCase) -> Episode:
-    """The paper's IT2P on one case: ask F_Q's best question once, then pick."""
-    valid = ds.questions("ambiguous", case.image).get(case.text, [])
-    robot.look(ds.image(case.image))
-    m_p, m_u = robot.heatmaps(case.text)
-    question = rank_questions(robot.question_scores(case.text, m_p, m_u))[0]
-    ep = Episode(case, [question], command=case.text)
-    ans = answer(case, question, case.text, valid, pointed=robot.point(m_p))
-    ep.answers.append(ans)
-    if not ans.ok:
-        ep.refused = ans.question != "this"
-        ep.point = robot.point(m_p)
-        return ep
-    if ans.done:  # "This one?" - yes
-        ep.point, ep.success = robot.point(m_p), True
-        return ep
-    ep.command = extend_command(case.text, ans)
-    m_p, _ = robot.heatmaps(ep.command)
-    ep.point = robot.point(m_p)
-    ep.success = D.is_success(*ep.point, case.x, case.y)
-    return ep
+def play_one_question(robot: Robot, ds: D.Dataset, case: D.SimulatorCase,
+                      chooser: str = "learned") -> Episode:
+    """The paper's IT2P on one case: ask the best question once ("This one?" included; F_Q's
+    by default), append the answer, run F_T again and pick M_p's argmax."""
+    from .dialogue import play_dialogue
+    return play_dialogue(robot, ds, case, chooser, max_questions=1, stop=False, confirm=True,
+                         skip_known=False)

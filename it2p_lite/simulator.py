@@ -36,6 +36,12 @@ class Answer:
     done: bool = False   #: True: no more network runs ("This one?" ends the case)
     reason: str = ""
 
+    @property
+    def refused(self) -> bool:
+        """The simulator refused the question: not valid for the command, or repeating it
+        (a "no" to "This one?" fails the case too, but the question itself was fine)."""
+        return not self.ok and not self.text
+
 
 def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str],
            pointed: tuple[float, float] | None = None) -> Answer:

@@ -37,7 +37,7 @@ def fast_mode() -> bool:
 @dataclass
 class TrainConfig:
     """Everything that decides a training run (recorded in checkpoints and the manifest)."""
-    model: str = "t2p"               #: "t2p", "baseline" or "qgn"
+    model: str = "t2p"               #: "t2p", "baseline", "qgn" or "chooser"
     size: str = "lite"               #: a key of hourglass.CONFIGS
     epochs: int = 20
     images_per_batch: int = 4
@@ -52,6 +52,7 @@ class TrainConfig:
     max_train_images: int | None = None  #: a subset, for quick runs and tests
     eval_every: int = 1
     question_loss: str = "pairs"     #: F_Q: "pairs" (the paper's) or "any-valid"
+    question_inputs: str = "paper"   #: F_Q: "paper" (M_c + image) or "candidates" (+ image * M_c)
 
     @property
     def model_config(self):
@@ -96,8 +97,14 @@ def build_model(cfg: TrainConfig):
         return Baseline(cfg.model_config.input_size)
     if cfg.model == "qgn":
         from .questions import QuestionNet
-        return QuestionNet(cfg.model_config.heatmap_size)
-    raise ValueError(f"unknown model {cfg.model!r} (choose t2p, baseline or qgn)")
+        if cfg.question_inputs not in ("paper", "candidates"):
+            raise ValueError(f"unknown question_inputs {cfg.question_inputs!r} (paper or candidates)")
+        return QuestionNet(cfg.model_config.heatmap_size,
+                           candidate_view=cfg.question_inputs == "candidates")
+    if cfg.model == "chooser":
+        from .grounded import GroundedChooser
+        return GroundedChooser()
+    raise ValueError(f"unknown model {cfg.model!r} (choose t2p, baseline, qgn or chooser)")
 
 
 # ---------------------------------------------------------------- the loop
@@ -155,6 +162,9 @@ def build_task(cfg: TrainConfig, ds: D.Dataset, model, progress: bool = True):
     if cfg.model == "qgn":
         from .questions import QuestionTask
         return QuestionTask(cfg, ds, model, progress=progress)
+    if cfg.model == "chooser":
+        from .grounded import GroundedTask
+        return GroundedTask(cfg, ds, model, progress=progress)
     return PickupTask(cfg, ds, model)
 
 

@@ -73,7 +73,17 @@ def load_baseline(name: str = "baseline") -> Baseline:
 def load_qgn(name: str = "qgn"):
     """The shipped question network F_Q, in eval mode."""
     from .questions import QuestionNet
+    entry, ck = load_state(name)
+    model = QuestionNet(candidate_view=entry["config"].get("question_inputs") == "candidates")
+    model.load_state_dict(ck["state_dict"])
+    return model.eval()
+
+
+@lru_cache(maxsize=2)
+def load_chooser(name: str = "chooser"):
+    """The shipped grounded question chooser (``grounded.GroundedChooser``), in eval mode."""
+    from .grounded import GroundedChooser
     _entry, ck = load_state(name)
-    model = QuestionNet()
+    model = GroundedChooser()
     model.load_state_dict(ck["state_dict"])
     return model.eval()

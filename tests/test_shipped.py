@@ -10,7 +10,7 @@ from it2p_lite import evaluate, weights
 
 def test_manifest_records_how_weights_were_made():
     m = weights.manifest()
-    for name in ("t2p", "baseline", "qgn"):
+    for name in ("t2p", "baseline", "qgn", "chooser"):
         e = m[name]
         assert e["command"].startswith("python -m it2p_lite train " + name)
         assert {"seed", "wall_minutes", "test_accuracy", "sha256"} <= set(e)

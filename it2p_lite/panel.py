@@ -1,0 +1,182 @@
+"""A dialogue with the robot that a person drives: pick a test image, type a command, answer
+the robot's questions by clicking. ``Conversation`` holds the logic and works from plain
+Python calls (tests drive it that way); ``Panel`` puts ipywidgets buttons around it.
+
+Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from . import data as D
+from .simulator import QUESTION_WORDS, question_text
+
+#: The answers a person can click: yes / no, a colour, or a position.
+ANSWERS = ["yes", "no", *D.COLOURS, *D.POSITIONS]
+
+
+class ConversationError(ValueError):
+    """An action that does not fit the conversation's state (says what to do instead)."""
+
+
+@dataclass
+class Turn:
+    command: str
+    point: tuple[float, float]
+    question: str | None = None   #: the label asked after this turn's maps, or None: picked
+    answer: str | None = None
+
+
+@dataclass
+class Conversation:
+    """Robot + one image + one command, turn by turn (at most ``max_questions``
+    questions; the robot stops asking when ``dialogue.confident`` holds)."""
+    robot: object
+    chooser: str = "learned"
+    max_questions: int = 3
+    turns: list[Turn] = field(default_factory=list)
+    image: int | None = None
+    done: bool = False
+
+    def look(self, image: int, ds: D.Dataset) -> None:
+        """Show the robot test image ``image`` (an id of ``ds``)."""
+        if image not in ds.commands and image not in ds.simulator:
+            raise ConversationError(f"no image {image} in the dataset")
+        self.robot.look(ds.image(image))
+        self.image, self.turns, self.done = image, [], False
+
+    def command(self, text: str) -> str:
+        """Start with the person's command; returns what the robot says."""
+        if self.image is None:
+            raise ConversationError("choose an image first (look)")
+        if not text or not text.strip():
+            raise ConversationError("type a command, e.g. 'pick up the left block'")
+        self.turns, self.done, self._said = [], False, []
+        return self._turn(text.strip())
+
+    @property
+    def waiting(self) -> str | None:
+        """The question label the robot waits an answer to, or None."""
+        return self.turns[-1].question if self.turns and not self.done else None
+
+    def answer(self, text: str) -> str:
+        """The person's answer ("yes", "no", a colour or a position label); returns what
+        the robot says next."""
+        q = self.waiting
+        if q is None:
+            raise ConversationError("the robot is not asking anything now; type a command")
+        text = text.strip().lower().replace(" ", "")
+        if text not in ANSWERS:
+            raise ConversationError(f"answer one of: {', '.join(ANSWERS)}")
+        self.turns[-1].answer = text
+        last = self.turns[-1]
+        if q == "this":
+            if text == "yes":
+                self.done = True
+                return f"Picking it at ({last.point[0]:.0f}, {last.point[1]:.0f})."
+            if text != "no":  # "This one?" - "no, the red one": take the words given
+                return self._turn(" ".join([last.command, *QUESTION_WORDS[text]]))
+            self._said.append("this")
+            return self._ask(last.command, *self._maps)
+        words = QUESTION_WORDS[q] if text == "yes" else [] if text == "no" else QUESTION_WORDS[text]
+        if not words:
+            self._said.append(q)
+            return self._ask(last.command, *self._maps)
+        return self._turn(" ".join([last.command, *words]))
+
+    # -------------------------------------------------------------- internals
+    def _turn(self, command: str) -> str:
+        from .dialogue import confident
+        m_p, m_u = self.robot.heatmaps(command)
+        self._maps = (m_p, m_u)
+        self.turns.append(Turn(command, self.robot.point(m_p)))
+        asked = sum(t.question is not None for t in self.turns)
+        if confident(m_p, m_u) or asked >= self.max_questions:
+            return self._pick()
+        return self._ask(command, m_p, m_u)
+
+    def _ask(self, command, m_p, m_u) -> str:
+        from .dialogue import choose, known_kinds
+        asked = [t.question for t in self.turns if t.question]
+        if len(asked) >= self.max_questions:
+            return self._pick()
+        told = [t.question for t in self.turns if t.question and t.answer not in (None, "no")]
+        q = choose(self.robot, self.chooser, command, m_p, m_u, skip=known_kinds(command, told),
+                   exclude=self._said)
+        if q is None:
+            return self._pick()
+        self.turns[-1] = Turn(command, self.turns[-1].point, q)
+        return question_text(q)
+
+    def _pick(self) -> str:
+        self.done = True
+        x, y = self.turns[-1].point
+        return f"Picking the block at ({x:.0f}, {y:.0f})."
+
+    @property
+    def maps(self):
+        """(M_p, M_u) of the last turn."""
+        return self._maps
+
+
+class Panel:
+    """ipywidgets around a ``Conversation``: an image menu, a command box, answer buttons,
+    and the maps. Every widget's action is also a method (``go``, ``click``)."""
+
+    def __init__(self, robot, ds: D.Dataset, images=None, chooser: str = "learned"):
+        import ipywidgets as W
+        self.ds, self.conv = ds, Conversation(robot, chooser)
+        images = list(images if images is not None else ds.test_ids)
+        self.image_menu = W.Dropdown(options=images, value=images[0], description="image")
+        self.command_box = W.Text(value="pick up the upper block", description="command")
+        self.go_button = W.Button(description="Go")
+        self.buttons = {a: W.Button(description=a, layout=W.Layout(width="auto")) for a in ANSWERS}
+        self.log = W.Output()
+        self.view = W.Output()
+        self.transcript: list[str] = []
+        self.go_button.on_click(lambda _b: self.go())
+        for a, b in self.buttons.items():
+            b.on_click(lambda _b, a=a: self.click(a))
+        self.widget = W.VBox([W.HBox([self.image_menu, self.command_box, self.go_button]),
+                              W.HBox(list(self.buttons.values())), self.view, self.log])
+        self._enable(False)
+
+    def go(self) -> str:
+        """The "Go" button: the robot looks at the chosen image and hears the command."""
+        self.conv.look(self.image_menu.value, self.ds)
+        self.transcript = [f"You: {self.command_box.value}"]
+        return self._say(self.conv.command(self.command_box.value))
+
+    def click(self, answer: str) -> str:
+        """An answer button."""
+        self.transcript.append(f"You: {answer}")
+        return self._say(self.conv.answer(answer))
+
+    def _say(self, text: str) -> str:
+        self.transcript.append(f"Robot: {text}")
+        self._enable(self.conv.waiting is not None)
+        self.log.clear_output()
+        with self.log:
+            print("\n".join(self.transcript))
+        self._draw()
+        return text
+
+    def _enable(self, on: bool) -> None:
+        for b in self.buttons.values():
+            b.disabled = not on
+
+    def _draw(self) -> None:
+        import matplotlib.pyplot as plt
+        import torch
+        m_p, m_u = (torch.as_tensor(m).float().numpy() for m in self.conv.maps)
+        self.view.clear_output(wait=True)
+        with self.view:
+            fig, ax = plt.subplots(1, 3, figsize=(9, 3))
+            ax[0].imshow(self.ds.image(self.conv.image))
+            ax[0].plot(*self.conv.turns[-1].point, "w+", ms=14, mew=2)
+            ax[1].imshow(m_p, cmap="magma")
+            ax[2].imshow(m_u, cmap="viridis")
+            for a, t in zip(ax, ["image + pick", "M_p", "M_u"]):
+                a.set_title(t, fontsize=9)
+                a.axis("off")
+            plt.show()

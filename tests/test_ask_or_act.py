@@ -1,0 +1,95 @@
+import numpy as np
+import pytest
+import torch
+
+from it2p_lite import ask_or_act as A
+from it2p_lite import data as D
+
+
+def brute_force_threshold(scores, wrong, level):
+    """Reference: try every candidate tau, keep the largest whose corrected risk fits."""
+    n, best = len(scores), -np.inf
+    for tau in sorted(set(scores)):
+        risk = np.mean((scores <= tau) & wrong)
+        if (n * risk + 1) / (n + 1) <= 1 - level + 1e-12:
+            best = tau
+        else:
+            break  # the risk only grows with tau
+    return best
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_conformal_threshold_matches_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(5, 400))
+    scores = np.round(rng.random(n), int(rng.integers(1, 4)))  # ties too
+    wrong = rng.random(n) < scores * rng.random()               # confident ones are right
+    for level in (0.5, 0.8, 0.9, 0.98):
+        assert A.conformal_threshold(scores, wrong, level) == brute_force_threshold(scores, wrong, level)
+
+
+def test_threshold_keeps_the_risk_below_the_level_on_fresh_draws():
+    rng = np.random.default_rng(0)
+    def draw(n):
+        s = rng.random(n)
+        return s, rng.random(n) < s ** 3
+    risks = []
+    for _ in range(200):
+        tau = A.conformal_threshold(*draw(300), level=0.9)
+        s, w = draw(2000)
+        risks.append(np.mean((s <= tau) & w))
+    assert np.mean(risks) <= 0.1  # the guarantee holds on average over calibration sets
+    assert np.mean(risks) > 0.07  # ... and is not met by asking far too often
+
+
+def test_threshold_edge_cases():
+    assert A.conformal_threshold([0.1, 0.2], [True, True], 0.9) == -np.inf
+    assert A.conformal_threshold(np.linspace(0, 1, 200), np.zeros(200, bool), 0.98) == 1.0
+    for bad in (dict(scores=[], wrong=[]), dict(scores=[0.1], wrong=[True, False])):
+        with pytest.raises(ValueError, match="same"):
+            A.conformal_threshold(bad["scores"], bad["wrong"])
+    with pytest.raises(ValueError, match="level"):
+        A.conformal_threshold([0.1], [False], 1.0)
+
+
+def test_act_score_is_one_minus_the_chance_of_this_among_allowed_questions():
+    logits = torch.zeros(15)
+    assert abs(A.act_score(logits, "pick up the block") - 14 / 15) < 1e-6
+    logits[0] = 20.0
+    assert A.act_score(logits, "pick up the block") < 1e-6
+    logits = torch.zeros(15)
+    logits[D.QUESTIONS.index("red")] = 50.0  # a question the command repeats does not count
+    assert abs(A.act_score(logits, "pick up the red block") - 13 / 14) < 1e-6
+
+
+def test_calibration_defaults_to_the_images_the_chooser_never_saw(dataset):
+    from it2p_lite.grounded import split_train_images
+    fit, held = split_train_images(dataset)
+    assert not set(fit) & set(held) and sorted(fit + held) == sorted(dataset.train_ids)
+    assert len(held) == len(dataset.train_ids[::5])
+
+
+def test_calibration_uses_training_images_in_the_test_mixture(dataset):
+    with pytest.raises(ValueError, match="training images only"):
+        A.calibration_set(dataset, images=[dataset.test_ids[0]])
+    cal = A.calibration_set(dataset, images=dataset.train_ids[:6], progress=False)
+    share = cal.ambiguous.mean()
+    assert len(cal.scores) == len(cal.wrong) == len(cal.ambiguous) > 10
+    assert abs(share - A.AMBIGUOUS_SHARE) < 0.1 and cal.wrong[cal.ambiguous].all()
+    assert np.mean(cal.scores[cal.ambiguous]) > np.mean(cal.scores[~cal.ambiguous])
+
+
+def test_all_test_cases_and_what_the_simulator_accepts(dataset):
+    cases = A.test_cases(dataset)
+    assert len(cases) == 1259 and sum(a for _, _, a in cases) == 265
+    assert all(v == ["this"] for _, v, a in cases if not a)
+
+
+def test_ask_or_act_acts_below_the_threshold_and_asks_above(dataset):
+    from it2p_lite.interact import Robot
+    robot = Robot(samples=8)
+    case, valid, _ = next(c for c in A.test_cases(dataset) if c[2])
+    acted = A.play_ask_or_act(robot, dataset, case, valid, tau=np.inf)
+    assert acted.questions == [] and acted.command == case.text
+    asked = A.play_ask_or_act(robot, dataset, case, valid, tau=-np.inf)
+    assert len(asked.questions) == 1

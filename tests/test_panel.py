@@ -1,0 +1,104 @@
+import pytest
+import torch
+
+from it2p_lite import data as D
+from it2p_lite.panel import Conversation, ConversationError, Panel
+
+
+class FakeData:
+    test_ids = [0, 1]
+    commands = {0: [], 1: []}
+    simulator = {}
+
+    def image(self, i):
+        return torch.zeros(8, 8, 3, dtype=torch.uint8).numpy()
+
+
+class TwoBlocks:
+    """Blocks at (60, 60) and (190, 190) until the command names ``resolve``; F_Q likes
+    ``order``."""
+
+    def __init__(self, order=("purple", "upper", "this"), resolve="purple"):
+        self.order, self.resolve, self.commands = list(order), resolve, []
+
+    def look(self, image):
+        pass
+
+    def heatmaps(self, command):
+        self.commands.append(command)
+        target = D.gaussian_heatmap(60, 60)
+        other = D.gaussian_heatmap(190, 190) * (0.0 if self.resolve in command.split() else 0.99)
+        m_p = torch.from_numpy(target + other)
+        return m_p, torch.zeros_like(m_p)
+
+    def question_scores(self, command, m_p, m_u):
+        s = torch.zeros(len(D.QUESTIONS))
+        for k, q in enumerate(self.order):
+            s[D.QUESTIONS.index(q)] = len(self.order) - k
+        return s
+
+    def point(self, m_p):
+        return D.heatmap_argmax(m_p.numpy())
+
+
+def conversation(**kw):
+    c = Conversation(TwoBlocks(**kw))
+    c.look(0, FakeData())
+    return c
+
+
+def test_yes_appends_the_question_and_the_robot_picks():
+    c = conversation()
+    assert c.command("pick up the block") == "Purple one?" and c.waiting == "purple"
+    said = c.answer("yes")
+    assert said.startswith("Picking") and c.done and c.waiting is None
+    assert c.turns[-1].command == "pick up the block purple"
+
+
+def test_an_other_answer_is_appended_and_no_leads_to_the_next_question():
+    c = conversation(order=("red", "upper", "this"))
+    assert c.command("pick up the block") == "Red one?"
+    assert c.answer("no") == "Upper one?"       # "no" tells nothing: the next question
+    c2 = conversation(order=("red", "this"))
+    c2.command("pick up the block")
+    assert c2.answer("purple").startswith("Picking")  # the colour said instead
+    assert c2.turns[-1].command == "pick up the block purple"
+
+
+def test_this_one_yes_picks_and_at_most_three_questions(monkeypatch):
+    c = conversation(order=("this", "red"), resolve="never")
+    assert c.command("pick up the block") == "This one?"
+    assert c.answer("yes").startswith("Picking it") and c.done
+    c = conversation(order=("red", "upper", "left", "this"), resolve="never")
+    said = [c.command("pick up the block")]
+    while c.waiting:
+        said.append(c.answer("no"))
+    assert said[:3] == ["Red one?", "Upper one?", "Left one?"] and said[-1].startswith("Picking")
+
+
+def test_bad_actions_get_clear_errors():
+    c = Conversation(TwoBlocks())
+    with pytest.raises(ConversationError, match="image first"):
+        c.command("pick up the block")
+    with pytest.raises(ConversationError, match="no image 7"):
+        c.look(7, FakeData())
+    c.look(0, FakeData())
+    with pytest.raises(ConversationError, match="type a command"):
+        c.command("   ")
+    with pytest.raises(ConversationError, match="not asking"):
+        c.answer("yes")
+    c.command("pick up the block")
+    with pytest.raises(ConversationError, match="answer one of"):
+        c.answer("maybe")
+
+
+def test_the_widget_panel_is_driven_by_its_buttons():
+    pytest.importorskip("ipywidgets")
+    p = Panel(TwoBlocks(), FakeData())
+    assert all(b.disabled for b in p.buttons.values())
+    p.command_box.value = "pick up the block"
+    p.go_button.click()
+    assert p.transcript == ["You: pick up the block", "Robot: Purple one?"]
+    assert not p.buttons["yes"].disabled
+    p.buttons["yes"].click()
+    assert p.transcript[-1].startswith("Robot: Picking") and p.buttons["yes"].disabled
