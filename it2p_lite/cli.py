@@ -53,8 +53,7 @@ def _reproduce(args) -> int:
 def _train(args) -> int:
     from .train import TrainConfig, fast_mode, ship, train
     cfg = TrainConfig(model=args.model, size=args.config, seed=args.seed, device=args.device,
-                      threads=args.threads, question_loss=args.question_loss,
-                      question_inputs=args.question_inputs)
+                      threads=args.threads, question_loss=args.question_loss)
     if args.epochs is not None:
         cfg.epochs = args.epochs
     elif args.model == "baseline":
@@ -139,9 +138,6 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--question-loss", default="pairs", choices=["pairs", "any-valid"],
                    help="F_Q's loss: one cross-entropy per valid question (the paper's), or "
                         "the log of the total probability of the valid questions")
-    t.add_argument("--question-inputs", default="paper", choices=["paper", "candidates"],
-                   help="F_Q's image input: M_c and the image (the paper's), or also the image "
-                        "seen through M_c")
     t.set_defaults(fn=_train)
 
     pr = sub.add_parser("predict", help="predict a JSONL file of {image, command} cases")

@@ -5,10 +5,6 @@ resized to the heatmap size (4 channels) -> three 3x3 conv + 2x2 max-pool layers
 (16, 32, 64 filters) -> FC -> f2. An LSTM over the command gives g; f3 = FC([f2, g]) has
 g's size, and the question scores are V_Q = FC(f3 * g), one per question.
 
-Past the paper, ``candidate_view=True`` adds three channels: the image seen through M_c
-(the image times M_c scaled to peak 1), so the colours of the blocks the robot hesitates
-between reach the conv layers directly instead of having to be matched up by them.
-
 Introduced in lesson 05 (``notebooks/05_questions.ipynb``).
 """
 from __future__ import annotations
@@ -30,11 +26,9 @@ class QuestionNet(nn.Module):
     """(M_c (N, n_m, n_m), image (N, 3, n_m, n_m), words, lengths) -> V_Q (N, 15) logits."""
 
     def __init__(self, heatmap_size: int = D.HEATMAP_SIZE, hidden: int = 256,
-                 filters=(16, 32, 64), n_questions: int = len(D.QUESTIONS), dropout: float = 0.2,
-                 candidate_view: bool = False):
+                 filters=(16, 32, 64), n_questions: int = len(D.QUESTIONS), dropout: float = 0.2):
         super().__init__()
-        self.candidate_view = candidate_view
-        self.cnn = conv_pool_stack(7 if candidate_view else 4, filters)
+        self.cnn = conv_pool_stack(4, filters)
         side = heatmap_size >> len(filters)
         self.f2 = nn.Linear(filters[-1] * side * side, hidden)
         self.encoder = LSTMEncoder(50, hidden)
@@ -45,10 +39,6 @@ class QuestionNet(nn.Module):
 
     def forward(self, m_c, image, words, lengths):
         x = torch.cat([m_c[:, None], image], dim=1)
-        if self.candidate_view:
-            m = m_c.clamp_min(0)
-            m = m / m.amax((1, 2), keepdim=True).clamp_min(1e-6)
-            x = torch.cat([x, image * m[:, None]], dim=1)
         f2 = F.relu(self.f2(self.cnn(x).flatten(1)))
         f2 = F.dropout(f2, self.dropout, self.training)
         g = self.encoder(words, lengths)

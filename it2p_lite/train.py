@@ -52,7 +52,6 @@ class TrainConfig:
     max_train_images: int | None = None  #: a subset, for quick runs and tests
     eval_every: int = 1
     question_loss: str = "pairs"     #: F_Q: "pairs" (the paper's) or "any-valid"
-    question_inputs: str = "paper"   #: F_Q: "paper" (M_c + image) or "candidates" (+ image * M_c)
 
     @property
     def model_config(self):
@@ -97,10 +96,7 @@ def build_model(cfg: TrainConfig):
         return Baseline(cfg.model_config.input_size)
     if cfg.model == "qgn":
         from .questions import QuestionNet
-        if cfg.question_inputs not in ("paper", "candidates"):
-            raise ValueError(f"unknown question_inputs {cfg.question_inputs!r} (paper or candidates)")
-        return QuestionNet(cfg.model_config.heatmap_size,
-                           candidate_view=cfg.question_inputs == "candidates")
+        return QuestionNet(cfg.model_config.heatmap_size)
     if cfg.model == "chooser":
         from .grounded import GroundedChooser
         return GroundedChooser()

@@ -73,8 +73,8 @@ def load_baseline(name: str = "baseline") -> Baseline:
 def load_qgn(name: str = "qgn"):
     """The shipped question network F_Q, in eval mode."""
     from .questions import QuestionNet
-    entry, ck = load_state(name)
-    model = QuestionNet(candidate_view=entry["config"].get("question_inputs") == "candidates")
+    _entry, ck = load_state(name)
+    model = QuestionNet()
     model.load_state_dict(ck["state_dict"])
     return model.eval()
 
