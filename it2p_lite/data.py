@@ -188,6 +188,30 @@ class SimulatorCase:
 
 
 @dataclass
+class Block:
+    """One block of an image: its centre (column x, row y, 250 px) and its colour word."""
+    x: float
+    y: float
+    colour: str
+
+
+def command_colour(text: str) -> str | None:
+    """The target's colour word in a command: the last colour before the first "block"
+    ("pick up the left blue block ..."), or the one after "which color is"; None if the
+    command names the target by position only ("the block between the red ...")."""
+    words = text.split()
+    k = words.index("block") if "block" in words else len(words)
+    named = [w for w in words[:k] if w in COLOURS]
+    if named:
+        return named[-1]
+    if "which color is" in text:
+        w = text.split("which color is", 1)[1].split()
+        if w and w[0] in COLOURS:
+            return w[0]
+    return None
+
+
+@dataclass
 class Dataset:
     """All of the dataset's text, with images loaded on demand."""
     root: Path
@@ -209,6 +233,18 @@ class Dataset:
     def image(self, i: int) -> np.ndarray:
         """The RGB image ``i`` as uint8 (250, 250, 3)."""
         return read_image(self.image_path(i))
+
+    def blocks(self, i: int) -> list[Block]:
+        """Every block of image ``i``: each distinct centre in its ``train_script`` file, with
+        the colour word its commands use most (one upstream line names a red block yellow)."""
+        from collections import Counter
+        votes: dict[tuple[float, float], Counter] = {}
+        for c in self.commands.get(i, []):
+            votes.setdefault((c.x, c.y), Counter())
+            colour = command_colour(c.text)
+            if colour:
+                votes[(c.x, c.y)][colour] += 1
+        return [Block(x, y, v.most_common(1)[0][0]) for (x, y), v in sorted(votes.items()) if v]
 
     def test_commands(self) -> list[Command]:
         return [c for i in self.test_ids for c in self.commands.get(i, [])]

@@ -101,3 +101,16 @@ def test_images_of_any_layout_convert():
         assert out.shape == (5, 7, 3) and out.dtype == np.uint8
     with pytest.raises(D.DataError, match="NaN"):
         D.to_rgb_uint8(np.full((4, 4, 3), np.nan, np.float32))
+
+
+def test_blocks_of_an_image_with_their_colours(dataset):
+    blocks = dataset.blocks(15)
+    assert [(b.x, b.y, b.colour) for b in blocks] == [(38.0, 102.0, "purple"), (144.0, 195.0, "blue"),
+                                                      (217.0, 82.0, "yellow")]
+    for i in dataset.test_ids:
+        centres = {(c.x, c.y) for c in dataset.commands[i]}
+        assert {(b.x, b.y) for b in dataset.blocks(i)} == centres
+        assert all(b.colour in D.COLOURS for b in dataset.blocks(i))
+    assert D.command_colour("pick up the bottom block which color is blue") == "blue"
+    assert D.command_colour("pick up the blue block between the purple block and the red block") == "blue"
+    assert D.command_colour("pick up the block between the purple block and the red block") is None
