@@ -20,3 +20,48 @@ def dataset():
         if os.environ.get("CI"):
             pytest.fail(f"the dataset is required in CI: {e}")
         pytest.skip(str(e))
+
+
+def _meshcat_servers():
+    """(pid, parent pid it watches) of every it2p meshcat server process on this machine."""
+    found = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue
+        if b"it2p_lite.scene" in argv and b"--serve" in argv:
+            found.append((int(d), int(argv[argv.index(b"--serve") + 3])))
+    return found
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+        return True
+    except OSError:
+        return False
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _no_meshcat_server_survives():
+    """Stop this session's meshcat servers and fail if one (ours, or a notebook kernel's
+    whose kernel is gone) is still running a few seconds later."""
+    yield
+    import time
+    import sys
+    if "it2p_lite.scene" in sys.modules:
+        sys.modules["it2p_lite.scene"].stop_all()
+    deadline = time.monotonic() + 5
+    while True:
+        left = [(pid, parent) for pid, parent in _meshcat_servers()
+                if parent == os.getpid() or not _alive(parent)]
+        if not left or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    for pid, _ in left:
+        os.kill(pid, 9)
+    assert not left, f"meshcat servers left running after the tests: {left}"
