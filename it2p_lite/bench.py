@@ -1,21 +1,22 @@
 """``python -m it2p_lite bench --json``: the time of one interaction turn on this machine:
 image and command in, T MC-dropout samples, M_p and M_u, and F_Q's question ranking out
-(median after warm-up)."""
+(median after warm-up). ``bench --ik``: Baxter's inverse kinematics over the table."""
 from __future__ import annotations
 
 import json
 import statistics
 import time
 
-import torch
-
 from . import data as D
-from .uncertainty import T_SAMPLES
+
+T_SAMPLES = 100  #: uncertainty.T_SAMPLES (not imported here: `bench --ik` needs no torch)
 
 
 def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
               threads: int = 2, image: int = 15, command: str = "pick up the left yellow block"):
     """Median and spread (ms) of ``repeats`` timed turns, after ``warmup`` untimed ones."""
+    import torch
+
     from .predict import Predictor
     torch.set_num_threads(threads)
     ds_root = D.find_data_root()
@@ -35,7 +36,25 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
             "questions": pred.qgn is not None, "torch": torch.__version__}
 
 
+def ik_main(args) -> int:
+    from .robot import ik_benchmark
+    r = ik_benchmark(10)
+    if not args.json:
+        print(f"IK on a 10 x 10 grid of the table (x 0.45-0.80, y -0.40-0.40 m), at z = -0.15 "
+              f"and 10 cm above, gripper pointing down: {r['converged']}/{r['points']} converged "
+              f"({r['percent']:.0f}%; left arm {r['left']}, right arm {r['right']}); position error "
+              f"max {r['max_error_mm']:.4f} mm, median {r['median_error_mm']:.4f} mm; "
+              f"{r['ms_per_solve']:.2f} ms per solve (median {r['median_ms']:.2f}, max "
+              f"{r['max_ms']:.2f}; median {r['median_iterations']:.0f} iterations)")
+        for p in r["unreachable"]:
+            print(f"unreachable: {p}")
+    print(json.dumps(r))
+    return 0 if r["converged"] == r["points"] else 1
+
+
 def main(args) -> int:
+    if getattr(args, "ik", False):
+        return ik_main(args)
     result = time_turn(args.samples, args.repeats, threads=args.threads)
     if not args.json:
         print(f"one turn (T={result['samples']}, {result['threads']} threads): "

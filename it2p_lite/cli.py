@@ -1,4 +1,4 @@
-"""``python -m it2p_lite COMMAND``: reproduce, train, predict, bench, check-data, fetch-data."""
+"""``python -m it2p_lite COMMAND``: demo, reproduce, train, predict, bench, check-data, fetch-data."""
 from __future__ import annotations
 
 import argparse
@@ -96,9 +96,27 @@ def _bench(args) -> int:
     return bench_main(args)
 
 
+def _demo(args) -> int:
+    from .demo import main as demo_main
+    return demo_main(args)
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m it2p_lite", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("demo", help="the whole loop on a test image: heatmaps, question, "
+                                    "answer, new heatmaps, Baxter's pick in Meshcat")
+    d.add_argument("--image", type=int, default=None, help="dataset image (default 76)")
+    d.add_argument("--command", default=None,
+                   help='the command (default: "pick up the left block" on image 76, else '
+                        "the image's first ambiguous simulator case)")
+    d.add_argument("--ask", action="store_true", help="type the answer yourself (stdin)")
+    d.add_argument("--samples", type=int, default=100, help="MC-dropout samples T (default 100)")
+    d.add_argument("--figures", default=str(REPO / "figures"))
+    d.add_argument("--no-scene", action="store_true", help="skip Meshcat and Chromium")
+    d.add_argument("--threads", type=int, default=2)
+    d.set_defaults(fn=_demo)
 
     r = sub.add_parser("reproduce", help="print the paper's table and write Fig. 7b")
     r.add_argument("--samples", type=int, default=100, help="MC-dropout samples T (default 100)")
@@ -134,6 +152,8 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--samples", type=int, default=100)
     b.add_argument("--repeats", type=int, default=20)
     b.add_argument("--threads", type=int, default=2)
+    b.add_argument("--ik", action="store_true",
+                   help="instead: Baxter's IK over a 10 x 10 grid of the table, at it and 10 cm above")
     b.set_defaults(fn=_bench)
 
     c = sub.add_parser("check-data", help="validate a dataset folder")
@@ -152,11 +172,13 @@ def main(argv=None) -> int:
     from .data import DataError
     from .fetch import FetchError
     from .predict import CasesError
+    from .robot import UnreachableError
     from .weights import WeightsError
     args = parser().parse_args(argv)
     try:
         return args.fn(args)
-    except (DataError, FetchError, CasesError, WeightsError, ValueError, FileNotFoundError) as e:
+    except (DataError, FetchError, CasesError, WeightsError, UnreachableError, ValueError,
+            FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

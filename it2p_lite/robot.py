@@ -336,12 +336,16 @@ PHASES = ("approach", "descend", "close", "lift")
 
 
 def pick_trajectory(point, block_size: float = BLOCK, steps: int = 20, dt: float = 0.05,
-                    arm: str | None = None) -> PickTrajectory:
-    """Pre-grasp 10 cm above the block, descend to the grasp, close the fingers, lift.
-    ``point`` is the table point under the block's centre. Joint-space interpolation between
-    IK solutions; while descending and lifting, every step is solved by IK so the gripper
-    moves straight up and down. The block follows the gripper once the fingers close."""
+                    arm: str | None = None, block=None, catch: float | None = None) -> PickTrajectory:
+    """Pre-grasp 10 cm above ``point`` (on the table), descend to the grasp, close the
+    fingers, lift. Joint-space interpolation from the seed posture to the pre-grasp; while
+    descending and lifting every step is solved by IK, so the gripper moves straight down
+    and up. ``block``: the table point under the block's centre (default ``point``). If the
+    grasp point lies within ``catch`` (default half a block) of it along x and y, the closing
+    fingers push the block to the gripper's centre and it follows the gripper from then on;
+    else the fingers close on air and the block stays."""
     point = np.asarray(point, dtype=float)
+    block_at = point if block is None else np.asarray(block, dtype=float)
     grasp = point + [0, 0, block_size / 2]
     pre = reach(grasp + [0, 0, PREGRASP], arm)
     arm = pre.arm
@@ -365,13 +369,17 @@ def pick_trajectory(point, block_size: float = BLOCK, steps: int = 20, dt: float
         add(q, "lift", closed)
     n = len(qs)
     Q = np.stack([full_configuration(arm, qa, f) for qa, f in zip(qs, fingers)])
-    last_close = max(k for k, p in enumerate(phases) if p == "close")
-    grasped = np.arange(n) >= last_close
+    closing = [k for k, p in enumerate(phases) if p == "close"]
+    catch = block_size / 2 if catch is None else catch
+    caught = bool(np.all(np.abs(block_at[:2] - point[:2]) <= catch))
+    grasped = (np.arange(n) >= closing[-1]) & caught
     block = np.repeat(np.eye(4)[None], n, 0)
-    block[:, :3, 3] = grasp
-    g_frame = f"{arm}_gripper"
-    M_grip = frame_pose(Q[grasped.argmax()], g_frame)
-    grip_T_block = np.linalg.solve(M_grip, block[0])          # the block in the gripper's frame
-    for k in np.flatnonzero(grasped):
-        block[k] = frame_pose(Q[k], g_frame) @ grip_T_block
+    block[:, :3, 3] = block_at + [0, 0, block_size / 2]
+    if caught:
+        for s, k in zip(np.linspace(0, 1, len(closing) + 1)[1:], closing):   # pushed to the centre
+            block[k:, :3, 3] = (1 - s) * (block_at + [0, 0, block_size / 2]) + s * grasp
+        g_frame = f"{arm}_gripper"
+        grip_T_block = np.linalg.solve(frame_pose(Q[closing[-1]], g_frame), block[closing[-1]])
+        for k in np.flatnonzero(grasped):
+            block[k] = frame_pose(Q[k], g_frame) @ grip_T_block
     return PickTrajectory(arm, np.arange(n) * dt, Q, block, phases, grasped)

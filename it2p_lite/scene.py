@@ -322,6 +322,12 @@ class Scene:
         self.vis["/Cameras/default/rotated/<object>"].set_property(
             "position", [float(p[0]), float(p[2]), float(-p[1])])
 
+    def look_at_pick(self, point, arm: str) -> None:
+        """A close view of a pick at table ``point``, from the front and the arm's side."""
+        side = 1.0 if arm == "left" else -1.0
+        p = np.asarray(point, float)
+        self.set_view(eye=p + [0.7, 0.6 * side, 0.6], target=p + [-0.1, 0.0, 0.1])
+
     def draw_table(self) -> None:
         import meshcat.geometry as g
         from . import robot as R
@@ -402,9 +408,9 @@ class Scene:
         self.draw_blocks(blocks)
         self.draw_robot(q)
 
-    def play(self, traj, block: int, fps: int | None = None) -> None:
+    def play(self, traj, block: int | None = None, fps: int | None = None) -> None:
         """Play a :class:`robot.PickTrajectory` as a meshcat animation; blocks[``block``] is
-        the one picked (it follows the gripper once grasped)."""
+        the one picked (it follows the gripper once grasped; None: no block moves)."""
         from meshcat.animation import Animation
         fps = fps or max(1, round(1 / float(np.diff(traj.times).mean())))
         anim = Animation(default_framerate=fps)
@@ -412,7 +418,8 @@ class Scene:
             with anim.at_frame(self.vis, k) as frame:
                 for joint, T in self._poses(q).items():
                     frame[f"robot/{joint}"].set_transform(T)
-                frame[f"blocks/{block}"].set_transform(traj.block[k])
+                if block is not None:
+                    frame[f"blocks/{block}"].set_transform(traj.block[k])
         self.vis.set_animation(anim, play=True, repetitions=1)
 
     def html(self, controls: bool = False) -> str:

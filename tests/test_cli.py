@@ -80,3 +80,17 @@ def test_fetch_refuses_network_under_tests(tmp_path):
 def test_check_data_missing_folder_is_clear(tmp_path):
     r = run("check-data", str(tmp_path))
     assert r.returncode == 1 and "no dataset found" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_bench_ik_reports_the_whole_grid():
+    r = run("bench", "--ik")
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    assert result["points"] == 200 and result["percent"] == 100.0 and not result["unreachable"]
+    assert result["max_error_mm"] < 1.0
+    assert "200/200 converged" in r.stdout and "ms per solve" in r.stdout
+
+
+def test_bench_default_samples_is_the_papers_t():
+    from it2p_lite import bench, uncertainty
+    assert bench.T_SAMPLES == uncertainty.T_SAMPLES

@@ -139,3 +139,18 @@ def test_robot_module_does_not_import_torch():
     code = "import sys, it2p_lite.robot as r; r.reach([0.6, 0.1, -0.15]); print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_fingers_closing_beside_the_block_leave_it_on_the_table(cam):
+    point = cam.pixel_to_table(60, 60)
+    tr = R.pick_trajectory(point, steps=6, block=point + [0.05, 0, 0])
+    assert not tr.grasped.any()
+    np.testing.assert_allclose(tr.block[-1, :3, 3], point + [0.05, 0, R.BLOCK / 2])
+    # a grasp 1.4 cm off the centre: the fingers push the block to the gripper's centre
+    near = R.pick_trajectory(point, steps=6, block=point + [0.01, -0.01, 0])
+    assert near.grasped[-1]
+    for k in np.flatnonzero(near.grasped):
+        grip = R.frame_pose(near.q[k], f"{near.arm}_gripper")
+        np.testing.assert_allclose(near.block[k, :3, 3], grip[:3, 3], atol=1e-4)
+    far = R.pick_trajectory(point, steps=6, block=point + [0.05, 0, 0], catch=0.06)
+    assert far.grasped[-1]

@@ -1,0 +1,188 @@
+"""``python -m it2p_lite demo``: the whole loop on one test image. F_T's heatmaps for an
+ambiguous command, F_Q's question, the answer (from the simulator, or typed with --ask), the
+new heatmaps, and Baxter picking the chosen block in Meshcat; the dialogue is printed and
+the figures and the scene are written to figures/.
+
+Uses every layer: ``interact`` (the networks), ``simulator``, ``robot``, ``scene``.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import data as D
+
+DEFAULT_IMAGE = 76
+DEFAULT_COMMAND = "pick up the left block"
+
+
+@dataclass
+class DemoResult:
+    image: int
+    command: str             #: the command after the answer
+    question: str
+    answer: str
+    pixel: tuple             #: the pixel F_T chose (x column, y row)
+    point: np.ndarray        #: its table point (m)
+    arm: str
+    block: int | None        #: index into ds.blocks(image) of the block picked, if any
+    success: bool | None     #: the intended block was picked (None: nobody said which)
+    figures: list
+
+
+def _case(ds: D.Dataset, image: int, command: str):
+    """The simulator case for ``command`` on ``image`` (its first intended block), or a case
+    made from an unambiguous command's target, or None."""
+    for c in ds.simulator.get(image, []):
+        if c.text == command:
+            return c
+    for c in ds.commands.get(image, []):
+        if c.text == command:
+            return D.SimulatorCase(image, command, c.x, c.y, "", "")
+    return None
+
+
+def _typed_answer(question: str, typed: str) -> list[str]:
+    """The words a typed answer appends: "yes" -> the question's words, else what was typed."""
+    from .language import tokenize
+    from .simulator import QUESTION_WORDS
+    words = tokenize(typed)
+    if words and words[0] in ("yes", "y", "yeah", "yep"):
+        return list(QUESTION_WORDS[question]) + words[1:]
+    return [w for w in words if w not in ("no", "n", "nope", "it", "is", "the", "one")]
+
+
+def plot_heatmaps(image, before, after, command, new_command, pixel, path) -> Path:
+    """The image, then M_p and M_u before and after the answer (2 x 3 panels)."""
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(2, 3, figsize=(10, 6.6))
+    for row, (maps, text) in enumerate(((before, command), (after, new_command))):
+        ax[row, 0].imshow(image)
+        ax[row, 0].set_title(text, fontsize=9)
+        for k, (m, name, cmap) in enumerate(((maps[0], "M_p", "magma"), (maps[1], "M_u", "viridis")), 1):
+            ax[row, k].imshow(np.asarray(m), cmap=cmap, vmin=0)
+            ax[row, k].set_title(f"{name} ({'before' if row == 0 else 'after'} the answer)", fontsize=9)
+    ax[1, 0].plot(*pixel, "o", mfc="none", mec="w", ms=18, mew=3)
+    for a in ax.flat:
+        a.axis("off")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def scene_strip(sc, traj, block, png, size=(400, 300)) -> Path:
+    """Three snapshots side by side: pre-grasp, fingers closed, lifted."""
+    import cv2
+    frames = [traj.phases.index("descend") - 1, len(traj.phases) - 1 - traj.phases[::-1].index("close"),
+              len(traj.phases) - 1]
+    shots = []
+    for k in frames:
+        sc.set_configuration(traj.q[k], {} if block is None else {block: traj.block[k]})
+        shots.append(cv2.imread(str(sc.snapshot(Path(png).with_suffix(f".{k}.png"), size=size))))
+        Path(png).with_suffix(f".{k}.png").unlink()
+    cv2.imwrite(str(png), np.hstack(shots))
+    return Path(png)
+
+
+def run(image: int | None = None, command: str | None = None, ask: bool = False,
+        samples: int = 100, figures="figures", browser: bool = True, ds: D.Dataset | None = None,
+        say=print, listen=input) -> DemoResult:
+    """Play the demo; ``say`` prints a line, ``listen(prompt)`` reads the user's answer."""
+    from . import robot as R
+    from .interact import Robot
+    from .questions import rank_questions
+    from .simulator import answer, extend_command, question_text
+    ds = ds or D.load_dataset()
+    image = DEFAULT_IMAGE if image is None else image
+    if image not in ds.commands:
+        raise ValueError(f"no image {image} in the dataset (0-{D.N_IMAGES - 1})")
+    if command is None:
+        cases = ds.simulator.get(image, [])
+        command = DEFAULT_COMMAND if image == DEFAULT_IMAGE else (cases[0].text if cases else None)
+        if command is None:
+            raise ValueError(f"image {image} has no ambiguous simulator case: give --command")
+    case = _case(ds, image, command)
+    if case is None and not ask:
+        raise ValueError(f"the simulator knows no intended block for {command!r} on image "
+                         f"{image}: answer the robot yourself with --ask")
+    figures = Path(figures)
+    robot = Robot(samples=samples)
+    im = ds.image(image)
+    robot.look(im)
+    say(f"(image {image}: {', '.join(f'{b.colour} at ({b.x:.0f}, {b.y:.0f})' for b in ds.blocks(image))})")
+    say(f"User: {command}")
+    m_p, m_u = robot.heatmaps(command)
+    question = rank_questions(robot.question_scores(command, m_p, m_u))[0]
+    say(f"Robot: {question_text(question)}")
+    new_command, ok = command, True
+    if ask:
+        reply = listen("User: ").strip()
+        if not (question == "this" and reply.lower().startswith("y")):
+            new_command = " ".join([command, *_typed_answer(question, reply)])
+    else:
+        valid = ds.questions("ambiguous", image).get(command) or ds.questions("certain", image).get(command, [])
+        ans = answer(case, question, command, valid, pointed=robot.point(m_p))
+        reply = ans.text or f"(no answer: {ans.reason})"
+        say(f"User: {reply}")
+        ok = ans.ok
+        new_command = extend_command(command, ans) if ans.ok else command
+    after = robot.heatmaps(new_command) if new_command != command else (m_p, m_u)
+    pixel = robot.point(after[0])
+    camera = R.Camera()
+    point = camera.pixel_to_table(*pixel)
+    blocks = ds.blocks(image)
+    dist = [np.hypot(b.x - pixel[0], b.y - pixel[1]) for b in blocks]
+    k = int(np.argmin(dist)) if blocks else None
+    picked = k if k is not None and D.is_success(*pixel, blocks[k].x, blocks[k].y) else None
+    # a block within the paper's success radius of the pixel counts as grasped
+    traj = R.pick_trajectory(point, block=None if picked is None else
+                             camera.pixel_to_table(blocks[picked].x, blocks[picked].y),
+                             catch=np.inf if picked is not None else None)
+    what = f"the {blocks[picked].colour} block" if picked is not None else "a spot with no block"
+    say(f"Robot: picking up {what} at pixel ({pixel[0]:.0f}, {pixel[1]:.0f}), table point "
+        f"({point[0]:.3f}, {point[1]:.3f}) m, with the {traj.arm} arm.")
+    success = None if case is None else (ok and D.is_success(*pixel, case.x, case.y))
+    if success is not None:
+        say(f"({'the intended block' if success else 'not the intended block'}: "
+            f"{case.colour or 'target'} at ({case.x:.0f}, {case.y:.0f}))")
+    written = [plot_heatmaps(im, (m_p, m_u), after, command, new_command, pixel,
+                             figures / "demo_heatmaps.png")]
+    if browser:
+        from . import scene as S
+        try:
+            sc = S.Scene(camera=camera)
+            sc.draw([(b.colour, (b.x, b.y)) for b in blocks], traj.q[0])
+            sc.look_at_pick(point, traj.arm)
+            if S.chromium() is None:
+                raise S.SceneError("Chromium is not installed (apt-get install chromium)")
+            written.append(scene_strip(sc, traj, picked, figures / "demo_scene.png"))
+            sc.play(traj, picked)
+            html = figures / "demo_scene.html"
+            html.write_text(sc.html(controls=True), encoding="utf-8")
+            written.append(html)
+        except S.SceneError as e:
+            say(f"(no scene snapshot: {e}; the heatmaps are still written)")
+        finally:
+            S.stop_all()
+    return DemoResult(image, new_command, question, reply, pixel, point, traj.arm, picked,
+                      success, written)
+
+
+def main(args) -> int:
+    import torch
+    torch.set_num_threads(args.threads)
+    t0 = time.time()
+    res = run(args.image, args.command, args.ask, args.samples, args.figures,
+              browser=not args.no_scene)
+    for p in res.figures:
+        print(f"wrote {p}")
+    print(f"({time.time() - t0:.0f} s)")
+    return 0
