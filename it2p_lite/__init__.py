@@ -2,7 +2,8 @@
 
 Modules, in lesson order: ``data`` (00) · ``language`` (01) · ``lstm`` (02) ·
 ``hourglass``, ``train`` (03) · ``uncertainty``, ``baseline``, ``evaluate`` (04) ·
-around them ``weights`` (shipped networks), ``predict``, ``bench``, ``fetch``, ``checks``
+``questions`` (05) · ``simulator``, ``interact``, ``dialogue`` (06) · ``robot``, ``scene``,
+``demo`` (07) · around them ``weights`` (shipped networks), ``predict``, ``bench``, ``fetch``, ``checks``
 (exercise graders) and ``cli`` (``python -m it2p_lite ...``).
 """
 __version__ = "0.1.0"
