@@ -7,6 +7,7 @@ Uses every layer: ``interact`` (the networks), ``simulator``, ``robot``, ``scene
 """
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -125,6 +126,8 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     new_command, ok = command, True
     if ask:
         reply = listen("User: ").strip()
+        if listen is input and not sys.stdin.isatty():
+            print(reply)   # piped in: show it, as a terminal would have
         if not (question == "this" and reply.lower().startswith("y")):
             new_command = " ".join([command, *_typed_answer(question, reply)])
     else:
