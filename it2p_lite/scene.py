@@ -57,7 +57,7 @@ class MeshcatServer:
                                              env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
         self.proc = subprocess.Popen(
             [sys.executable, "-u", "-m", "it2p_lite.scene", "--serve", str(self.zmq_port),
-             str(self.web_port), str(os.getpid())],
+             str(self.web_port), str(os.getpid()), self._log.name],
             stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT, env=env,
             start_new_session=True)  # an interrupted notebook cell does not kill it
         _SERVERS.append(self)
@@ -139,9 +139,10 @@ def stop_all() -> int:
 atexit.register(stop_all)
 
 
-def _serve(zmq_port: int, web_port: int, parent: int) -> None:
+def _serve(zmq_port: int, web_port: int, parent: int, log: str | None = None) -> None:
     """The server process: meshcat's ZMQ-websocket bridge, listening on 127.0.0.1 only
-    (meshcat 0.3.2 itself calls ``app.listen(port)``, i.e. every interface)."""
+    (meshcat 0.3.2 itself calls ``app.listen(port)``, i.e. every interface). Orphaned, it
+    stops and deletes its ``log``."""
     import tornado.ioloop
     import tornado.web
     from meshcat.servers import zmqserver as zs
@@ -166,6 +167,11 @@ def _serve(zmq_port: int, web_port: int, parent: int) -> None:
         except OSError:
             gone = True
         if gone:
+            if log:
+                try:
+                    os.unlink(log)
+                except OSError:
+                    pass
             bridge.ioloop.stop()
 
     tornado.ioloop.PeriodicCallback(orphaned, 500).start()
@@ -477,4 +483,4 @@ def screenshot(html, png, size=(800, 600), timeout: float = 60.0, profile=None) 
 
 
 if __name__ == "__main__" and sys.argv[1:2] == ["--serve"]:
-    _serve(int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]))
+    _serve(int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), *sys.argv[5:6])
