@@ -62,6 +62,14 @@ def conformal_threshold(scores, wrong, level: float = LEVEL) -> float:
     return float(tau)
 
 
+def calibrated_stop(tau: float):
+    """A stopping rule for ``dialogue.play_dialogue``: stop asking once ``act_score`` of the
+    current command is at most ``tau`` (the ask-or-act threshold)."""
+    def stop(robot, command, m_p, m_u) -> bool:
+        return act_score(robot.grounded_scores(command, m_p, m_u), command) <= tau
+    return stop
+
+
 @dataclass
 class Calibration:
     """Calibration commands from training images: score, wrong-if-acted, ambiguous."""

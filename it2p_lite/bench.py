@@ -1,6 +1,7 @@
 """``python -m it2p_lite bench --json``: the time of one interaction turn on this machine:
 image and command in, T MC-dropout samples, M_p and M_u, and F_Q's question ranking out
-(median after warm-up). ``bench --ik``: Baxter's inverse kinematics over the table."""
+(median after warm-up); ``turn_with_chooser_ms`` adds the question the robot asks, F_Q x the
+grounded chooser (its F_T maps of 29 commands in one batch). ``bench --ik``: Baxter's inverse kinematics over the table."""
 from __future__ import annotations
 
 import json
@@ -22,15 +23,25 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
     ds_root = D.find_data_root()
     im = D.read_image(ds_root / "train_img" / f"{image:04d}.jpg")
     pred = Predictor(samples=samples)
-    times = []
+    times, chooser = [], []
+    robot = None
     for k in range(warmup + repeats):
         t0 = time.perf_counter()
         m_p, m_u, _ = pred.heatmaps(im, command)
         D.heatmap_argmax(m_p)
         pred.rank_questions(m_p, m_u)
+        t1 = time.perf_counter()
+        if pred.qgn is not None:  # the robot's own question: F_Q x the grounded chooser
+            if robot is None:
+                from .interact import Robot
+                robot = Robot(t2p=pred.model, qgn=pred.qgn, samples=samples)
+                robot.look(im)
+            robot.combined_scores(command, torch.as_tensor(m_p), torch.as_tensor(m_u))
         if k >= warmup:
-            times.append(1000 * (time.perf_counter() - t0))
+            times.append(1000 * (t1 - t0))
+            chooser.append(1000 * (time.perf_counter() - t0))
     return {"turn_ms": round(statistics.median(times), 1), "min_ms": round(min(times), 1),
+            "turn_with_chooser_ms": round(statistics.median(chooser), 1),
             "max_ms": round(max(times), 1), "samples": samples, "repeats": repeats,
             "threads": threads, "input_size": pred.model.config.input_size,
             "questions": pred.qgn is not None, "torch": torch.__version__}
@@ -58,6 +69,7 @@ def main(args) -> int:
     result = time_turn(args.samples, args.repeats, threads=args.threads)
     if not args.json:
         print(f"one turn (T={result['samples']}, {result['threads']} threads): "
-              f"median {result['turn_ms']} ms, min {result['min_ms']}, max {result['max_ms']}")
+              f"median {result['turn_ms']} ms, min {result['min_ms']}, max {result['max_ms']}; "
+              f"with the robot's own question (F_Q x grounded) {result['turn_with_chooser_ms']} ms")
     print(json.dumps(result))
     return 0

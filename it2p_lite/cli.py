@@ -24,11 +24,13 @@ def _reproduce(args) -> int:
     written = [plot_fig7b(rows, figures / "fig7b_t2p_vs_baseline.png")]
     notes = []
     if "qgn" in manifest():
+        from .ask_or_act import calibration_set
         from .evaluate import ask_or_act_row, interactive_rows
         from .interact import Robot
         robot = Robot(samples=args.samples or 100)
-        asked = interactive_rows(ds, robot)
-        aoa, res = ask_or_act_row(ds, robot, level=args.level)
+        calibration = calibration_set(ds, robot.t2p, robot.chooser)
+        asked = interactive_rows(ds, robot, tau=calibration.threshold(args.level))
+        aoa, res = ask_or_act_row(ds, robot, level=args.level, calibration=calibration)
         rows = rows + asked + [aoa]
         written.append(plot_fig7b([r for r in rows if r.cases not in ("unambiguous", "all")],
                                   figures / "fig8_interactive.png",

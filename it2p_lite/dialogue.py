@@ -234,25 +234,30 @@ def confident(m_p, m_u) -> bool:
 
 
 def play_dialogue(robot, ds: D.Dataset, case: D.SimulatorCase, chooser: str = "lookahead",
-                  max_questions: int = MAX_QUESTIONS, stop: bool = True, confirm: bool = False,
+                  max_questions: int = MAX_QUESTIONS, stop=True, confirm: bool = False,
                   skip_known: bool = True, valid: list[str] | None = None):
-    """IT2P on one case, the one loop every row of the table plays: until M_p is
-    ``confident`` (if ``stop``), ask ``chooser``'s best question (at most
-    ``max_questions``), append the answer, run F_T again; then pick M_p's argmax.
+    """IT2P on one case, the one loop every row of the table plays: until the robot is
+    sure (``stop``), ask ``chooser``'s best question (at most ``max_questions``), append
+    the answer, run F_T again; then pick M_p's argmax.
 
+    ``stop``: True = ``confident(M_p, M_u)``, False = never, or a function
+    ``stop(robot, command, m_p, m_u) -> bool`` (``ask_or_act.calibrated_stop``).
     "This one?" is asked only with ``confirm`` ("yes" = success, "no" or refused =
     failure). With ``skip_known`` it also ends when no question could tell anything new
-    (``known_kinds``). ``valid``: the questions the simulator accepts (default: the case's
-    list in ``question_ambiguous``)."""
+    (``known_kinds``). ``valid``: the questions the simulator accepts (default: the case's list in
+    ``question_ambiguous``)."""
     from .interact import Episode
     if valid is None:  # the simulator's secret, never shown to the robot
         valid = ds.questions("ambiguous", case.image).get(case.text, [])
+    if stop is True:
+        stop = lambda _robot, _command, m_p, m_u: confident(m_p, m_u)
     robot.look(ds.image(case.image))
     ep = Episode(case, command=case.text)
     m_p, m_u = robot.heatmaps(ep.command)
-    while len(ep.questions) < max_questions and not (stop and confident(m_p, m_u)):
+    while len(ep.questions) < max_questions and not (stop and stop(robot, ep.command, m_p, m_u)):
         skip = known_kinds(ep.command, ep.questions) if skip_known else set()
-        q = choose(robot, chooser, ep.command, m_p, m_u, this=confirm, skip=skip)
+        q = choose(robot, chooser, ep.command, m_p, m_u, this=confirm, skip=skip,
+                   exclude=ep.questions)
         if q is None:
             break
         ep.questions.append(q)

@@ -139,11 +139,14 @@ def paper_table(ds=None, t2p=None, baseline=None, samples: int = T_SAMPLES) -> l
 
 
 def interactive_rows(ds=None, robot=None, choosers=("learned", "grounded", "combined", "lookahead"),
-                     multi_turn=("combined", "lookahead"), cases=None) -> list[Row]:
+                     multi_turn=("combined", "lookahead"), cases=None, tau: float | None = None
+                     ) -> list[Row]:
     """The interactive rows of Fig. 8 on the 265 ambiguous cases (or ``cases``): for each
     chooser of ``choosers`` (``dialogue.choose``), one question, the simulator's answer and
     a second run of F_T; for each of ``multi_turn``, a dialogue of at most 3 questions that
-    stops once the robot is confident (``dialogue.play_dialogue``)."""
+    stops once the robot is sure (``dialogue.play_dialogue``): for a learned chooser, when
+    ask-or-act would act (``ask_or_act.calibrated_stop(tau)``, if ``tau`` is given), else
+    when ``dialogue.confident`` holds."""
     from .dialogue import play_dialogue
     from .interact import Robot, play_one_question
     ds = ds or D.load_dataset()
@@ -151,7 +154,10 @@ def interactive_rows(ds=None, robot=None, choosers=("learned", "grounded", "comb
     cases = ds.simulator_cases() if cases is None else cases
     games = [(SYSTEMS[c], "one question", lambda r, d, case, c=c: play_one_question(r, d, case, c))
              for c in choosers]
-    games += [(SYSTEMS[c], "multi-turn", lambda r, d, case, c=c: play_dialogue(r, d, case, c))
+    from .ask_or_act import calibrated_stop
+    stop = lambda c: calibrated_stop(tau) if tau is not None and c != "lookahead" else True
+    games += [(SYSTEMS[c], "multi-turn",
+               lambda r, d, case, c=c, s=stop(c): play_dialogue(r, d, case, c, stop=s))
               for c in (multi_turn or ())]
     rows = []
     for name, which, play in games:

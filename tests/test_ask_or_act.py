@@ -93,3 +93,20 @@ def test_ask_or_act_acts_below_the_threshold_and_asks_above(dataset):
     assert acted.questions == [] and acted.command == case.text
     asked = A.play_ask_or_act(robot, dataset, case, valid, tau=-np.inf)
     assert len(asked.questions) == 1
+
+
+def test_table_rows_on_a_few_cases_count_questions_and_refusals(dataset):
+    from it2p_lite import evaluate
+    from it2p_lite.interact import Robot
+    robot = Robot(samples=8)
+    cases = dataset.simulator_cases()[:6]
+    rows = evaluate.interactive_rows(dataset, robot, choosers=("learned", "combined"),
+                                     multi_turn=("combined",), cases=cases, tau=0.5)
+    assert [(r.system, r.cases) for r in rows] == [
+        ("it2p", "one question"), ("it2p-combined", "one question"), ("it2p-combined", "multi-turn")]
+    for r in rows:
+        assert r.n == 6 and 0 <= r.hits <= 6 and 0 <= r.refused <= 6
+    assert rows[0].questions == rows[1].questions == 1.0 and rows[2].questions <= 3
+    always_act = A.calibrated_stop(np.inf)
+    assert always_act(robot, cases[0].text, *robot.heatmaps(cases[0].text))
+    assert "ask or act" in evaluate.format_table(rows + [evaluate.Row("ask-or-act", "all", 4, 3, 0.5, 1)])
