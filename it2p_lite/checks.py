@@ -662,6 +662,7 @@ def check_simulator_answer(fn) -> None:
         if got == ref:
             counts["refused" if ref is None else "colour" if q in D.COLOURS else "position"] += 1
             continue
+        hint = ""
         if ref is None and got == []:
             hint = " (a refused question appends nothing: return None, not an empty list)"
         elif ref is None:
@@ -669,7 +670,9 @@ def check_simulator_answer(fn) -> None:
                 hint = f" ({q!r} is not among the questions valid for this command: the simulator refuses it, return None)"
             else:
                 hint = (f" ({q!r} would add {' '.join(QUESTION_WORDS[q])!r}, which the command already says: "
-                        "the simulator refuses a question that repeats the command, return None)")
+                        "the simulator refuses a question that repeats the command, return None"
+                        + ("; compare the words as L.tokenize gives them, lower-case and without punctuation)"
+                           if not set(QUESTION_WORDS[q]) & set(command.split()) else ")"))
         elif got is None:
             hint = " (the question is valid and adds something new: the person answers it)"
         elif got == []:

@@ -32,10 +32,10 @@ NAMES = {"baseline": "Baseline (CNN + summed word vectors)", "t2p": "Text2Pickup
 #: chooser (``dialogue.choose``) -> system name in the table
 SYSTEMS = {"learned": "it2p", "grounded": "it2p-grounded", "combined": "it2p-combined",
            "lookahead": "it2p-lookahead"}
-SETS = {"unambiguous": "994 unambiguous", "ambiguous": "265 ambiguous, no question",
-        "one question": "265 ambiguous, one question",
-        "multi-turn": "265 ambiguous, <=3 questions",
-        "all": "all 1259, ask or act"}
+SETS = {"unambiguous": "{n} unambiguous", "ambiguous": "{n} ambiguous, no question",
+        "one question": "{n} ambiguous, one question",
+        "multi-turn": "{n} ambiguous, <=3 questions",
+        "all": "all {n}, ask or act"}
 
 
 @dataclass
@@ -189,7 +189,7 @@ def format_table(rows: list[Row]) -> str:
     lines = [head + ("  questions  refused" if asks else "")]
     for r in rows:
         paper = f"{r.paper:7.2f}%" if r.paper is not None else "      -"
-        line = (f"{NAMES.get(r.system, r.system):40s} {SETS.get(r.cases, r.cases):28s} "
+        line = (f"{NAMES.get(r.system, r.system):40s} {SETS.get(r.cases, r.cases).format(n=r.n):28s} "
                 f"{r.accuracy:7.2f}% {paper}")
         if asks:
             line += f"  {r.questions:9.2f}  {r.refused:7d}"

@@ -155,9 +155,10 @@ class Panel:
     def _say(self, text: str) -> str:
         self.transcript.append(f"Robot: {text}")
         self._enable(self.conv.waiting is not None)
-        self.log.clear_output()
-        with self.log:
-            print("\n".join(self.transcript))
+        # widget state only (no output messages to the running cell), so driving the panel
+        # from code prints nothing extra and a notebook's stored outputs stay the same
+        self.log.outputs = ()
+        self.log.append_stdout("\n".join(self.transcript) + "\n")
         self._draw()
         return text
 
@@ -166,17 +167,22 @@ class Panel:
             b.disabled = not on
 
     def _draw(self) -> None:
+        import io
+
         import matplotlib.pyplot as plt
         import torch
+        from IPython.display import Image
         m_p, m_u = (torch.as_tensor(m).float().numpy() for m in self.conv.maps)
-        self.view.clear_output(wait=True)
-        with self.view:
-            fig, ax = plt.subplots(1, 3, figsize=(9, 3))
-            ax[0].imshow(self.ds.image(self.conv.image))
-            ax[0].plot(*self.conv.turns[-1].point, "w+", ms=14, mew=2)
-            ax[1].imshow(m_p, cmap="magma")
-            ax[2].imshow(m_u, cmap="viridis")
-            for a, t in zip(ax, ["image + pick", "M_p", "M_u"]):
-                a.set_title(t, fontsize=9)
-                a.axis("off")
-            plt.show()
+        fig, ax = plt.subplots(1, 3, figsize=(9, 3))
+        ax[0].imshow(self.ds.image(self.conv.image))
+        ax[0].plot(*self.conv.turns[-1].point, "w+", ms=14, mew=2)
+        ax[1].imshow(m_p, cmap="magma")
+        ax[2].imshow(m_u, cmap="viridis")
+        for a, t in zip(ax, ["image + pick", "M_p", "M_u"]):
+            a.set_title(t, fontsize=9)
+            a.axis("off")
+        png = io.BytesIO()
+        fig.savefig(png, format="png", dpi=80, bbox_inches="tight")
+        plt.close(fig)
+        self.view.outputs = ()
+        self.view.append_display_data(Image(data=png.getvalue()))

@@ -1,0 +1,212 @@
+"""The graders of lesson 06 pass on the reference answers and fail on planted errors."""
+import numpy as np
+import pytest
+import torch
+
+from it2p_lite import checks
+from it2p_lite import data as D
+from it2p_lite.dialogue import as_mass, near_peak, peak_share
+from it2p_lite.language import tokenize
+from it2p_lite.simulator import QUESTION_WORDS
+
+
+def _passes(capsys, check, fn):
+    check(fn)
+    assert capsys.readouterr().out.startswith("passed: ")
+
+
+# ---- the answering simulator
+def _reference_answer(case, question, command, valid):
+    words = QUESTION_WORDS[question]
+    if question not in valid or set(words) & set(tokenize(command)):
+        return None
+    if question in D.COLOURS:
+        return [case.colour]
+    labels = case.position.split()
+    return list(words) if question in labels else list(QUESTION_WORDS[labels[0]])
+
+
+def test_simulator_answer_passes_on_reference(capsys):
+    _passes(capsys, checks.check_simulator_answer, _reference_answer)
+
+
+def test_simulator_answer_passes_on_the_package(capsys):
+    from it2p_lite.simulator import answer
+
+    def via_package(case, question, command, valid):
+        ans = answer(case, question, command, valid)
+        return None if ans.refused else ans.words
+    _passes(capsys, checks.check_simulator_answer, via_package)
+
+
+def _without(rule):
+    """The reference with a refusal rule left out: ``valid``, ``repeats`` or ``both``."""
+    def fn(case, question, command, valid):
+        if rule == "valid" and set(QUESTION_WORDS[question]) & set(tokenize(command)):
+            return None
+        if rule == "repeats" and question not in valid:
+            return None
+        if question in D.COLOURS:
+            return [case.colour]
+        labels = case.position.split()
+        return list(QUESTION_WORDS[question]) if question in labels else list(QUESTION_WORDS[labels[0]])
+    return fn
+
+
+@pytest.mark.parametrize("rule, message", [("valid", "not among the questions valid"),
+                                           ("repeats", "repeats the command")])
+def test_simulator_answer_fails_without_a_refusal_rule(rule, message):
+    with pytest.raises(AssertionError, match=message):
+        checks.check_simulator_answer(_without(rule))
+
+
+def test_simulator_answer_fails_with_split_instead_of_tokenize():
+    def split_words(case, question, command, valid):
+        if question not in valid or set(QUESTION_WORDS[question]) & set(command.split()):
+            return None
+        return _without("both")(case, question, command, valid)
+    with pytest.raises(AssertionError, match="L.tokenize"):
+        checks.check_simulator_answer(split_words)
+
+
+def test_simulator_answer_fails_when_echoing_the_colour_asked():
+    def echo(case, question, command, valid):
+        ref = _reference_answer(case, question, command, valid)
+        return [question] if ref is not None and question in D.COLOURS else ref
+    with pytest.raises(AssertionError, match="intended block's colour"):
+        checks.check_simulator_answer(echo)
+
+
+def test_simulator_answer_fails_with_the_whole_position_field():
+    def whole(case, question, command, valid):
+        ref = _reference_answer(case, question, command, valid)
+        if ref is None or question in D.COLOURS or question in case.position.split():
+            return ref
+        return case.position.split()
+    with pytest.raises(AssertionError, match="several labels"):
+        checks.check_simulator_answer(whole)
+
+
+def test_simulator_answer_fails_with_labels_for_words():
+    def labels(case, question, command, valid):
+        ref = _reference_answer(case, question, command, valid)
+        if ref is None or question in D.COLOURS:
+            return ref
+        return [question] if question in case.position.split() else [case.position.split()[0]]
+    with pytest.raises(AssertionError, match="label's words"):
+        checks.check_simulator_answer(labels)
+
+
+def test_simulator_answer_fails_with_empty_refusal():
+    with pytest.raises(AssertionError, match="not an empty list"):
+        checks.check_simulator_answer(lambda *a: _reference_answer(*a) or [])
+
+
+def test_simulator_answer_fails_with_a_string():
+    with pytest.raises(AssertionError, match="list of words"):
+        checks.check_simulator_answer(
+            lambda *a: None if _reference_answer(*a) is None else " ".join(_reference_answer(*a)))
+
+
+# ---- the look-ahead's expected uncertainty
+def _reference_expected(m_p, answer_maps):
+    u = 1 - peak_share(answer_maps)
+    p = (near_peak(answer_maps) * as_mass(m_p[None])[0]).sum(1)
+    p = p / p.sum() if p.sum() > 0 else torch.full_like(p, 1 / len(p))
+    return float((p * u).sum())
+
+
+def test_expected_uncertainty_passes_on_reference(capsys):
+    _passes(capsys, checks.check_expected_uncertainty, _reference_expected)
+
+
+def test_expected_uncertainty_matches_the_lookahead(capsys):
+    # the package's own computation, through score_maps on a made-up batch of maps
+    from it2p_lite.dialogue import LABELS, score_maps
+    heat = torch.from_numpy(np.stack([D.gaussian_heatmap(60 + 9 * k, 60 + 5 * k) for k in range(1 + len(LABELS))]))
+    m_p = torch.from_numpy(D.gaussian_heatmap(60, 60) + 0.8 * D.gaussian_heatmap(190, 190))
+    la = score_maps("pick up the block", heat.float(), m_p.float(), torch.zeros(64, 64))
+    k = {q: j for j, q in enumerate(LABELS)}
+    got = _reference_expected(m_p.float(), heat[[1 + k[a] for a in D.COLOURS]].float())
+    assert abs(got - la.expected["red"]) < 1e-6
+
+
+@pytest.mark.parametrize("wrong, message", [
+    (lambda m_p, maps: float((1 - peak_share(maps)).mean()), "not equally"),
+    (lambda m_p, maps: 1 - _reference_expected(m_p, maps), "1 - its peak share"),
+    (lambda m_p, maps: float(((near_peak(maps) * as_mass(m_p[None])[0]).sum(1) * (1 - peak_share(maps))).sum()),
+     "normalise p"),
+])
+def test_expected_uncertainty_fails_on_planted_errors(wrong, message):
+    with pytest.raises(AssertionError, match=message):
+        checks.check_expected_uncertainty(wrong)
+
+
+def test_expected_uncertainty_fails_without_the_uniform_fallback():
+    def no_fallback(m_p, maps):
+        p = (near_peak(maps) * as_mass(m_p[None])[0]).sum(1)
+        return float((p / p.sum() * (1 - peak_share(maps))).sum())
+    with pytest.raises(AssertionError, match="equal weights"):
+        checks.check_expected_uncertainty(no_fallback)
+
+
+# ---- conformal risk control
+def _reference_threshold(scores, wrong, level):
+    scores, wrong = np.asarray(scores, float), np.asarray(wrong, bool)
+    n, best = len(scores), -np.inf
+    for tau in np.unique(scores):
+        if (np.sum(wrong & (scores <= tau)) + 1) / (n + 1) > 1 - level + 1e-12:
+            break
+        best = float(tau)
+    return best
+
+
+def test_conformal_threshold_passes_on_reference(capsys):
+    _passes(capsys, checks.check_conformal_threshold, _reference_threshold)
+
+
+def test_conformal_threshold_passes_on_the_package(capsys):
+    from it2p_lite.ask_or_act import conformal_threshold
+    _passes(capsys, checks.check_conformal_threshold, conformal_threshold)
+
+
+def _no_correction(scores, wrong, level):
+    n, best = len(scores), -np.inf
+    for tau in np.unique(scores):
+        if np.sum(wrong & (scores <= tau)) / n > 1 - level:
+            break
+        best = float(tau)
+    return best
+
+
+def _risk_of_acted(scores, wrong, level):
+    n, best = len(scores), -np.inf
+    for tau in np.unique(scores):
+        acted = scores <= tau
+        if (n * np.sum(wrong & acted) / acted.sum() + 1) / (n + 1) > 1 - level + 1e-12:
+            break
+        best = float(tau)
+    return best
+
+
+def _ignoring_ties(scores, wrong, level):
+    n, order = len(scores), np.argsort(scores, kind="stable")
+    best = -np.inf
+    for k, j in enumerate(order):
+        if (np.sum(wrong[order[:k + 1]]) + 1) / (n + 1) > 1 - level + 1e-12:
+            break
+        best = float(scores[j])
+    return best
+
+
+@pytest.mark.parametrize("wrong_fn, message", [
+    (_no_correction, "finite-sample correction"),
+    (_risk_of_acted, "over all n"),
+    (_ignoring_ties, "every equal score"),
+    (lambda s, w, level: max(_reference_threshold(s, w, level), float(np.min(s))), "always asks"),
+    (lambda s, w, level: None if _reference_threshold(s, w, level) == -np.inf else _reference_threshold(s, w, level),
+     "return -np.inf"),
+])
+def test_conformal_threshold_fails_on_planted_errors(wrong_fn, message):
+    with pytest.raises(AssertionError, match=message):
+        checks.check_conformal_threshold(wrong_fn)
