@@ -26,7 +26,6 @@ Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np

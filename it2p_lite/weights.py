@@ -60,30 +60,29 @@ def load_t2p(name: str = "t2p") -> Text2Pickup:
     return model.to(memory_format=torch.channels_last).eval()
 
 
+def _load(name: str, build):
+    """A shipped network: ``build(manifest entry)`` makes it, the verified weights fill it."""
+    entry, ck = load_state(name)
+    model = build(entry)
+    model.load_state_dict(ck["state_dict"])
+    return model.eval()
+
+
 @lru_cache(maxsize=2)
 def load_baseline(name: str = "baseline") -> Baseline:
     """The shipped baseline network, in eval mode."""
-    entry, ck = load_state(name)
-    model = Baseline(entry["model_config"]["input_size"])
-    model.load_state_dict(ck["state_dict"])
-    return model.eval()
+    return _load(name, lambda entry: Baseline(entry["model_config"]["input_size"]))
 
 
 @lru_cache(maxsize=2)
 def load_qgn(name: str = "qgn"):
     """The shipped question network F_Q, in eval mode."""
     from .questions import QuestionNet
-    _entry, ck = load_state(name)
-    model = QuestionNet()
-    model.load_state_dict(ck["state_dict"])
-    return model.eval()
+    return _load(name, lambda _entry: QuestionNet())
 
 
 @lru_cache(maxsize=2)
 def load_chooser(name: str = "chooser"):
     """The shipped grounded question chooser (``grounded.GroundedChooser``), in eval mode."""
     from .grounded import GroundedChooser
-    _entry, ck = load_state(name)
-    model = GroundedChooser()
-    model.load_state_dict(ck["state_dict"])
-    return model.eval()
+    return _load(name, lambda _entry: GroundedChooser())

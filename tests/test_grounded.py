@@ -1,7 +1,6 @@
 """The grounded question chooser: features from F_T, the network, its training, its use."""
 import os
 
-import pytest
 import torch
 
 from it2p_lite import data as D

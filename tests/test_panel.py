@@ -1,8 +1,8 @@
 import pytest
 import torch
 
-from it2p_lite import data as D
 from it2p_lite.panel import Conversation, ConversationError, Panel
+from test_dialogue import FakeRobot
 
 
 class FakeData:
@@ -14,31 +14,12 @@ class FakeData:
         return torch.zeros(8, 8, 3, dtype=torch.uint8).numpy()
 
 
-class TwoBlocks:
+class TwoBlocks(FakeRobot):
     """Blocks at (60, 60) and (190, 190) until the command names ``resolve``; F_Q likes
-    ``order``."""
+    ``order`` (``test_dialogue.FakeRobot``)."""
 
     def __init__(self, order=("purple", "upper", "this"), resolve="purple"):
-        self.order, self.resolve, self.commands = list(order), resolve, []
-
-    def look(self, image):
-        pass
-
-    def heatmaps(self, command):
-        self.commands.append(command)
-        target = D.gaussian_heatmap(60, 60)
-        other = D.gaussian_heatmap(190, 190) * (0.0 if self.resolve in command.split() else 0.99)
-        m_p = torch.from_numpy(target + other)
-        return m_p, torch.zeros_like(m_p)
-
-    def question_scores(self, command, m_p, m_u):
-        s = torch.zeros(len(D.QUESTIONS))
-        for k, q in enumerate(self.order):
-            s[D.QUESTIONS.index(q)] = len(self.order) - k
-        return s
-
-    def point(self, m_p):
-        return D.heatmap_argmax(m_p.numpy())
+        super().__init__(list(order), resolve)
 
 
 def conversation(**kw):
