@@ -1,7 +1,7 @@
 """``python -m it2p_lite bench --json``: the time of one interaction turn on this machine:
 image and command in, T MC-dropout samples, M_p and M_u, and F_Q's question ranking out
 (median after warm-up); ``turn_with_chooser_ms`` adds the question the robot asks, F_Q x the
-grounded chooser (its F_T maps of 29 commands in one batch). ``bench --ik``: Baxter's inverse kinematics over the table."""
+grounded chooser (F_T's maps of the command with each question's words, one batch). ``bench --ik``: Baxter's inverse kinematics over the table."""
 from __future__ import annotations
 
 import json
@@ -23,23 +23,32 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
     ds_root = D.find_data_root()
     im = D.read_image(ds_root / "train_img" / f"{image:04d}.jpg")
     pred = Predictor(samples=samples)
-    times, chooser = [], []
-    robot = None
-    for k in range(warmup + repeats):
-        t0 = time.perf_counter()
+    def timed(turn):
+        times = []
+        for k in range(warmup + repeats):
+            t0 = time.perf_counter()
+            turn()
+            if k >= warmup:
+                times.append(1000 * (time.perf_counter() - t0))
+        return times
+
+    def turn():
         m_p, m_u, _ = pred.heatmaps(im, command)
         D.heatmap_argmax(m_p)
         pred.rank_questions(m_p, m_u)
-        t1 = time.perf_counter()
-        if pred.qgn is not None:  # the robot's own question: F_Q x the grounded chooser
-            if robot is None:
-                from .interact import Robot
-                robot = Robot(t2p=pred.model, qgn=pred.qgn, samples=samples)
-                robot.look(im)
+        return m_p, m_u
+
+    times = timed(turn)
+    chooser = times
+    if pred.qgn is not None:  # the robot's own question too: F_Q x the grounded chooser
+        from .interact import Robot
+        robot = Robot(t2p=pred.model, qgn=pred.qgn, samples=samples)
+        robot.look(im)
+
+        def turn_and_choose():
+            m_p, m_u = turn()
             robot.combined_scores(command, torch.as_tensor(m_p), torch.as_tensor(m_u))
-        if k >= warmup:
-            times.append(1000 * (t1 - t0))
-            chooser.append(1000 * (time.perf_counter() - t0))
+        chooser = timed(turn_and_choose)
     return {"turn_ms": round(statistics.median(times), 1), "min_ms": round(min(times), 1),
             "turn_with_chooser_ms": round(statistics.median(chooser), 1),
             "max_ms": round(max(times), 1), "samples": samples, "repeats": repeats,

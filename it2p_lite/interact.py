@@ -33,7 +33,7 @@ class Robot:
         self._chooser = chooser
         self.samples, self.seed, self.beta = samples, seed, beta
         self.bank = CommandBank()
-        self._image_id, self._tensors, self._feats = None, None, None
+        self._image_id, self._tensors, self._feats, self._canonical = None, None, None, None
         self._maps: OrderedDict = OrderedDict()  # (image digest, command) -> (M_p, M_u)
 
     @property
@@ -47,12 +47,14 @@ class Robot:
     @torch.no_grad()
     def grounded_scores(self, command: str, m_p, m_u) -> torch.Tensor:
         """The grounded chooser's logits (15,) for the command: F_T's maps of the command
-        with each question's words and of the 14 canonical commands, in one batch."""
+        with each question's words (one batch) and of the 14 canonical commands (once per
+        image)."""
         from .dialogue import augmented_commands, augmented_heatmaps
         from .grounded import CANONICAL, question_features
-        cmds = augmented_commands(command)
-        heat = augmented_heatmaps(self.t2p, self.features(), self.bank, cmds + CANONICAL)
-        f, g = question_features(command, m_p, m_u, heat[:len(cmds)], heat[len(cmds):])
+        if self._canonical is None:  # "pick up the red block", ...: once per image
+            self._canonical = augmented_heatmaps(self.t2p, self.features(), self.bank, CANONICAL)
+        heat = augmented_heatmaps(self.t2p, self.features(), self.bank, augmented_commands(command))
+        f, g = question_features(command, m_p, m_u, heat, self._canonical)
         self.chooser.eval()
         return self.chooser(f[None], g[None])[0]
 
@@ -78,7 +80,7 @@ class Robot:
         if digest == self._image_id:
             return
         self.size = (im.shape[1], im.shape[0])
-        self._image, self._feats, self._image_id = im, None, digest
+        self._image, self._feats, self._image_id, self._canonical = im, None, digest, None
         self._tensors = [images_to_tensor([im], self.t2p.config.input_size), None]
 
     @torch.no_grad()
