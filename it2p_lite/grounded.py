@@ -123,11 +123,8 @@ def feature_cache(t2p, ds: D.Dataset, keys, maps, path=None, progress: bool = Tr
     from .dialogue import augmented_commands, augmented_heatmaps
     from .hourglass import images_to_tensor
     from .language import CommandBank
-    cache = {}
-    if path is not None and Path(path).exists():
-        saved = torch.load(path, weights_only=True)
-        cache = {(int(i), c): (f, g) for i, c, f, g in
-                 zip(saved["images"].tolist(), saved["commands"], saved["f"], saved["g"])}
+    from .questions import read_cache, write_cache
+    cache = read_cache(path, ("f", "g"))
     todo = sorted({k for k in keys if k not in cache})
     bank, image = CommandBank(), None
     t2p.eval()
@@ -140,12 +137,7 @@ def feature_cache(t2p, ds: D.Dataset, keys, maps, path=None, progress: bool = Tr
         m_p, m_u = (m.float() for m in maps[(i, command)])
         cache[(i, command)] = question_features(command, m_p, m_u, aug, canon)
     if path is not None and todo:
-        from .train import atomic_save
-        items = sorted(cache.items())
-        atomic_save({"images": torch.tensor([k[0] for k, _ in items]),
-                     "commands": [k[1] for k, _ in items],
-                     "f": torch.stack([v[0] for _, v in items]),
-                     "g": torch.stack([v[1] for _, v in items])}, path)
+        write_cache(path, cache, ("f", "g"))
     return cache
 
 

@@ -82,12 +82,7 @@ def heatmap_cache(t2p, ds: D.Dataset, examples, samples: int = 100, seed: int = 
     from .language import CommandBank
     from .uncertainty import mc_dropout_heatmaps
     keys = sorted({(i, c) for i, c, _ in examples})
-    cache = {}
-    if path is not None and Path(path).exists():
-        saved = torch.load(path, weights_only=True)
-        cache = {(int(i), c): (p, u) for (i, c), p, u in
-                 zip(zip(saved["images"].tolist(), saved["commands"]), saved["m_p"], saved["m_u"])} \
-            if "commands" in saved else {}
+    cache = read_cache(path, ("m_p", "m_u"))
     todo = [k for k in keys if k not in cache]
     bank, image, tensor = CommandBank(), None, None
     for i, command in tqdm(todo, desc="M_p, M_u", disable=not progress or not todo):
@@ -97,13 +92,30 @@ def heatmap_cache(t2p, ds: D.Dataset, examples, samples: int = 100, seed: int = 
         m_p, m_u = mc_dropout_heatmaps(t2p, tensor, w, n, samples, seed=seed)
         cache[(i, command)] = (m_p.half(), m_u.half())
     if path is not None and todo:
-        from .train import atomic_save
-        items = sorted(cache.items())
-        atomic_save({"images": torch.tensor([k[0] for k, _ in items]),
-                     "commands": [k[1] for k, _ in items],
-                     "m_p": torch.stack([v[0] for _, v in items]),
-                     "m_u": torch.stack([v[1] for _, v in items])}, path)
+        write_cache(path, cache, ("m_p", "m_u"))
     return cache
+
+
+def read_cache(path, names) -> dict:
+    """{(image, command): (tensor, tensor)} from a cache file of ``write_cache`` (tensors
+    and strings only, read with weights_only); {} when there is none."""
+    if path is None or not Path(path).exists():
+        return {}
+    saved = torch.load(path, weights_only=True)
+    if not {"images", "commands", *names} <= set(saved):
+        return {}
+    return {(int(i), c): (a, b) for i, c, a, b in
+            zip(saved["images"].tolist(), saved["commands"], saved[names[0]], saved[names[1]])}
+
+
+def write_cache(path, cache: dict, names) -> None:
+    """Write {(image, command): (tensor, tensor)} atomically, the pairs stacked as ``names``."""
+    from .train import atomic_save
+    items = sorted(cache.items())
+    atomic_save({"images": torch.tensor([k[0] for k, _ in items]),
+                 "commands": [k[1] for k, _ in items],
+                 names[0]: torch.stack([v[0] for _, v in items]),
+                 names[1]: torch.stack([v[1] for _, v in items])}, path)
 
 
 def heatmap_cache_path() -> Path:
