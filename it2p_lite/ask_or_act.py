@@ -130,18 +130,11 @@ def test_cases(ds: D.Dataset) -> list[tuple[D.SimulatorCase, list[str], bool]]:
 
 def play_ask_or_act(robot, ds: D.Dataset, case: D.SimulatorCase, valid: list[str], tau: float,
                     chooser: str = "combined"):
-    """Act at once if ``act_score`` <= ``tau``, else ask ``chooser``'s best question once
-    (``dialogue.play_dialogue``); returns the Episode."""
+    """Act at once if ``act_score`` <= ``tau``, else ask ``chooser``'s best question once:
+    ``dialogue.play_dialogue`` with one question and ``calibrated_stop(tau)``."""
     from .dialogue import play_dialogue
-    from .interact import Episode
-    robot.look(ds.image(case.image))
-    m_p, m_u = robot.heatmaps(case.text)
-    if act_score(robot.grounded_scores(case.text, m_p, m_u), case.text) <= tau:
-        ep = Episode(case, command=case.text, point=robot.point(m_p))
-        ep.success = D.is_success(*ep.point, case.x, case.y)
-        return ep
-    return play_dialogue(robot, ds, case, chooser, max_questions=1, stop=False, confirm=True,
-                         skip_known=False, valid=valid)
+    return play_dialogue(robot, ds, case, chooser, max_questions=1, stop=calibrated_stop(tau),
+                         confirm=True, skip_known=False, valid=valid)
 
 
 @dataclass

@@ -14,7 +14,7 @@ import torch
 
 from . import data as D
 from .language import tokenize
-from .simulator import QUESTION_WORDS, answer, extend_command
+from .simulator import QUESTION_WORDS, answer, extend_command, repeats  # noqa: F401 (repeats: API)
 from .uncertainty import ucb_map
 
 # Thresholds, all read from ``calibrate()`` on 46 training images (138 unambiguous, 263
@@ -77,9 +77,10 @@ def peak_share(heat: torch.Tensor) -> torch.Tensor:
     return _share(heat) / _IDEAL
 
 
-def repeats(label: str, command: str) -> bool:
-    """Would asking ``label`` repeat a word of ``command`` (the simulator refuses those)?"""
-    return bool(set(QUESTION_WORDS[label]) & set(tokenize(command)))
+def command_kinds(command: str) -> dict[str, bool]:
+    """Does ``command`` name a colour / a position? ``{"colour": ..., "position": ...}``."""
+    words = set(tokenize(command))
+    return {"colour": bool(words & set(D.COLOURS)), "position": bool(words & POSITION_WORDS)}
 
 
 def answer_options(label: str) -> list[str]:
@@ -167,8 +168,7 @@ def score_maps(command: str, heat: torch.Tensor, m_p, m_u) -> Lookahead:
     yes = (near * now).sum(1).tolist()                        # p(answer) before normalising
     k = {q: j for j, q in enumerate(LABELS)}
     axis = candidate_axis(m_p)
-    words = set(tokenize(command))
-    kinds = {"colour": bool(words & set(D.COLOURS)), "position": bool(words & POSITION_WORDS)}
+    kinds = command_kinds(command)
     expected, plausible, same = {"this": u[0] - QUESTION_MARGIN}, {}, {}
     for q in LABELS:
         opts = answer_options(q)
@@ -198,7 +198,7 @@ def known_kinds(command: str, answered: list[str] = ()) -> set[str]:
     """Kinds of attribute whose answer the robot already knows: the colour once the command
     names one (the block has one colour), the position once a position question was
     answered (the simulator gives the same word again). Asking those is pointless."""
-    known = {"colour"} if set(tokenize(command)) & set(D.COLOURS) else set()
+    known = {"colour"} if command_kinds(command)["colour"] else set()
     return known | {"position" for q in answered if q in D.POSITIONS}
 
 

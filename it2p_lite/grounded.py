@@ -33,12 +33,13 @@ import torch
 from torch import nn
 
 from . import data as D
-from .language import tokenize
-from .simulator import QUESTION_WORDS
+from .dialogue import (LABELS, as_mass, augmented_heatmaps, candidate_axis, command_kinds,
+                       near_peak, peak_share)
+from .simulator import QUESTION_WORDS, repeats
+from .uncertainty import ucb_map
 
 PER_QUESTION = ("resolves", "agrees", "exists", "overlaps", "on_axis", "same_kind")
 PER_COMMAND = ("peak_share_now", "max_uncertainty", "names_colour", "names_position")
-LABELS = [q for q in D.QUESTIONS if q != "this"]
 #: The command F_T reads to find "the q block": "pick up the upper right block".
 CANONICAL = [f"pick up the {' '.join(QUESTION_WORDS[q])} block" for q in LABELS]
 
@@ -47,13 +48,11 @@ def question_features(command: str, m_p, m_u, augmented, canonical):
     """(15, 6) per-question and (4,) per-command features (module docstring) from the
     current M_p, M_u, F_T's maps of ``dialogue.augmented_commands(command)`` (15) and of
     ``CANONICAL`` (14) on the same image."""
-    from .dialogue import POSITION_WORDS, as_mass, candidate_axis, near_peak, peak_share
-    from .uncertainty import ucb_map
     m_p, m_u = torch.as_tensor(m_p).float(), torch.as_tensor(m_u).float()
     now = as_mass(m_p[None])[0]
     aug = augmented[1:]
-    words = set(tokenize(command))
-    names_colour, names_position = bool(words & set(D.COLOURS)), bool(words & POSITION_WORDS)
+    kinds = command_kinds(command)
+    names_colour, names_position = kinds["colour"], kinds["position"]
     axis = candidate_axis(m_p)
     share_now = float(peak_share(ucb_map(m_p, m_u))[0])
     f = torch.zeros(len(D.QUESTIONS), len(PER_QUESTION))
@@ -80,8 +79,7 @@ def combined_scores(v_q: torch.Tensor, grounded: torch.Tensor, command: str) -> 
 
 def allowed(command: str) -> torch.Tensor:
     """(15,) bool: the questions that do not repeat a word of ``command``."""
-    words = set(tokenize(command))
-    return torch.tensor([not (set(QUESTION_WORDS[q]) & words) for q in D.QUESTIONS])
+    return torch.tensor([not repeats(q, command) for q in D.QUESTIONS])
 
 
 class GroundedChooser(nn.Module):
@@ -110,7 +108,6 @@ class GroundedChooser(nn.Module):
 @torch.no_grad()
 def canonical_maps(t2p, feats, bank) -> torch.Tensor:
     """F_T's maps of the 14 ``CANONICAL`` commands on one encoded image."""
-    from .dialogue import augmented_heatmaps
     return augmented_heatmaps(t2p, feats, bank, CANONICAL)
 
 
@@ -120,7 +117,7 @@ def feature_cache(t2p, ds: D.Dataset, keys, maps, path=None, progress: bool = Tr
     (``questions.heatmap_cache``), cached in ``path`` (tensors only)."""
     from tqdm import tqdm
 
-    from .dialogue import augmented_commands, augmented_heatmaps
+    from .dialogue import augmented_commands
     from .hourglass import images_to_tensor
     from .language import CommandBank
     from .questions import read_cache, write_cache

@@ -35,6 +35,7 @@ class Robot:
         self.bank = CommandBank()
         self._image_id, self._tensors, self._feats, self._canonical = None, None, None, None
         self._maps: OrderedDict = OrderedDict()  # (image digest, command) -> (M_p, M_u)
+        self._grounded_last = None
 
     @property
     def chooser(self):
@@ -48,15 +49,21 @@ class Robot:
     def grounded_scores(self, command: str, m_p, m_u) -> torch.Tensor:
         """The grounded chooser's logits (15,) for the command: F_T's maps of the command
         with each question's words (one batch) and of the 14 canonical commands (once per
-        image)."""
+        image). The last result is kept: ask-or-act's stopping rule and the question it
+        then asks score the same command on the same maps."""
         from .dialogue import augmented_commands, augmented_heatmaps
-        from .grounded import CANONICAL, question_features
+        from .grounded import canonical_maps, question_features
+        last = self._grounded_last
+        if last and last[0] == (self._image_id, command) and last[1] is m_p and last[2] is m_u:
+            return last[3]
         if self._canonical is None:  # "pick up the red block", ...: once per image
-            self._canonical = augmented_heatmaps(self.t2p, self.features(), self.bank, CANONICAL)
+            self._canonical = canonical_maps(self.t2p, self.features(), self.bank)
         heat = augmented_heatmaps(self.t2p, self.features(), self.bank, augmented_commands(command))
         f, g = question_features(command, m_p, m_u, heat, self._canonical)
         self.chooser.eval()
-        return self.chooser(f[None], g[None])[0]
+        scores = self.chooser(f[None], g[None])[0]
+        self._grounded_last = ((self._image_id, command), m_p, m_u, scores)
+        return scores
 
     @torch.no_grad()
     def combined_scores(self, command: str, m_p, m_u) -> torch.Tensor:

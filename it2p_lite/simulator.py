@@ -18,6 +18,11 @@ QUESTION_WORDS.update({"upperright": ["upper", "right"], "lowerright": ["lower",
                        "this": []})
 
 
+def repeats(label: str, command: str) -> bool:
+    """Would asking ``label`` repeat a word of ``command`` (the simulator refuses those)?"""
+    return bool(set(QUESTION_WORDS[label]) & set(tokenize(command)))
+
+
 def question_text(label: str) -> str:
     """How the robot asks: ``"upperright"`` -> ``"Upper right one?"``."""
     if label not in QUESTION_WORDS:
@@ -53,7 +58,7 @@ def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str],
     if question not in valid:
         return Answer(question, [], "", False, True, "not a question that resolves this command")
     qwords = QUESTION_WORDS[question]
-    if set(qwords) & set(tokenize(command)):
+    if repeats(question, command):
         return Answer(question, [], "", False, True, "repeats what the command already says")
     if question == "this":
         if pointed is None:
