@@ -9,6 +9,17 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
+def positive_int(text: str) -> int:
+    """argparse type: a whole number of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
+    return value
+
+
 def _reproduce(args) -> int:
     import torch
     from . import data as D
@@ -52,27 +63,43 @@ def _reproduce(args) -> int:
     return 0
 
 
-def _train(args) -> int:
-    from .train import TrainConfig, fast_mode, ship, train
+def train_config(args):
+    """The ``TrainConfig`` of a ``train`` command line: the model's defaults (the paper's
+    training for ``t2p --config paper``), then the flags given."""
+    from .train import PAPER_TRAINING, TrainConfig, fast_mode
     cfg = TrainConfig(model=args.model, size=args.config, seed=args.seed, device=args.device,
-                      threads=args.threads, question_loss=args.question_loss)
-    if args.epochs is not None:
-        cfg.epochs = args.epochs
+                      threads=args.threads, question_loss=args.question_loss, amp=args.amp)
+    if args.config == "paper" and args.model == "t2p":
+        for key, value in PAPER_TRAINING.items():
+            setattr(cfg, key, value)
     elif args.model == "baseline":
         cfg.epochs = 150
     elif args.model == "qgn":
         cfg.epochs = 30
     elif args.model == "chooser":
         cfg.epochs, cfg.lr = 40, 5e-3
+    for key in ("epochs", "images_per_batch", "commands_per_image", "lr", "max_train_images",
+                "eval_every"):
+        if getattr(args, key) is not None:
+            setattr(cfg, key, getattr(args, key))
     if fast_mode():
         cfg.epochs, cfg.max_train_images = 1, 16
+    return cfg
+
+
+def _train(args) -> int:
+    from .train import ship, train
+    cfg = train_config(args)
     run_dir = Path(args.run_dir or REPO / "runs" / args.model)
     summary = train(cfg, run_dir, progress=not args.no_progress)
+    if summary["rank"] != 0:  # under torchrun, rank 0 reports and ships
+        return 0
     acc = summary["test_accuracy"]
     what = ("test commands whose best question is a valid one" if args.model in ("qgn", "chooser")
             else "the 994 test commands")
-    print(f"{args.model}: test accuracy {100 * acc:.2f}% on {what} after "
-          f"{summary['epoch']} epochs, {summary['wall_s'] / 60:.1f} min")
+    result = f"test accuracy {100 * acc:.2f}% on {what}" if acc is not None else "not evaluated"
+    print(f"{args.model}: {result} after {summary['epoch']} epochs, "
+          f"{summary['wall_s'] / 60:.1f} min ({summary['world']} process(es))")
     if args.ship:
         command = "python -m it2p_lite train " + " ".join(sys.argv[2:])
         path = ship(summary, args.model, command.strip())
@@ -146,10 +173,24 @@ def parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("train", help="train a network and ship its weights")
     t.add_argument("model", choices=["t2p", "baseline", "qgn", "chooser"])
-    t.add_argument("--epochs", type=int, default=None)
-    t.add_argument("--config", default="lite", choices=["lite", "paper"])
+    t.add_argument("--epochs", type=positive_int, default=None)
+    t.add_argument("--config", default="lite", choices=["lite", "paper"],
+                   help="network size: lite (CPU) or paper (Sec. III-C; with t2p also the "
+                        "paper's training: Adam 1e-5, batch 8, 300 epochs)")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--device", default="cpu")
+    t.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (under torchrun "
+                                                   "each process takes its own GPU)")
+    t.add_argument("--amp", default="auto", choices=["auto", "off", "bf16", "fp16"],
+                   help="mixed precision (auto: bf16, or fp16 with loss scaling, on CUDA; "
+                        "off on the CPU)")
+    t.add_argument("--images-per-batch", type=positive_int, default=None)
+    t.add_argument("--commands-per-image", type=positive_int, default=None)
+    t.add_argument("--lr", type=float, default=None)
+    t.add_argument("--max-train-images", type=positive_int, default=None,
+                   help="train on the first N training images only (quick runs)")
+    t.add_argument("--eval-every", type=int, default=None,
+                   help="test accuracy every N epochs (default 1; always after the last; "
+                        "0: never)")
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--run-dir", default=None, help="checkpoints (default runs/MODEL); resumes")
     t.add_argument("--no-ship", dest="ship", action="store_false",

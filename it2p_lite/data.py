@@ -130,10 +130,14 @@ def load_question_file(path: str | os.PathLike) -> dict[str, list[str]]:
             info = zf.getinfo("arr_0.npy")
             if info.file_size > MAX_NPZ_ENTRY:
                 raise DataError(f"{path}: entry of {info.file_size} bytes is too large")
+            chunks, size = [], 0  # inflate a megabyte at a time, never past the cap
             with zf.open(info) as f:
-                raw = f.read(MAX_NPZ_ENTRY + 1)
-        if len(raw) > MAX_NPZ_ENTRY:
-            raise DataError(f"{path}: entry is too large")
+                while chunk := f.read(1 << 20):
+                    size += len(chunk)
+                    if size > MAX_NPZ_ENTRY:
+                        raise DataError(f"{path}: entry inflates past {MAX_NPZ_ENTRY} bytes")
+                    chunks.append(chunk)
+            raw = b"".join(chunks)
         buf = io.BytesIO(raw)
         version = np.lib.format.read_magic(buf)
         if version == (1, 0):

@@ -81,17 +81,19 @@ def t2p_predictions(model, ds, cases, samples: int = T_SAMPLES, seed: int = 0):
     """Argmax pixel (250 px) of M_p per case: MC dropout with ``samples`` passes, or with
     ``samples=0`` one pass with dropout off (all of an image's commands in one batch)."""
     model.eval()
+    dev = next(model.parameters()).device
     bank, out = CommandBank(), [None] * len(cases)
     for image, ks in _by_image(cases):
-        im = images_to_tensor([ds.image(image)], model.config.input_size)
+        im = images_to_tensor([ds.image(image)], model.config.input_size).to(dev)
         if samples:
             for k in ks:
-                m_p, _ = mc_dropout_heatmaps(model, im, *bank.batch([cases[k][1]]), samples, seed=seed)
-                out[k] = D.heatmap_argmax(m_p.numpy())
+                w, n = bank.batch([cases[k][1]])
+                m_p, _ = mc_dropout_heatmaps(model, im, w.to(dev), n, samples, seed=seed)
+                out[k] = D.heatmap_argmax(m_p.float().cpu().numpy())
         else:
             w, n = bank.batch([cases[k][1] for k in ks])
-            heat = model.decode(model.encode_image(im), model.encoder(w, n))
-            for k, hm in zip(ks, heat):
+            heat = model.decode(model.encode_image(im), model.encoder(w.to(dev), n))
+            for k, hm in zip(ks, heat.float().cpu()):
                 out[k] = D.heatmap_argmax(hm.numpy())
     return out
 
@@ -100,12 +102,13 @@ def t2p_predictions(model, ds, cases, samples: int = T_SAMPLES, seed: int = 0):
 def baseline_predictions(model, ds, cases):
     """The baseline's regressed pixel (250 px) per case."""
     model.eval()
+    dev = next(model.parameters()).device
     bank, out = CommandBank(), [None] * len(cases)
     for image, ks in _by_image(cases):
-        im = images_to_tensor([ds.image(image)], model.input_size)
+        im = images_to_tensor([ds.image(image)], model.input_size).to(dev)
         w, n = bank.batch([cases[k][1] for k in ks])
-        p = model(im.expand(len(ks), -1, -1, -1), summed_word_vectors(w, n))
-        for k, (a, b) in zip(ks, p.tolist()):
+        p = model(im.expand(len(ks), -1, -1, -1), summed_word_vectors(w.to(dev), n))
+        for k, (a, b) in zip(ks, p.float().tolist()):
             out[k] = (a * D.IMAGE_SIZE, b * D.IMAGE_SIZE)
     return out
 

@@ -1,6 +1,7 @@
 """Training loops for Text2Pickup (eq. 2's MSE to a Gaussian heatmap) and the baseline,
 with seeds, a config dataclass, per-epoch test accuracy, atomic checkpoints that resume
-after an interruption, and shipped weights with a manifest.
+after an interruption, and shipped weights with a manifest. On a GPU with mixed precision,
+and over several processes with ``torchrun`` (``distributed.py``).
 
 Introduced in lesson 03 (``notebooks/03_text2pickup.ipynb``).
 """
@@ -50,12 +51,59 @@ class TrainConfig:
     threads: int = 2
     device: str = "cpu"
     max_train_images: int | None = None  #: a subset, for quick runs and tests
-    eval_every: int = 1
+    eval_every: int = 1              #: test accuracy every N epochs and after the last (0: never)
     question_loss: str = "pairs"     #: F_Q: "pairs" (the paper's) or "any-valid"
+    amp: str = "auto"                #: mixed precision: "auto" (bf16 or fp16 on CUDA, off on CPU), "off", "bf16", "fp16"
 
     @property
     def model_config(self):
         return CONFIGS[self.size]
+
+
+#: Sec. IV-A's training of F_T, for ``--config paper``: Adam, learning rate 1e-5, batches of
+#: eight (image, command) pairs, 300 epochs (here an epoch shows every training image once).
+PAPER_TRAINING = {"epochs": 300, "images_per_batch": 8, "commands_per_image": 1, "lr": 1e-5,
+                  "weight_decay": 0.0, "warmup_steps": 0}
+
+
+def check_config(cfg: TrainConfig):
+    """A one-line error for settings no run can use, or a device this machine or this
+    model cannot train on (before any data is read)."""
+    if cfg.model not in ("t2p", "baseline", "qgn", "chooser"):
+        raise ValueError(f"unknown model {cfg.model!r} (choose t2p, baseline, qgn or chooser)")
+    if cfg.size not in CONFIGS:
+        raise ValueError(f"unknown size {cfg.size!r} (choose {', '.join(CONFIGS)})")
+    for key in ("epochs", "images_per_batch", "commands_per_image", "threads"):
+        if not isinstance(getattr(cfg, key), int) or getattr(cfg, key) < 1:
+            raise ValueError(f"{key} must be a whole number of at least 1, got {getattr(cfg, key)!r}")
+    if not isinstance(cfg.eval_every, int) or cfg.eval_every < 0:
+        raise ValueError(f"eval_every must be 0 (never) or more, got {cfg.eval_every!r}")
+    if not (isinstance(cfg.lr, (int, float)) and math.isfinite(cfg.lr) and cfg.lr > 0):
+        raise ValueError(f"lr must be a positive number, got {cfg.lr!r}")
+    dev = cfg.device
+    if dev != "cpu" and not (dev == "cuda" or (dev.startswith("cuda:") and dev[5:].isdigit())):
+        raise ValueError(f"--device {dev}: expected cpu, cuda or cuda:N")
+    if dev != "cpu" and cfg.model not in ("t2p", "baseline"):
+        raise ValueError(f"--device {dev}: {cfg.model} trains on the CPU (a few minutes); "
+                         "only t2p and baseline train on a GPU")
+    if dev.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device {dev}: no CUDA device is available on this machine "
+                         "(torch.cuda.is_available() is False); use --device cpu")
+    if cfg.amp not in ("auto", "off", "bf16", "fp16"):
+        raise ValueError(f"--amp {cfg.amp}: expected auto, off, bf16 or fp16")
+    if cfg.amp == "fp16" and dev == "cpu":
+        raise ValueError("--amp fp16 needs --device cuda (the CPU's LSTM has no float16 "
+                         "kernel); use --amp bf16 on the CPU")
+
+
+def autocast_dtype(cfg: TrainConfig, device: str):
+    """The dtype mixed precision computes in on ``device`` (None: full float32)."""
+    amp = cfg.amp
+    if amp == "auto":
+        if not device.startswith("cuda"):
+            return None
+        amp = "bf16" if torch.cuda.is_bf16_supported() else "fp16"
+    return {"off": None, "bf16": torch.bfloat16, "fp16": torch.float16}[amp]
 
 
 def set_seed(seed: int, threads: int | None = None):
@@ -108,11 +156,11 @@ class PickupTask:
     """Batches and loss for Text2Pickup (eq. 2) and the baseline: a batch holds a few
     images, each with several of its commands, so the image half runs once per image."""
 
-    def __init__(self, cfg: TrainConfig, ds: D.Dataset, model):
-        self.cfg, self.ds, self.model = cfg, ds, model
+    def __init__(self, cfg: TrainConfig, ds: D.Dataset, model, device: str = "cpu"):
+        self.cfg, self.ds, self.model, self.device = cfg, ds, model, device
         ids = ds.train_ids[: cfg.max_train_images] if cfg.max_train_images else ds.train_ids
         self.ids = [i for i in ids if ds.commands.get(i)]
-        self.images = load_images(ds, self.ids, cfg.model_config.input_size)
+        self.images = load_images(ds, self.ids, cfg.model_config.input_size).to(device)
         self.bank = CommandBank()
         self.steps_per_epoch = math.ceil(len(self.ids) / cfg.images_per_batch)
 
@@ -143,25 +191,27 @@ class PickupTask:
                 index.append(k)
         ims = torch.stack(ims)
         w, n = self.bank.batch(texts)
-        index = torch.tensor(index)
+        w, index = w.to(self.device), torch.tensor(index, device=self.device)
         if cfg.model == "t2p":
-            return F.mse_loss(self.model(ims, w, n, index), heatmap_targets(xs, ys))
+            heat = self.model(ims, w, n, index)
+            return F.mse_loss(heat.float(), heatmap_targets(xs, ys).to(self.device))
         pred = self.model(ims, summed_word_vectors(w, n), index)
         target = torch.tensor(np.stack([xs, ys], 1) / D.IMAGE_SIZE, dtype=torch.float32)
-        return F.mse_loss(pred, target)
+        return F.mse_loss(pred.float(), target.to(self.device))
 
     def evaluate(self) -> float:
         return unambiguous_accuracy(self.model, self.cfg.model, self.ds)
 
 
-def build_task(cfg: TrainConfig, ds: D.Dataset, model, progress: bool = True):
+def build_task(cfg: TrainConfig, ds: D.Dataset, model, progress: bool = True,
+               device: str = "cpu"):
     if cfg.model == "qgn":
         from .questions import QuestionTask
         return QuestionTask(cfg, ds, model, progress=progress)
     if cfg.model == "chooser":
         from .grounded import GroundedTask
         return GroundedTask(cfg, ds, model, progress=progress)
-    return PickupTask(cfg, ds, model)
+    return PickupTask(cfg, ds, model, device)
 
 
 def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = None,
@@ -169,17 +219,40 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
     """Train (or resume) a run in ``run_dir``; returns its summary with per-epoch history.
 
     After every epoch the model, optimiser, schedule, history and random states are saved
-    atomically to ``run_dir/checkpoint.pt``; the same call resumes from there."""
+    atomically to ``run_dir/checkpoint.pt``; the same call resumes from there. Started by
+    ``torchrun``, each process trains on its share of every epoch (``distributed.py``)."""
+    from . import distributed as DP
+    check_config(cfg)
+    group = DP.setup(cfg.device)
+    try:
+        return _train(cfg, Path(run_dir), ds, progress, log, group)
+    finally:
+        DP.teardown(group)
+
+
+def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
     from tqdm import tqdm
 
-    run_dir = Path(run_dir)
+    from . import distributed as DP
+    if not group.is_main:
+        progress, log = False, (lambda _msg: None)
     ckpt_path = run_dir / "checkpoint.pt"
-    set_seed(cfg.seed, cfg.threads)
+    threads = cfg.threads
+    if group.active and group.device == "cpu":  # the processes of a node share its cores
+        threads = max(1, threads // int(os.environ.get("LOCAL_WORLD_SIZE", group.world)))
+    set_seed(cfg.seed, threads)
     ds = ds or D.load_dataset()
-    model = build_model(cfg).to(cfg.device)
-    task = build_task(cfg, ds, model, progress=progress)
+    model = build_model(cfg).to(group.device)
+    task = build_task(cfg, ds, model, progress=progress, device=group.device)
+    net = DP.wrap(model, group)  # what the loss calls: the model, or its DDP wrapper
+    if group.active:
+        torch.manual_seed(cfg.seed + 1000 * group.rank)  # each rank its own dropout masks
+    steps = DP.steps_per_rank(task.steps_per_epoch, group)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    total = task.steps_per_epoch * cfg.epochs
+    total = steps * cfg.epochs
+    device_type = "cuda" if group.device.startswith("cuda") else "cpu"
+    amp_dtype = autocast_dtype(cfg, group.device)
+    scaler = torch.amp.GradScaler(device_type, enabled=amp_dtype == torch.float16)
 
     def lr_at(step):  # linear warm-up, then cosine to zero
         if step < cfg.warmup_steps:
@@ -193,9 +266,14 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
         if ck["config"] != asdict(cfg):
             raise RuntimeError(f"{ckpt_path} was written by another configuration; "
                                "use another --run-dir or delete it")
+        if ck.get("world", 1) != group.world:
+            raise RuntimeError(f"{ckpt_path} was written by {ck.get('world', 1)} processes, "
+                               f"this run has {group.world}; resume with as many")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
+        if "scaler" in ck:
+            scaler.load_state_dict(ck["scaler"])
         state = ck["state"]
         random.setstate(ck["rng"]["python"])
         np.random.set_state(ck["rng"]["numpy"])
@@ -206,36 +284,49 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
         t0 = time.time()
         rng = np.random.default_rng([cfg.seed, epoch])
         task.start_epoch(rng)
+        if group.active:  # the same order on every rank, each takes its share
+            task.order = DP.shard(task.order, group)
+            rng = np.random.default_rng([cfg.seed, epoch, group.rank])
         model.train()
+        task.model = net
         losses = []
-        bar = tqdm(range(task.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.epochs}",
+        bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{cfg.epochs}",
                    disable=not progress, file=sys.stderr, leave=False)
         for s in bar:
-            loss = task.loss(s, rng)
+            with torch.autocast(device_type, dtype=amp_dtype, enabled=amp_dtype is not None):
+                loss = task.loss(s, rng)
             opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
+            scaler.scale(loss).backward()
+            scaler.step(opt)
+            scaler.update()
             sched.step()
             losses.append(loss.item())
             if s % 10 == 0:
                 bar.set_postfix(loss=f"{np.mean(losses[-50:]):.5f}")
         bar.close()
+        task.model = model
+        epoch_loss = DP.mean_over_ranks(float(np.mean(losses)), group)
+        DP.sync_buffers(model, group)
         acc = None
-        if (epoch + 1) % cfg.eval_every == 0 or epoch + 1 == cfg.epochs:
+        if group.is_main and cfg.eval_every and ((epoch + 1) % cfg.eval_every == 0
+                                                 or epoch + 1 == cfg.epochs):
             acc = task.evaluate()
         state["wall_s"] += time.time() - t0
         state["epoch"] = epoch + 1
-        state["history"].append({"epoch": epoch + 1, "loss": float(np.mean(losses)),
+        state["history"].append({"epoch": epoch + 1, "loss": epoch_loss,
                                  "test_accuracy": acc, "wall_s": round(state["wall_s"], 1)})
-        atomic_save({"config": asdict(cfg), "model": model.state_dict(),
-                     "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-                     "state": state,
-                     "rng": {"python": random.getstate(), "numpy": np.random.get_state(),
-                             "torch": torch.get_rng_state()}}, ckpt_path)
-        log(f"epoch {epoch + 1}/{cfg.epochs}  loss {np.mean(losses):.6f}  "
+        if group.is_main:
+            atomic_save({"config": asdict(cfg), "model": model.state_dict(),
+                         "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                         "scaler": scaler.state_dict(), "state": state, "world": group.world,
+                         "rng": {"python": random.getstate(), "numpy": np.random.get_state(),
+                                 "torch": torch.get_rng_state()}}, ckpt_path)
+        DP.barrier(group)
+        log(f"epoch {epoch + 1}/{cfg.epochs}  loss {epoch_loss:.6f}  "
             + (f"test accuracy {100 * acc:.2f}%  " if acc is not None else "")
             + f"({state['wall_s'] / 60:.1f} min)")
-    return {"config": asdict(cfg), "model": model, **state,
+    return {"config": asdict(cfg), "model": model, **state, "rank": group.rank,
+            "world": group.world,
             "test_accuracy": state["history"][-1]["test_accuracy"] if state["history"] else None}
 
 

@@ -114,3 +114,40 @@ def test_blocks_of_an_image_with_their_colours(dataset):
     assert D.command_colour("pick up the bottom block which color is blue") == "blue"
     assert D.command_colour("pick up the blue block between the purple block and the red block") == "blue"
     assert D.command_colour("pick up the block between the purple block and the red block") is None
+
+
+def _zeros_npz(path, n_bytes, declared=None):
+    """An .npz whose one entry inflates to ``n_bytes`` zero bytes (a few kB compressed);
+    with ``declared``, its headers lie that the entry is that many bytes."""
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("arr_0.npy", bytes(n_bytes))
+    if declared is not None:
+        raw = bytearray(path.read_bytes())
+        local, central = raw.find(b"PK\x03\x04"), raw.find(b"PK\x01\x02")
+        raw[local + 22: local + 26] = declared.to_bytes(4, "little")
+        raw[central + 24: central + 28] = declared.to_bytes(4, "little")
+        path.write_bytes(bytes(raw))
+
+
+@pytest.mark.parametrize("declared", [None, 1000, D.MAX_NPZ_ENTRY],
+                         ids=["honest-64MB", "claims-1kB", "claims-the-limit"])
+def test_zip_bomb_entry_is_refused_without_inflating_it(tmp_path, declared):
+    import tracemalloc
+    p = tmp_path / "0003.npz"
+    _zeros_npz(p, 64 * 1024 * 1024, declared)
+    assert p.stat().st_size < 200_000
+    tracemalloc.start()
+    with pytest.raises(D.DataError, match=f"{p}: .*(too large|inflates past|refused)"):
+        D.load_question_file(p)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < D.MAX_NPZ_ENTRY + 4 * 1024 * 1024  # at most the cap is ever inflated
+
+
+def test_many_entries_are_refused(tmp_path):
+    p = tmp_path / "0004.npz"
+    with zipfile.ZipFile(p, "w") as zf:
+        for k in range(1000):
+            zf.writestr(f"arr_{k}.npy", b"")
+    with pytest.raises(D.DataError, match="expected one entry arr_0.npy"):
+        D.load_question_file(p)

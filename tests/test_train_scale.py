@@ -1,0 +1,75 @@
+"""The paper-size network and its training settings, mixed precision, and the errors a
+training command line gets before any data is read."""
+import math
+
+import pytest
+import torch
+
+from it2p_lite import train as T
+from it2p_lite.cli import main, parser, train_config
+from it2p_lite.hourglass import PAPER
+
+
+def test_config_paper_is_the_papers_network_and_training(monkeypatch):
+    monkeypatch.delenv("IT2P_FAST", raising=False)
+    cfg = train_config(parser().parse_args(["train", "t2p", "--config", "paper", "--device", "cuda"]))
+    assert cfg.model_config == PAPER
+    assert (PAPER.input_size, PAPER.channels, PAPER.depth, PAPER.heatmap_size) == (256, 256, 4, 64)
+    assert (cfg.images_per_batch * cfg.commands_per_image, cfg.lr, cfg.epochs) == (8, 1e-5, 300)
+    assert cfg.device == "cuda" and cfg.amp == "auto"
+    cfg = train_config(parser().parse_args(["train", "t2p", "--config", "paper", "--epochs", "2",
+                                            "--lr", "3e-4", "--amp", "off"]))
+    assert (cfg.epochs, cfg.lr, cfg.amp, cfg.images_per_batch) == (2, 3e-4, "off", 8)
+    lite = train_config(parser().parse_args(["train", "t2p"]))
+    assert (lite.size, lite.images_per_batch, lite.commands_per_image) == ("lite", 4, 16)
+
+
+def test_paper_size_network_takes_a_training_step_in_bf16_on_the_cpu(dataset, tmp_path, monkeypatch):
+    seen = {}
+    build = T.build_model
+
+    def record_dtype(_module, _inputs, out):
+        seen.setdefault("dtype", out.dtype)
+
+    def spy(cfg):
+        model = build(cfg)
+        model.stem.register_forward_hook(record_dtype)
+        seen["init"] = {k: v.clone() for k, v in model.state_dict().items()}
+        return model
+
+    monkeypatch.setattr(T, "build_model", spy)
+    cfg = T.TrainConfig(size="paper", **{**T.PAPER_TRAINING, "epochs": 1}, max_train_images=2,
+                        amp="bf16", eval_every=0, flip=False)
+    summary = T.train(cfg, tmp_path, dataset, progress=False, log=lambda s: None)
+    assert seen["dtype"] == torch.bfloat16
+    loss = summary["history"][0]["loss"]
+    assert math.isfinite(loss) and 0 < loss < 1
+    after = summary["model"].state_dict()
+    changed = [k for k in after if after[k].dtype.is_floating_point and not torch.equal(after[k], seen["init"][k])]
+    assert changed and all(after[k].dtype == torch.float32 for k in changed)  # float32 master weights
+    assert summary["test_accuracy"] is None  # --eval-every 0
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--device", "cuda"], "no CUDA device is available"),
+    (["--device", "gpu0"], "expected cpu, cuda or cuda:N"),
+    (["--amp", "fp16"], "needs --device cuda"),
+    (["--eval-every", "-1"], "eval_every must be 0"),
+    (["--lr", "nan"], "lr must be a positive number"),
+    (["--epochs", "0"], None),  # argparse: "expected at least 1"
+], ids=["no-cuda", "unknown-device", "fp16-on-cpu", "negative-eval-every", "nan-lr", "zero-epochs"])
+def test_bad_training_settings_get_a_one_line_error_before_any_work(argv, message, capsys, tmp_path):
+    if message is None:
+        with pytest.raises(SystemExit) as e:
+            main(["train", "t2p", "--run-dir", str(tmp_path), *argv])
+        assert e.value.code == 2 and "expected at least 1" in capsys.readouterr().err
+        return
+    assert main(["train", "t2p", "--run-dir", str(tmp_path), "--no-ship", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and message in err and "\n" not in err
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+def test_question_networks_train_on_the_cpu_only(capsys, tmp_path):
+    assert main(["train", "qgn", "--device", "cuda", "--run-dir", str(tmp_path), "--no-ship"]) == 2
+    assert "qgn trains on the CPU" in capsys.readouterr().err
