@@ -261,35 +261,75 @@ class Dataset:
         return load_question_file(p) if p.exists() else {}
 
 
+def _cut_short(data: bytes) -> str | None:
+    """Why the bytes of a JPEG or PNG file end early (a partial download), or None. A cut
+    JPEG has no end-of-image marker FF D9 after its last scan; a cut PNG no IEND chunk."""
+    if data[:2] == b"\xff\xd8":
+        end = data.rstrip(b"\0")
+        if not end.endswith(b"\xff\xd9") and end.rfind(b"\xff\xd9") < end.rfind(b"\xff\xda"):
+            return "truncated JPEG (no end-of-image marker)"
+    elif data[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND" not in data[-4096:]:
+        return "truncated PNG (no IEND chunk)"
+    return None
+
+
 def read_image(path: str | os.PathLike) -> np.ndarray:
-    """Read an image file of any size and channel layout as uint8 RGB (H, W, 3)."""
+    """Read an image file of any size and channel layout as uint8 RGB (H, W, 3).
+
+    A missing, empty, truncated or undecodable file raises :class:`DataError` naming it."""
     import cv2
     path = Path(path)
+    if path.is_dir():
+        raise DataError(f"{path}: is a folder, not an image file")
     if not path.is_file():
         raise DataError(f"{path}: no such image file")
-    im = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise DataError(f"{path}: cannot read the image ({e.strerror})") from None
+    if not data:
+        raise DataError(f"{path}: empty file (0 bytes), not a readable image")
+    why = _cut_short(data)
+    if why:
+        raise DataError(f"{path}: {why}, not a readable image")
+    try:
+        im = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error:
+        im = None
     if im is None or im.size == 0:
         raise DataError(f"{path}: not a readable image")
     return to_rgb_uint8(im, bgr=True, where=str(path))
 
 
-def to_rgb_uint8(im: np.ndarray, bgr: bool = False, where: str = "image") -> np.ndarray:
-    """Convert a grayscale / RGB / RGBA array (uint8, uint16 or float in [0, 1]) to uint8 RGB."""
+def to_rgb_uint8(im, bgr: bool = False, where: str = "image") -> np.ndarray:
+    """Convert a grayscale / RGB / RGBA array (uint8, uint16 or float in [0, 1]; a CPU torch
+    tensor is taken as its array) to uint8 RGB; anything else raises :class:`DataError`."""
     import cv2
+    if im is None or isinstance(im, (str, bytes, bytearray)):
+        raise TypeError(f"{where}: expected an image array, got {type(im).__name__}")
+    if hasattr(im, "detach") and hasattr(im, "cpu"):  # a torch tensor
+        im = im.detach().cpu().numpy()
     im = np.asarray(im)
     if im.ndim == 3 and im.shape[2] == 1:
         im = im[:, :, 0]
     if im.ndim not in (2, 3) or (im.ndim == 3 and im.shape[2] not in (3, 4)) or im.size == 0:
+        hint = (" (channels first? pass im.transpose(1, 2, 0))"
+                if im.ndim == 3 and im.shape[0] in (1, 3, 4) and im.size else "")
         raise DataError(f"{where}: expected an H x W, H x W x 3 or H x W x 4 image, "
-                        f"got shape {im.shape}")
+                        f"got shape {im.shape}{hint}")
     if im.dtype == np.uint16:
         im = (im // 257).astype(np.uint8)
     elif im.dtype.kind == "f":
         if not np.isfinite(im).all():
-            raise DataError(f"{where}: image holds NaN or infinite values")
+            raise DataError(f"{where}: holds NaN or infinite values")
+        lo, hi = float(im.min()), float(im.max())
+        if lo < -0.05 or hi > 1.05:
+            raise DataError(f"{where}: a float image must lie in [0, 1], this one spans "
+                            f"{lo:.3g} to {hi:.3g} (divide 0-255 values by 255)")
         im = (np.clip(im, 0, 1) * 255 + 0.5).astype(np.uint8)
     elif im.dtype != np.uint8:
-        raise DataError(f"{where}: unsupported image dtype {im.dtype}")
+        raise DataError(f"{where}: unsupported image dtype {im.dtype} "
+                        "(expected uint8, uint16 or float in [0, 1])")
     if im.ndim == 2:
         return cv2.cvtColor(im, cv2.COLOR_GRAY2RGB)
     if im.shape[2] == 4:
@@ -349,6 +389,11 @@ def gaussian_heatmap(x, y, size: int = HEATMAP_SIZE, image_size: int = IMAGE_SIZ
     scalar = np.ndim(x) == 0
     x = np.atleast_1d(np.asarray(x, dtype=np.float64))
     y = np.atleast_1d(np.asarray(y, dtype=np.float64))
+    if x.shape != y.shape or x.ndim != 1:
+        raise ValueError(f"gaussian_heatmap: x and y must be two numbers or two 1-D arrays of "
+                         f"one length, got shapes {x.shape} and {y.shape}")
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        raise ValueError("gaussian_heatmap: the centre (x, y) holds NaN or infinite values")
     c = (np.arange(size) + 0.5) * image_size / size - 0.5
     gx = np.exp(-(c[None, :] - x[:, None]) ** 2 / (2 * variance))
     gy = np.exp(-(c[None, :] - y[:, None]) ** 2 / (2 * variance))
@@ -358,11 +403,17 @@ def gaussian_heatmap(x, y, size: int = HEATMAP_SIZE, image_size: int = IMAGE_SIZ
 
 def heatmap_argmax(heatmap, image_size=(IMAGE_SIZE, IMAGE_SIZE)) -> tuple[float, float]:
     """Pixel (x column, y row) in an image of ``image_size`` = (width, height) that the
-    heatmap's highest cell maps back to (centre of the cell)."""
+    heatmap's highest cell maps back to (centre of the cell; kept inside an image smaller
+    than the heatmap)."""
     h = np.asarray(heatmap)
+    if h.ndim != 2 or h.size == 0:
+        raise ValueError(f"heatmap_argmax: expected a 2-D heatmap, got shape {h.shape}")
+    if not np.isfinite(h).all():
+        raise ValueError("heatmap_argmax: the heatmap holds NaN or infinite values")
     r, c = np.unravel_index(int(np.argmax(h)), h.shape)
     w, hh = image_size
-    return (c + 0.5) * w / h.shape[1] - 0.5, (r + 0.5) * hh / h.shape[0] - 0.5
+    x, y = (c + 0.5) * w / h.shape[1] - 0.5, (r + 0.5) * hh / h.shape[0] - 0.5
+    return min(max(x, 0.0), w - 1.0), min(max(y, 0.0), hh - 1.0)
 
 
 def is_success(px, py, x, y) -> bool:

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 EMBED_DIM = 50
-MAX_WORDS = 64  #: commands are cut to this many known words (the dataset's longest has 15)
+MAX_WORDS = 64  #: longer commands are refused (the dataset's longest has 15 words)
 _TOKEN = re.compile(r"[a-z]+")
 
 
@@ -73,17 +73,19 @@ def glove() -> GloVe:
 def embed_command(command: str, table: GloVe | None = None) -> tuple[np.ndarray, list[str]]:
     """Word vectors of a command, shape (n_known, 50), and the list of unknown words.
 
-    Raises ``ValueError`` for an empty command or one with no known word."""
+    Raises ``ValueError`` for an empty command, one of more than ``MAX_WORDS`` words, or
+    one with no known word; ``TypeError`` for a command that is not a str."""
     table = table or glove()
     words = tokenize(command)
     if not words:
         raise ValueError(f"the command {command[:60]!r} has no words")
+    if len(words) > MAX_WORDS:
+        raise ValueError(f"the command has {len(words)} words; at most {MAX_WORDS} are allowed")
     known = [w for w in words if w in table]
     unknown = [w for w in words if w not in table]
     if not known:
         raise ValueError(f"no word of the command {command[:60]!r} is in the vocabulary "
                          f"(unknown: {', '.join(unknown[:10])})")
-    known = known[:MAX_WORDS]
     return np.stack([table[w] for w in known]), unknown
 
 

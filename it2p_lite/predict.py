@@ -30,7 +30,7 @@ class Predictor:
 
     def __init__(self, model=None, samples: int = T_SAMPLES, seed: int = 0, qgn="shipped"):
         from .weights import load_qgn, load_t2p, manifest
-        if not isinstance(samples, int) or samples < 1:
+        if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
             raise ValueError(f"samples must be a positive integer, got {samples!r}")
         self.model = model if model is not None else load_t2p()
         if qgn == "shipped":
@@ -77,10 +77,22 @@ def _parse_case(line: str, where: str, base: Path) -> tuple[str, str]:
     if not isinstance(case, dict):
         raise CasesError(f"{where}: expected an object with 'image' and 'command'")
     for key in ("image", "command"):
-        if not isinstance(case.get(key), str):
-            raise CasesError(f"{where}: '{key}' must be a string")
+        if key not in case:
+            raise CasesError(f"{where}: missing '{key}' (each line is an object with 'image' "
+                             "and 'command')")
+        if not isinstance(case[key], str):
+            raise CasesError(f"{where}: '{key}' must be a string, got "
+                             f"{type(case[key]).__name__}")
     path = Path(case["image"])
     return str(path if path.is_absolute() else base / path), case["command"]
+
+
+def _opened(path, mode: str, what: str):
+    """``open(path, mode)``, or a :class:`CasesError` saying it cannot ``what``."""
+    try:
+        return open(path, mode, encoding=None if "b" in mode else "utf-8")
+    except OSError as e:
+        raise CasesError(f"{path}: cannot {what} ({e.strerror})") from None
 
 
 def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int = T_SAMPLES,
@@ -91,7 +103,8 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
     :class:`CasesError` naming it; the lines before it are already written."""
     predictor = predictor or Predictor(samples=samples)
     n = 0
-    with open(cases, "rb") as fin, open(out, "w", encoding="utf-8") as fout:
+    with _opened(cases, "rb", "read the cases file") as fin, \
+            _opened(out, "w", "write the predictions") as fout:
         for lineno, raw in enumerate(fin, 1):
             where = f"{cases}:{lineno}"
             try:

@@ -10,6 +10,7 @@ import json
 import math
 import os
 import random
+import re
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -56,6 +57,19 @@ class TrainConfig:
     @property
     def model_config(self):
         return CONFIGS[self.size]
+
+
+def check_device(device: str):
+    """Refuse, with a one-line ValueError, a device that is not cpu or cuda[:N], or a CUDA
+    device this machine does not have."""
+    if not isinstance(device, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", device):
+        raise ValueError(f"--device {device!r}: not a device (use cpu, cuda or cuda:N)")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device {device}: no CUDA device is available on this machine "
+                         "(torch.cuda.is_available() is False); use --device cpu")
+    if ":" in device and int(device.split(":")[1]) >= torch.cuda.device_count():
+        raise ValueError(f"--device {device}: this machine has {torch.cuda.device_count()} "
+                         "CUDA device(s)")
 
 
 def set_seed(seed: int, threads: int | None = None):
@@ -172,6 +186,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
     atomically to ``run_dir/checkpoint.pt``; the same call resumes from there."""
     from tqdm import tqdm
 
+    check_device(cfg.device)
     run_dir = Path(run_dir)
     ckpt_path = run_dir / "checkpoint.pt"
     set_seed(cfg.seed, cfg.threads)

@@ -6,6 +6,7 @@ Introduced in lesson 04 (``notebooks/04_uncertainty.ipynb``).
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 T_SAMPLES = 100  #: the paper's T
@@ -42,5 +43,10 @@ def mc_dropout_heatmaps(model, image: torch.Tensor, words: torch.Tensor, lengths
 
 
 def ucb_map(m_p: torch.Tensor, m_u: torch.Tensor, beta: float = BETA) -> torch.Tensor:
-    """Eq. (6): M_c = M_p + beta * M_u."""
+    """Eq. (6): M_c = M_p + beta * M_u (tensors or arrays of one shape, finite)."""
+    if tuple(m_p.shape) != tuple(m_u.shape):
+        raise ValueError(f"ucb_map: M_p has shape {tuple(m_p.shape)} but M_u {tuple(m_u.shape)}")
+    finite = torch.isfinite if isinstance(m_p, torch.Tensor) else np.isfinite
+    if not (bool(finite(m_p).all()) and bool(finite(m_u).all())):
+        raise ValueError("ucb_map: M_p or M_u holds NaN or infinite values")
     return m_p + beta * m_u

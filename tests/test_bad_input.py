@@ -1,0 +1,291 @@
+"""The "bad input" table of issue 5: every kind of bad command, image, array, cases file
+and CLI argument, through the API and the CLI. Each row gets a correct result (an image of
+another size, layout or dtype predicts what the 250 px RGB original predicts, in its own
+pixels) or a one-line error that names what is wrong and where, never a traceback."""
+import json
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from it2p_lite import cli
+from it2p_lite import data as D
+from it2p_lite.predict import CasesError, Predictor, predict_cases
+from it2p_lite.uncertainty import ucb_map
+
+
+def assert_one_line_error(message: str, *must_contain: str):
+    """``message`` is one line, holds no traceback, and names each of ``must_contain``."""
+    text = message.strip()
+    assert text and "\n" not in text, f"not one line: {message!r}"
+    assert "Traceback" not in text
+    for part in must_contain:
+        assert part in text, f"{part!r} not in {text!r}"
+
+
+@pytest.fixture(scope="module")
+def c(dataset, tmp_path_factory):
+    """What the rows use: the predictor, image 15 with one of its commands and the
+    prediction on it, and the bad files (written once)."""
+    tmp = tmp_path_factory.mktemp("bad_input")
+    path15 = dataset.image_path(15)
+    jpg = path15.read_bytes()
+    image = dataset.image(15)
+    png = cv2.imencode(".png", image[:, :, ::-1])[1].tobytes()
+    (tmp / "truncated.jpg").write_bytes(jpg[: len(jpg) // 2])
+    (tmp / "truncated.png").write_bytes(png[: len(png) // 2])
+    (tmp / "text.jpg").write_text("this is not an image\n")
+    (tmp / "empty.jpg").write_bytes(b"")
+    (tmp / "folder.jpg").mkdir()
+    cv2.imwrite(str(tmp / "rgb16.png"), image[:, :, ::-1].astype(np.uint16) * 257)
+    cv2.imwrite(str(tmp / "gray16.png"), cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.uint16) * 257)
+    predictor = Predictor(samples=2)
+    command = dataset.commands[15][0].text
+    return SimpleNamespace(predictor=predictor, predict=predictor.predict, image=image,
+                           path15=str(path15), command=command, tmp=tmp,
+                           file=lambda name: str(tmp / name),
+                           ref=predictor.predict(image, command))
+
+
+def row(id, *values):
+    return pytest.param(*values, id=id)
+
+
+def error_row(id, call, error, *must_contain):
+    return pytest.param(call, error, must_contain, id=id)
+
+
+# ------------------------------------------------------------------ API: one-line errors
+FLOAT = np.float32
+API_ERRORS = [
+    # id, call, error type, what the one-line message must name
+    error_row("empty command", lambda c: c.predict(c.image, ""), ValueError, "the command ''", "no words"),
+    error_row("whitespace/punctuation-only command", lambda c: c.predict(c.image, "  ?!, ... "),
+        ValueError, "'  ?!, ... '", "no words"),
+    error_row("only unknown words", lambda c: c.predict(c.image, "xqzv blorf"), ValueError,
+        "no word of the command", "xqzv, blorf"),
+    error_row("10,000-word command", lambda c: c.predict(c.image, " ".join(["block"] * 10_000)),
+        ValueError, "the command has 10000 words; at most 64 are allowed"),
+    error_row("command None", lambda c: c.predict(c.image, None), TypeError, "command must be a str", "NoneType"),
+    error_row("command bytes", lambda c: c.predict(c.image, b"pick up the red block"), TypeError,
+        "command must be a str", "bytes"),
+    error_row("command int", lambda c: c.predict(c.image, 7), TypeError, "command must be a str", "int"),
+    error_row("missing image file", lambda c: c.predict(c.file("nope.jpg"), c.command), D.DataError,
+        "nope.jpg: no such image file"),
+    error_row("truncated JPEG (first half of 0015.jpg)", lambda c: c.predict(c.file("truncated.jpg"), c.command),
+        D.DataError, "truncated.jpg: truncated JPEG", "not a readable image"),
+    error_row("truncated PNG", lambda c: c.predict(c.file("truncated.png"), c.command), D.DataError,
+        "truncated.png: truncated PNG", "not a readable image"),
+    error_row("text file named .jpg", lambda c: c.predict(c.file("text.jpg"), c.command), D.DataError,
+        "text.jpg: not a readable image"),
+    error_row("folder as the image", lambda c: c.predict(c.file("folder.jpg"), c.command), D.DataError,
+        "folder.jpg: is a folder, not an image file"),
+    error_row("empty (0-byte) file", lambda c: c.predict(c.file("empty.jpg"), c.command), D.DataError,
+        "empty.jpg: empty file (0 bytes)"),
+    error_row("NaN image", lambda c: c.predict(np.full((250, 250, 3), np.nan, FLOAT), c.command),
+        D.DataError, "image: holds NaN or infinite values"),
+    error_row("inf image", lambda c: c.predict(np.where(c.image > 100, np.inf, 0).astype(FLOAT), c.command),
+        D.DataError, "image: holds NaN or infinite values"),
+    error_row("float image in 0-255", lambda c: c.predict(c.image.astype(FLOAT), c.command), D.DataError,
+        "image: a float image must lie in [0, 1]", "divide 0-255 values by 255"),
+    error_row("int64 image", lambda c: c.predict(c.image.astype(np.int64), c.command), D.DataError,
+        "image: unsupported image dtype int64", "uint8"),
+    error_row("bool image", lambda c: c.predict(c.image > 100, c.command), D.DataError,
+        "image: unsupported image dtype bool"),
+    error_row("complex image", lambda c: c.predict(c.image.astype(complex), c.command), D.DataError,
+        "image: unsupported image dtype complex128"),
+    error_row("object image", lambda c: c.predict(c.image.astype(object), c.command), D.DataError,
+        "image: unsupported image dtype object"),
+    error_row("channels-first (3 x H x W) image", lambda c: c.predict(c.image.transpose(2, 0, 1), c.command),
+        D.DataError, "got shape (3, 250, 250)", "channels first?"),
+    error_row("4-D image (a batch)", lambda c: c.predict(c.image[None], c.command), D.DataError,
+        "got shape (1, 250, 250, 3)"),
+    error_row("H x W x 2 image", lambda c: c.predict(c.image[:, :, :2], c.command), D.DataError,
+        "got shape (250, 250, 2)"),
+    error_row("empty (0 x 0) array", lambda c: c.predict(np.zeros((0, 0), np.uint8), c.command),
+        D.DataError, "got shape (0, 0)"),
+    error_row("None as the image", lambda c: c.predict(None, c.command), TypeError,
+        "image: expected an image array, got NoneType"),
+    error_row("heatmaps() on a NaN image", lambda c: c.predictor.heatmaps(np.full((8, 8), np.nan), c.command),
+        D.DataError, "holds NaN"),
+    error_row("to_rgb_uint8 names its caller's where", lambda c: D.to_rgb_uint8(np.zeros((4, 4), np.int32), where="frame 3"),
+        D.DataError, "frame 3: unsupported image dtype int32"),
+    error_row("heatmap_argmax of a NaN heatmap", lambda c: D.heatmap_argmax(np.full((64, 64), np.nan)),
+        ValueError, "heatmap_argmax: the heatmap holds NaN"),
+    error_row("heatmap_argmax of a 1-D heatmap", lambda c: D.heatmap_argmax(np.zeros(64)), ValueError,
+        "heatmap_argmax: expected a 2-D heatmap, got shape (64,)"),
+    error_row("gaussian_heatmap at NaN", lambda c: D.gaussian_heatmap(np.nan, 100.0), ValueError,
+        "gaussian_heatmap: the centre (x, y) holds NaN"),
+    error_row("gaussian_heatmap of 3 x and 2 y", lambda c: D.gaussian_heatmap([1, 2, 3], [1, 2]), ValueError,
+        "gaussian_heatmap:", "shapes (3,) and (2,)"),
+    error_row("ucb_map of a NaN M_p", lambda c: ucb_map(torch.full((64, 64), float("nan")), torch.zeros(64, 64)),
+        ValueError, "ucb_map: M_p or M_u holds NaN"),
+    error_row("ucb_map of maps of two shapes", lambda c: ucb_map(torch.zeros(64, 64), torch.zeros(32, 32)),
+        ValueError, "ucb_map: M_p has shape (64, 64) but M_u (32, 32)"),
+    error_row("Predictor(samples=0)", lambda c: Predictor(samples=0), ValueError,
+        "samples must be a positive integer, got 0"),
+    error_row('Predictor(samples="5")', lambda c: Predictor(samples="5"), ValueError, "got '5'"),
+    error_row("Predictor(samples=True)", lambda c: Predictor(samples=True), ValueError, "got True"),
+]
+
+
+@pytest.mark.parametrize("call, error, must_contain", API_ERRORS)
+def test_api_bad_input_gives_one_line_error(c, call, error, must_contain):
+    with pytest.raises(error) as e:
+        call(c)
+    assert_one_line_error(str(e.value), *must_contain)
+
+
+# ------------------------------------------------------------------ API: correct results
+def _rgb_to(c, code):
+    return cv2.cvtColor(c.image, code)
+
+
+API_RESULTS = [
+    # id, image (array or path), (width, height) it has, tolerance in px at 250 px
+    row("grayscale H x W", lambda c: _rgb_to(c, cv2.COLOR_RGB2GRAY), (250, 250), 20),
+    row("grayscale H x W x 1", lambda c: _rgb_to(c, cv2.COLOR_RGB2GRAY)[:, :, None], (250, 250), 20),
+    row("RGBA", lambda c: _rgb_to(c, cv2.COLOR_RGB2RGBA), (250, 250), 20),
+    row("uint16 array", lambda c: c.image.astype(np.uint16) * 257, (250, 250), 20),
+    row("uint16 RGB PNG (cv2)", lambda c: c.file("rgb16.png"), (250, 250), 20),
+    row("uint16 gray PNG (cv2)", lambda c: c.file("gray16.png"), (250, 250), 20),
+    row("float in [0, 1]", lambda c: c.image / 255.0, (250, 250), 20),
+    row("CPU torch tensor", lambda c: torch.from_numpy(c.image), (250, 250), 0),
+    row("non-square 500 x 300", lambda c: cv2.resize(c.image, (500, 300)), (500, 300), 5),
+    row("4000 x 3000 JPEG", lambda c: _big_jpeg(c), (4000, 3000), 5),
+]
+
+
+def _big_jpeg(c):
+    path = c.file("big.jpg")
+    cv2.imwrite(path, cv2.resize(cv2.imread(c.path15), (4000, 3000), interpolation=cv2.INTER_CUBIC))
+    return path
+
+
+@pytest.mark.parametrize("make, size, tolerance", API_RESULTS)
+def test_api_odd_image_predicts_what_the_rgb_original_does(c, make, size, tolerance):
+    out = c.predict(make(c), c.command)
+    sx, sy = size[0] / 250, size[1] / 250
+    assert abs(out["x"] - sx * c.ref["x"]) <= tolerance * sx
+    assert abs(out["y"] - sy * c.ref["y"]) <= tolerance * sy
+    assert sorted(out["questions"]) == sorted(D.QUESTIONS)
+
+
+def test_api_1x1_image_gives_its_only_pixel(c):
+    out = c.predict(np.full((1, 1, 3), 128, np.uint8), c.command)
+    assert (out["x"], out["y"]) == (0, 0)
+    assert sorted(out["questions"]) == sorted(D.QUESTIONS)
+
+
+def test_api_heatmaps_of_a_gray_image(c):
+    m_p, m_u, size = c.predictor.heatmaps(_rgb_to(c, cv2.COLOR_RGB2GRAY), c.command)
+    assert m_p.shape == m_u.shape == (64, 64) and size == (250, 250)
+    assert np.isfinite(m_p).all() and np.isfinite(m_u).all()
+
+
+# ------------------------------------------------------------------ cases files: API and CLI
+def _case(c, image=None, command=None):
+    return json.dumps({"image": image or c.path15, "command": command or c.command})
+
+
+CASES = [
+    # id, lines of IN.jsonl (bytes), line number named, message, lines written to OUT before it
+    row("non-UTF-8 bytes on line 2", lambda c: [_case(c).encode(), b"{\"image\": \"\xff\xfe\"}"],
+        2, "not UTF-8 text (byte 11)", 1),
+    row("malformed JSON on line 3", lambda c: [_case(c).encode()] * 2 + [b"{not json"],
+        3, "not valid JSON", 2),
+    row("a JSON line that is not an object", lambda c: [b"[1, 2]"], 1,
+        "expected an object with 'image' and 'command'", 0),
+    row('a line without "image"', lambda c: [json.dumps({"command": c.command}).encode()], 1,
+        "missing 'image'", 0),
+    row("a non-string command", lambda c: [json.dumps({"image": c.path15, "command": 5}).encode()], 1,
+        "'command' must be a string, got int", 0),
+    row("a null command", lambda c: [json.dumps({"image": c.path15, "command": None}).encode()], 1,
+        "'command' must be a string, got NoneType", 0),
+    row("an empty command", lambda c: [_case(c).encode(), _case(c, command=" ").encode()], 2,
+        "has no words", 1),
+    row("a 10,000-word command", lambda c: [_case(c, command="block " * 10_000).encode()], 1,
+        "the command has 10000 words; at most 64 are allowed", 0),
+    row("a missing image on line 2", lambda c: [_case(c).encode(), _case(c, c.file("nope.jpg")).encode()],
+        2, "nope.jpg: no such image file", 1),
+    row("a truncated JPEG on line 2", lambda c: [_case(c).encode(), _case(c, c.file("truncated.jpg")).encode()],
+        2, "truncated.jpg: truncated JPEG", 1),
+]
+
+
+def _predict_cli(cases, out, *extra):
+    return cli.main(["predict", "--cases", str(cases), "--out", str(out), "--samples", "2", *extra])
+
+
+@pytest.mark.parametrize("lines, lineno, message, kept", CASES)
+def test_bad_cases_line_is_named_and_earlier_lines_are_kept(c, capsys, lines, lineno, message, kept):
+    cases, out = c.tmp / "IN.jsonl", c.tmp / "OUT.jsonl"
+    cases.write_bytes(b"\n".join(lines(c)) + b"\n")
+    with pytest.raises(CasesError) as e:
+        predict_cases(cases, out, predictor=c.predictor)
+    assert_one_line_error(str(e.value), f"IN.jsonl:{lineno}: ", message)
+    assert len(out.read_text().splitlines()) == kept
+    out.unlink()
+    assert _predict_cli(cases, out) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
+    assert_one_line_error(err, f"IN.jsonl:{lineno}: ", message)
+    assert len(out.read_text().splitlines()) == kept
+
+
+def test_empty_cases_file_gives_an_empty_out(c, capsys):
+    cases, out = c.tmp / "empty.jsonl", c.tmp / "empty_out.jsonl"
+    cases.write_bytes(b"")
+    assert _predict_cli(cases, out) == 0
+    assert out.exists() and out.read_text() == ""
+    assert "wrote 0 predictions" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ CLI: one-line errors, exit 2
+CLI_ERRORS = [
+    # id, argv, what the one line on stderr must name
+    row("predict: missing cases file", lambda c: ["predict", "--cases", c.file("none.jsonl"), "--out",
+                                                  c.file("o.jsonl"), "--samples", "2"],
+        "none.jsonl: cannot read the cases file (No such file or directory)"),
+    row("predict: a folder as the cases file", lambda c: ["predict", "--cases", str(c.tmp), "--out",
+                                                          c.file("o.jsonl"), "--samples", "2"],
+        "cannot read the cases file (Is a directory)"),
+    row("predict: OUT in a missing folder", lambda c: ["predict", "--cases", c.file("empty.jsonl"), "--out",
+                                                       c.file("no/dir/o.jsonl"), "--samples", "2"],
+        "o.jsonl: cannot write the predictions"),
+    row("predict --samples 0", lambda c: ["predict", "--cases", c.file("empty.jsonl"), "--out",
+                                          c.file("o.jsonl"), "--samples", "0"],
+        "samples must be a positive integer, got 0"),
+    pytest.param(lambda c: ["train", "t2p", "--device", "cuda", "--no-progress"],
+                 "--device cuda: no CUDA device is available on this machine", id="train --device cuda, no CUDA",
+                 marks=pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")),
+    row("train --device gpu0", lambda c: ["train", "t2p", "--device", "gpu0", "--no-progress"],
+        "--device 'gpu0': not a device (use cpu, cuda or cuda:N)"),
+    row("demo --image 9999 --no-scene", lambda c: ["demo", "--image", "9999", "--no-scene"],
+        "no image 9999 in the dataset (0-477)"),
+]
+
+
+@pytest.mark.parametrize("argv, must_contain", CLI_ERRORS)
+def test_cli_bad_argument_gives_one_line_error_and_exit_2(c, capsys, argv, must_contain):
+    (c.tmp / "empty.jsonl").write_bytes(b"")
+    assert cli.main(argv(c)) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
+    assert_one_line_error(err, must_contain)
+
+
+def test_cli_subprocess_truncated_image_prints_one_line_and_no_traceback(c):
+    """A real process: nothing else (no traceback, no libjpeg warning) reaches stderr."""
+    cases, out = c.tmp / "IN_sub.jsonl", c.tmp / "OUT_sub.jsonl"
+    cases.write_text(_case(c) + "\n" + _case(c, c.file("truncated.jpg")) + "\n")
+    r = subprocess.run([sys.executable, "-m", "it2p_lite", "predict", "--cases", str(cases),
+                        "--out", str(out), "--samples", "2"], capture_output=True, text=True, check=False)
+    assert r.returncode == 2
+    assert r.stderr.startswith("error: ") and r.stderr.count("\n") == 1, r.stderr
+    assert_one_line_error(r.stderr, "IN_sub.jsonl:2", "truncated.jpg", "truncated JPEG")
+    assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]
