@@ -89,6 +89,9 @@ def check_config(cfg: TrainConfig):
     if dev.startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"--device {dev}: no CUDA device is available on this machine "
                          "(torch.cuda.is_available() is False); use --device cpu")
+    if ":" in dev and int(dev[5:]) >= torch.cuda.device_count():
+        raise ValueError(f"--device {dev}: this machine has {torch.cuda.device_count()} "
+                         "CUDA device(s)")
     if cfg.amp not in ("auto", "off", "bf16", "fp16"):
         raise ValueError(f"--amp {cfg.amp}: expected auto, off, bf16 or fp16")
     if cfg.amp == "fp16" and dev == "cpu":

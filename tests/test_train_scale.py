@@ -1,5 +1,5 @@
 """The paper-size network and its training settings, mixed precision, and the errors a
-training command line gets before any data is read."""
+training command line gets before any data is read (devices: ``test_bad_input.py``)."""
 import math
 
 import pytest
@@ -51,13 +51,11 @@ def test_paper_size_network_takes_a_training_step_in_bf16_on_the_cpu(dataset, tm
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--device", "cuda"], "no CUDA device is available"),
-    (["--device", "gpu0"], "expected cpu, cuda or cuda:N"),
     (["--amp", "fp16"], "needs --device cuda"),
     (["--eval-every", "-1"], "eval_every must be 0"),
     (["--lr", "nan"], "lr must be a positive number"),
     (["--epochs", "0"], None),  # argparse: "expected at least 1"
-], ids=["no-cuda", "unknown-device", "fp16-on-cpu", "negative-eval-every", "nan-lr", "zero-epochs"])
+], ids=["fp16-on-cpu", "negative-eval-every", "nan-lr", "zero-epochs"])
 def test_bad_training_settings_get_a_one_line_error_before_any_work(argv, message, capsys, tmp_path):
     if message is None:
         with pytest.raises(SystemExit) as e:
