@@ -1,7 +1,9 @@
 """``python -m it2p_lite bench --json``: the time of one interaction turn on this machine:
 image and command in, T MC-dropout samples, M_p and M_u, and F_Q's question ranking out
 (median after warm-up); ``turn_with_chooser_ms`` adds the question the robot asks, F_Q x the
-grounded chooser (F_T's maps of the command with each question's words, one batch). ``bench --ik``: Baxter's inverse kinematics over the table."""
+grounded chooser (F_T's maps of the command with each question's words, one batch).
+``bench --ik``: Baxter's inverse kinematics over the table. ``bench --stream N``: the memory
+of ``predict`` over an N-line cases file (resident set size as the lines go by)."""
 from __future__ import annotations
 
 import json
@@ -72,9 +74,69 @@ def ik_main(args) -> int:
     return 0 if r["converged"] == r["points"] else 1
 
 
+def _rss_mb() -> float:
+    """This process's resident set size now (MB), from /proc (Linux)."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def stream_memory(lines: int, samples: int = 1, threads: int = 2, folder=None) -> dict:
+    """Run ``predict_cases`` over a ``lines``-line cases file (the 994 test commands, round
+    and round) and record the resident memory after 1%, 10%, 50% and 100% of the lines."""
+    import tempfile
+    from pathlib import Path
+
+    import torch
+
+    from .evaluate import test_cases
+    from .predict import Predictor, predict_cases
+    torch.set_num_threads(threads)
+    ds = D.load_dataset()
+    cases = test_cases(ds, "unambiguous")
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        src, out = Path(tmp) / "cases.jsonl", Path(tmp) / "out.jsonl"
+        with open(src, "w") as f:
+            for k in range(lines):
+                image, text, _x, _y = cases[k % len(cases)]
+                f.write(json.dumps({"image": str(ds.image_path(image)), "command": text}) + "\n")
+        marks = {max(1, lines * p // 100): p for p in (1, 10, 50, 100)}
+        predictor, rss, seen = Predictor(samples=samples), {}, [0]
+        inner = predictor.predict
+
+        def predict_and_measure(image, command):
+            result = inner(image, command)
+            seen[0] += 1
+            if seen[0] in marks:
+                rss[f"{marks[seen[0]]}%"] = round(_rss_mb(), 1)
+            return result
+
+        predictor.predict = predict_and_measure
+        t0 = time.perf_counter()
+        n = predict_cases(src, out, predictor=predictor)
+        wall = time.perf_counter() - t0
+        written = sum(1 for _ in open(out))
+        size_mb = (src.stat().st_size + out.stat().st_size) / 2**20
+    return {"lines": lines, "written": written, "predicted": n, "samples": samples,
+            "rss_mb": rss, "growth_mb": round(rss["100%"] - rss["1%"], 1),
+            "files_mb": round(size_mb, 1), "lines_per_s": round(n / wall, 1),
+            "wall_s": round(wall, 1), "threads": threads}
+
+
 def main(args) -> int:
     if getattr(args, "ik", False):
         return ik_main(args)
+    if getattr(args, "stream", None):
+        r = stream_memory(args.stream, args.samples, args.threads)
+        if not args.json:
+            print(f"predict over {r['lines']} lines (T={r['samples']}): resident memory "
+                  + ", ".join(f"{mb} MB after {k}" for k, mb in r["rss_mb"].items())
+                  + f" (grew {r['growth_mb']} MB; the files are {r['files_mb']} MB); "
+                  f"{r['lines_per_s']} lines/s")
+        print(json.dumps(r))
+        return 0 if r["written"] == r["lines"] else 1
     result = time_turn(args.samples, args.repeats, threads=args.threads)
     if not args.json:
         print(f"one turn (T={result['samples']}, {result['threads']} threads): "

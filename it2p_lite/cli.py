@@ -212,6 +212,8 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--samples", type=int, default=100)
     b.add_argument("--repeats", type=int, default=20)
     b.add_argument("--threads", type=int, default=2)
+    b.add_argument("--stream", type=positive_int, default=None, metavar="N",
+                   help="instead: predict's memory over an N-line cases file (use --samples 1)")
     b.add_argument("--ik", action="store_true",
                    help="instead: Baxter's IK over a 10 x 10 grid of the table, at it and 10 cm above")
     b.set_defaults(fn=_bench)

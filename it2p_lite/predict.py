@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-from pathlib import Path
 
 import torch
 
@@ -69,7 +68,7 @@ class Predictor:
                 "questions": self.rank_questions(m_p, m_u)}
 
 
-def _parse_case(line: str, where: str, base: Path) -> tuple[str, str]:
+def _parse_case(line: str, where: str, base: str) -> tuple[str, str]:
     try:
         case = json.loads(line)
     except json.JSONDecodeError as e:
@@ -83,8 +82,8 @@ def _parse_case(line: str, where: str, base: Path) -> tuple[str, str]:
         if not isinstance(case[key], str):
             raise CasesError(f"{where}: '{key}' must be a string, got "
                              f"{type(case[key]).__name__}")
-    path = Path(case["image"])
-    return str(path if path.is_absolute() else base / path), case["command"]
+    # os.path, not pathlib: pathlib interns every part of every path it parses
+    return os.path.join(base, case["image"]), case["command"]
 
 
 def _opened(path, mode: str, what: str):
@@ -113,7 +112,7 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
                 raise CasesError(f"{where}: not UTF-8 text (byte {e.start})") from None
             if not line.strip():
                 continue
-            image, command = _parse_case(line, where, Path.cwd())
+            image, command = _parse_case(line, where, os.getcwd())
             try:
                 result = predictor.predict(image, command)
             except (D.DataError, ValueError) as e:
