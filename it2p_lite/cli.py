@@ -235,12 +235,13 @@ def main(argv=None) -> int:
     from .fetch import FetchError
     from .predict import CasesError
     from .robot import UnreachableError
+    from .train import TrainingError
     from .weights import WeightsError
     args = parser().parse_args(argv)
     try:
         return args.fn(args)
-    except (DataError, FetchError, CasesError, WeightsError, UnreachableError, ValueError,
-            FileNotFoundError) as e:
+    except (DataError, FetchError, CasesError, WeightsError, UnreachableError, TrainingError,
+            ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

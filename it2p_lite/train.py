@@ -30,6 +30,10 @@ from .weights import MANIFEST, WEIGHTS_DIR, sha256
 
 
 
+class TrainingError(RuntimeError):
+    """A run directory's checkpoint cannot be resumed (damaged, or another configuration)."""
+
+
 def fast_mode() -> bool:
     """True when ``IT2P_FAST`` is set (CI and quick runs): loops shrink."""
     return os.environ.get("IT2P_FAST", "") not in ("", "0")
@@ -138,6 +142,31 @@ def atomic_save(obj, path: Path):
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def random_states() -> dict:
+    """Python's, NumPy's and torch's generator states, as tensors and plain numbers only (so
+    a checkpoint loads with ``torch.load(weights_only=True)``)."""
+    name, keys, pos, has_gauss, gauss = np.random.get_state()
+    return {"python": random.getstate(), "torch": torch.get_rng_state(),
+            "numpy": [name, torch.from_numpy(keys.astype(np.int64)), pos, has_gauss, gauss]}
+
+
+def restore_random_states(rng: dict):
+    random.setstate(tuple(x if not isinstance(x, list) else tuple(x) for x in rng["python"]))
+    name, keys, pos, has_gauss, gauss = rng["numpy"]
+    np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, gauss))
+    torch.set_rng_state(rng["torch"])
+
+
+def load_checkpoint(path: Path) -> dict:
+    """A training checkpoint, read with ``weights_only=True``; a damaged one is refused."""
+    try:
+        return torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as e:  # noqa: BLE001 - any unpickling failure means a bad file
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise TrainingError(f"{path}: not a readable checkpoint ({first[:200]}); delete it to "
+                           "start the run again") from None
 
 
 def build_model(cfg: TrainConfig):
@@ -265,12 +294,12 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_at)
     state = {"epoch": 0, "history": [], "wall_s": 0.0}
     if ckpt_path.exists():
-        ck = torch.load(ckpt_path, weights_only=False, map_location="cpu")
+        ck = load_checkpoint(ckpt_path)
         if ck["config"] != asdict(cfg):
-            raise RuntimeError(f"{ckpt_path} was written by another configuration; "
+            raise TrainingError(f"{ckpt_path} was written by another configuration; "
                                "use another --run-dir or delete it")
         if ck.get("world", 1) != group.world:
-            raise RuntimeError(f"{ckpt_path} was written by {ck.get('world', 1)} processes, "
+            raise TrainingError(f"{ckpt_path} was written by {ck.get('world', 1)} processes, "
                                f"this run has {group.world}; resume with as many")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
@@ -278,9 +307,7 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
         if "scaler" in ck:
             scaler.load_state_dict(ck["scaler"])
         state = ck["state"]
-        random.setstate(ck["rng"]["python"])
-        np.random.set_state(ck["rng"]["numpy"])
-        torch.set_rng_state(ck["rng"]["torch"])
+        restore_random_states(ck["rng"])
         log(f"resumed from {ckpt_path} after epoch {state['epoch']}")
 
     for epoch in range(state["epoch"], cfg.epochs):
@@ -322,8 +349,7 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
             atomic_save({"config": asdict(cfg), "model": model.state_dict(),
                          "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                          "scaler": scaler.state_dict(), "state": state, "world": group.world,
-                         "rng": {"python": random.getstate(), "numpy": np.random.get_state(),
-                                 "torch": torch.get_rng_state()}}, ckpt_path)
+                         "rng": random_states()}, ckpt_path)
         DP.barrier(group)
         log(f"epoch {epoch + 1}/{cfg.epochs}  loss {epoch_loss:.6f}  "
             + (f"test accuracy {100 * acc:.2f}%  " if acc is not None else "")

@@ -28,7 +28,7 @@ def test_two_gloo_ranks_end_with_identical_weights_and_the_loss_falls(dataset, t
     losses = [e["loss"] for e in h0["history"]]
     assert losses == [e["loss"] for e in h1["history"]]  # averaged over the ranks
     assert losses[-1] < 0.5 * losses[0], losses
-    ck = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)  # written by rank 0
+    ck = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)  # written by rank 0
     assert ck["world"] == 2 and all(torch.equal(ck["model"][k], w0[k]) for k in w0)
 
 

@@ -38,7 +38,7 @@ def test_sigkill_mid_training_then_resume_equals_an_uninterrupted_run(dataset, t
     assert rc == 0
     rc, lines = run_child(tmp_path / "cut", tmp_path / "cut.pt", kill_after_epoch=1)
     assert rc == -signal.SIGKILL and not (tmp_path / "cut.pt").exists()
-    ck = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=False)
+    ck = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)
     assert ck["state"]["epoch"] >= 1  # at most the epoch in progress is lost
     rc, lines = run_child(tmp_path / "cut", tmp_path / "cut.pt")
     assert rc == 0 and lines[0].startswith("resumed from") and "after epoch" in lines[0]

@@ -34,3 +34,30 @@ def test_resume_refuses_another_configuration(dataset, tmp_path):
     with pytest.raises(RuntimeError, match="another configuration"):
         train(TrainConfig(epochs=1, max_train_images=4, commands_per_image=2, eval_every=99,
                           seed=1), tmp_path, dataset, progress=False, log=lambda s: None)
+
+
+class _RunsCommand:
+    def __reduce__(self):
+        import os
+        return (os.system, ("touch /tmp/it2p_checkpoint_pwned",))
+
+
+@pytest.mark.parametrize("damage", ["truncated", "runs-a-command"])
+def test_a_damaged_checkpoint_is_refused_in_one_line_and_runs_nothing(dataset, tmp_path, capsys, damage):
+    from it2p_lite.cli import main
+    args = ["train", "t2p", "--epochs", "1", "--max-train-images", "4", "--commands-per-image", "2",
+            "--eval-every", "0", "--no-ship", "--no-progress", "--run-dir", str(tmp_path)]
+    assert main(args) == 0
+    ck = tmp_path / "checkpoint.pt"
+    assert torch.load(ck, weights_only=True)["state"]["epoch"] == 1  # tensors and numbers only
+    if damage == "truncated":
+        ck.write_bytes(ck.read_bytes()[: ck.stat().st_size // 2])
+    else:
+        torch.save({"config": _RunsCommand()}, ck)
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {ck}: not a readable checkpoint") and "\n" not in err
+    assert "delete it" in err
+    import os
+    assert not os.path.exists("/tmp/it2p_checkpoint_pwned")
