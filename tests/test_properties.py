@@ -44,18 +44,21 @@ def test_predict_gives_a_pixel_and_a_ranking_or_a_clear_error(predictor, dataset
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(TEXT, min_size=1, max_size=4))
-def test_predict_cli_streams_one_line_per_case_or_names_the_bad_one(predictor, dataset, tmp_path_factory, texts):
-    from it2p_lite.predict import CasesError, predict_cases
+def test_predict_cli_streams_one_line_per_case_or_names_the_bad_one(dataset, tmp_path_factory, capsys, texts):
+    from it2p_lite.cli import main
     tmp = tmp_path_factory.mktemp("cases")
     image = str(dataset.root / "train_img" / "0015.jpg")
     cases, out = tmp / "in.jsonl", tmp / "out.jsonl"
     cases.write_text("".join(json.dumps({"image": image, "command": t}) + "\n" for t in texts),
                      encoding="utf-8")
-    try:
-        n = predict_cases(cases, out, predictor=predictor)
-    except CasesError as e:
-        line = int(str(e).split(":")[1])
-        assert len(out.read_text().splitlines()) == line - 1  # the lines before it are kept
+    capsys.readouterr()
+    rc = main(["predict", "--cases", str(cases), "--out", str(out), "--samples", "2"])
+    err = capsys.readouterr().err
+    if rc == 2:  # a one-line error naming the line; the lines before it are kept
+        assert err.startswith(f"error: {cases}:") and err.count("\n") == 1, err
+        line = int(err.split(":")[2])
+        assert len(out.read_text().splitlines()) == line - 1
         return
+    assert rc == 0 and not err
     rows = [json.loads(x) for x in out.read_text().splitlines()]
-    assert n == len(rows) == len(texts) and all(np.isfinite([r["x"], r["y"]]).all() for r in rows)
+    assert len(rows) == len(texts) and all(np.isfinite([r["x"], r["y"]]).all() for r in rows)
