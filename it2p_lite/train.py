@@ -277,8 +277,6 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
     model = build_model(cfg).to(group.device)
     task = build_task(cfg, ds, model, progress=progress, device=group.device)
     net = DP.wrap(model, group)  # what the loss calls: the model, or its DDP wrapper
-    if group.active:
-        torch.manual_seed(cfg.seed + 1000 * group.rank)  # each rank its own dropout masks
     steps = DP.steps_per_rank(task.steps_per_epoch, group)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     total = steps * cfg.epochs
@@ -314,9 +312,12 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
         t0 = time.time()
         rng = np.random.default_rng([cfg.seed, epoch])
         task.start_epoch(rng)
-        if group.active:  # the same order on every rank, each takes its share
+        if group.active:
+            # the same order on every rank, each takes its share; each rank draws its own
+            # flips and dropout masks, seeded anew every epoch so that a resumed run repeats them
             task.order = DP.shard(task.order, group)
             rng = np.random.default_rng([cfg.seed, epoch, group.rank])
+            torch.manual_seed(int(rng.integers(2**62)))
         model.train()
         task.model = net
         losses = []
