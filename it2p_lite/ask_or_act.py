@@ -102,8 +102,7 @@ def calibration_set(ds: D.Dataset, t2p=None, chooser=None, images=None, seed: in
     t2p = t2p or load_t2p()
     chooser = (chooser or load_chooser()).eval()
     keys = certain + ambiguous
-    maps = heatmap_cache(t2p, ds, [(i, c, []) for i, c in keys], path=heatmap_cache_path(),
-                         progress=progress)
+    maps = heatmap_cache(t2p, ds, keys, path=heatmap_cache_path(), progress=progress)
     feats = feature_cache(t2p, ds, keys, maps, path=feature_cache_path(), progress=progress)
     targets = {(c.image, c.text): (c.x, c.y) for i in ids for c in ds.commands.get(i, [])}
     scores, wrong = [], []
@@ -123,8 +122,9 @@ def test_cases(ds: D.Dataset) -> list[tuple[D.SimulatorCase, list[str], bool]]:
     ambiguous cases their ``question_ambiguous`` list."""
     out = [(D.SimulatorCase(c.image, c.text, c.x, c.y, "", ""), ["this"], False)
            for c in ds.test_commands()]
+    questions = {i: ds.questions("ambiguous", i) for i in ds.simulator}  # one file an image
     for case in ds.simulator_cases():
-        out.append((case, ds.questions("ambiguous", case.image).get(case.text, []), True))
+        out.append((case, questions[case.image].get(case.text, []), True))
     return out
 
 
@@ -163,8 +163,10 @@ def evaluate_ask_or_act(robot, ds: D.Dataset, calibration: Calibration, level: f
     cases = test_cases(ds) if cases is None else cases
     eps = [(play_ask_or_act(robot, ds, c, v, tau, chooser), amb) for c, v, amb in cases]
     return AskOrActResult(
-        level, tau, sum(e.success for e, _ in eps), len(eps),
-        sum(bool(e.questions) for e, a in eps if not a), sum(not a for _, a in eps),
-        sum(bool(e.questions) for e, a in eps if a), sum(a for _, a in eps),
-        sum(e.refused for e, _ in eps), len(calibration.scores),
-        sum(not e.questions and not e.success for e, _ in eps))
+        level=level, tau=tau, success=sum(e.success for e, _ in eps), n=len(eps),
+        asked_unambiguous=sum(bool(e.questions) for e, a in eps if not a),
+        n_unambiguous=sum(not a for _, a in eps),
+        asked_ambiguous=sum(bool(e.questions) for e, a in eps if a),
+        n_ambiguous=sum(a for _, a in eps), refused=sum(e.refused for e, _ in eps),
+        n_calibration=len(calibration.scores),
+        acted_wrong=sum(not e.questions and not e.success for e, _ in eps))

@@ -38,17 +38,17 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
         m_p, m_u, _ = pred.heatmaps(im, command)
         D.heatmap_argmax(m_p)
         pred.rank_questions(m_p, m_u)
-        return m_p, m_u
 
     times = timed(turn)
     chooser = times
-    if pred.qgn is not None:  # the robot's own question too: F_Q x the grounded chooser
+    if pred.qgn is not None:  # the robot's own question instead: F_Q x the grounded chooser
         from .interact import Robot
         robot = Robot(t2p=pred.model, qgn=pred.qgn, samples=samples)
         robot.look(im)
 
         def turn_and_choose():
-            m_p, m_u = turn()
+            m_p, m_u, _ = pred.heatmaps(im, command)
+            D.heatmap_argmax(m_p)
             robot.combined_scores(command, torch.as_tensor(m_p), torch.as_tensor(m_u))
         chooser = timed(turn_and_choose)
     return {"turn_ms": round(statistics.median(times), 1), "min_ms": round(min(times), 1),
@@ -83,7 +83,7 @@ def _rss_mb() -> float:
     return float("nan")
 
 
-def stream_memory(lines: int, samples: int = 1, threads: int = 2, folder=None) -> dict:
+def stream_memory(lines: int, samples: int = 1, threads: int = 2) -> dict:
     """Run ``predict_cases`` over a ``lines``-line cases file (the 994 test commands, round
     and round) and record the resident memory after 1%, 10%, 50% and 100% of the lines."""
     import tempfile
@@ -96,28 +96,30 @@ def stream_memory(lines: int, samples: int = 1, threads: int = 2, folder=None) -
     torch.set_num_threads(threads)
     ds = D.load_dataset()
     cases = test_cases(ds, "unambiguous")
-    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+    with tempfile.TemporaryDirectory() as tmp:
         src, out = Path(tmp) / "cases.jsonl", Path(tmp) / "out.jsonl"
         with open(src, "w") as f:
             for k in range(lines):
                 image, text, _x, _y = cases[k % len(cases)]
                 f.write(json.dumps({"image": str(ds.image_path(image)), "command": text}) + "\n")
         marks = {max(1, lines * p // 100): p for p in (1, 10, 50, 100)}
-        predictor, rss, seen = Predictor(samples=samples), {}, [0]
+        predictor, rss, seen = Predictor(samples=samples), {}, 0
         inner = predictor.predict
 
         def predict_and_measure(image, command):
+            nonlocal seen
             result = inner(image, command)
-            seen[0] += 1
-            if seen[0] in marks:
-                rss[f"{marks[seen[0]]}%"] = round(_rss_mb(), 1)
+            seen += 1
+            if seen in marks:
+                rss[f"{marks[seen]}%"] = round(_rss_mb(), 1)
             return result
 
         predictor.predict = predict_and_measure
         t0 = time.perf_counter()
         n = predict_cases(src, out, predictor=predictor)
         wall = time.perf_counter() - t0
-        written = sum(1 for _ in open(out))
+        with open(out) as f:
+            written = sum(1 for _ in f)
         size_mb = (src.stat().st_size + out.stat().st_size) / 2**20
     return {"lines": lines, "written": written, "predicted": n, "samples": samples,
             "rss_mb": rss, "growth_mb": round(rss["100%"] - rss["1%"], 1),
@@ -126,9 +128,9 @@ def stream_memory(lines: int, samples: int = 1, threads: int = 2, folder=None) -
 
 
 def main(args) -> int:
-    if getattr(args, "ik", False):
+    if args.ik:
         return ik_main(args)
-    if getattr(args, "stream", None):
+    if args.stream:
         r = stream_memory(args.stream, args.samples, args.threads)
         if not args.json:
             print(f"predict over {r['lines']} lines (T={r['samples']}): resident memory "

@@ -462,7 +462,7 @@ def check_qgn_input(fn) -> None:
     image (N, 3, n, n) -> (N, 4, n, n), as ``QuestionNet.forward`` builds it."""
     import torch
 
-    from .uncertainty import ucb_map
+    from .uncertainty import BETA, ucb_map
     g = torch.Generator().manual_seed(50)
     cases = []
     for n_batch, side, beta in ((1, 64, 2.0), (3, 64, 2.0), (2, 16, 0.5), (1, 8, 0.0), (2, 32, None)):
@@ -471,7 +471,7 @@ def check_qgn_input(fn) -> None:
         image = torch.rand(n_batch, 3, side, side, generator=g)
         cases.append((m_p, m_u, image, beta))
     for k, (m_p, m_u, image, beta) in enumerate(cases):
-        b = 2.0 if beta is None else beta
+        b = BETA if beta is None else beta
         ref = torch.cat([ucb_map(m_p, m_u, b)[:, None], image], dim=1)
         call = "fn(m_p, m_u, image)" if beta is None else f"fn(m_p, m_u, image, beta={beta})"
         where = f"case {k}, {call} with N = {m_p.shape[0]}, {m_p.shape[1]}x{m_p.shape[2]} maps"

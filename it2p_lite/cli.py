@@ -230,20 +230,30 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+#: The errors that mean bad input or a bad file, printed as one line: (module, class). They
+#: are looked up in the modules already loaded, so a command that needs no torch loads none.
+USER_ERRORS = (("data", "DataError"), ("fetch", "FetchError"), ("predict", "CasesError"),
+               ("robot", "UnreachableError"), ("train", "TrainingError"),
+               ("weights", "WeightsError"))
+
+
+def is_user_error(e: Exception) -> bool:
+    if isinstance(e, (ValueError, FileNotFoundError)):
+        return True
+    loaded = (sys.modules.get(f"{__package__}.{module}") for module, _ in USER_ERRORS)
+    return any(m is not None and isinstance(e, getattr(m, name))
+               for m, (_, name) in zip(loaded, USER_ERRORS))
+
+
 def main(argv=None) -> int:
-    from .data import DataError
-    from .fetch import FetchError
-    from .predict import CasesError
-    from .robot import UnreachableError
-    from .train import TrainingError
-    from .weights import WeightsError
     args = parser().parse_args(argv)
     try:
         return args.fn(args)
-    except (DataError, FetchError, CasesError, WeightsError, UnreachableError, TrainingError,
-            ValueError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as e:  # noqa: BLE001 - re-raised unless it is bad input
+        if not is_user_error(e):
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        return 2

@@ -385,6 +385,11 @@ def load_dataset(root: str | os.PathLike | None = None) -> Dataset:
 
 
 # ---------------------------------------------------------------- heatmaps and pixels
+def cell_centres(size: int = HEATMAP_SIZE, image_size: int = IMAGE_SIZE) -> np.ndarray:
+    """Pixel coordinate (image_size px) of the centre of each of a heatmap's ``size`` cells."""
+    return (np.arange(size) + 0.5) * image_size / size - 0.5
+
+
 def gaussian_heatmap(x, y, size: int = HEATMAP_SIZE, image_size: int = IMAGE_SIZE,
                      variance: float = GT_VARIANCE) -> np.ndarray:
     """Ground-truth position heatmap M_p^gt in the loss of eq. (2): an isotropic Gaussian centred on
@@ -398,7 +403,7 @@ def gaussian_heatmap(x, y, size: int = HEATMAP_SIZE, image_size: int = IMAGE_SIZ
                          f"one length, got shapes {x.shape} and {y.shape}")
     if not (np.isfinite(x).all() and np.isfinite(y).all()):
         raise ValueError("gaussian_heatmap: the centre (x, y) holds NaN or infinite values")
-    c = (np.arange(size) + 0.5) * image_size / size - 0.5
+    c = cell_centres(size, image_size)
     gx = np.exp(-(c[None, :] - x[:, None]) ** 2 / (2 * variance))
     gy = np.exp(-(c[None, :] - y[:, None]) ** 2 / (2 * variance))
     maps = (gy[:, :, None] * gx[:, None, :]).astype(np.float32)

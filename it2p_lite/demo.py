@@ -119,7 +119,8 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     robot = Robot(samples=samples)
     im = ds.image(image)
     robot.look(im)
-    say(f"(image {image}: {', '.join(f'{b.colour} at ({b.x:.0f}, {b.y:.0f})' for b in ds.blocks(image))})")
+    blocks = ds.blocks(image)
+    say(f"(image {image}: {', '.join(f'{b.colour} at ({b.x:.0f}, {b.y:.0f})' for b in blocks)})")
     say(f"User: {command}")
     m_p, m_u = robot.heatmaps(command)
     question = choose(robot, chooser, command, m_p, m_u)  # F_Q x grounded, "This one?" included
@@ -142,7 +143,6 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     pixel = robot.point(after[0])
     camera = R.Camera()
     point = camera.pixel_to_table(*pixel)
-    blocks = ds.blocks(image)
     dist = [np.hypot(b.x - pixel[0], b.y - pixel[1]) for b in blocks]
     k = int(np.argmin(dist)) if blocks else None
     picked = k if k is not None and D.is_success(*pixel, blocks[k].x, blocks[k].y) else None

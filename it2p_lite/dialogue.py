@@ -43,7 +43,7 @@ AXES = {0: ("left", "right"), 45: ("upperleft", "lowerright"), 90: ("upper", "lo
         135: ("upperright", "lowerleft")}
 MIN_SEPARATION = 35.0  #: px between two candidate blocks' centres (a block is ~30 px wide)
 
-_C = (np.arange(D.HEATMAP_SIZE) + 0.5) * D.IMAGE_SIZE / D.HEATMAP_SIZE - 0.5
+_C = D.cell_centres()
 _CELLS = torch.tensor(np.stack(np.meshgrid(_C, _C, indexing="ij"), -1).reshape(-1, 2))  # (row, col) px
 
 
@@ -261,11 +261,12 @@ def play_dialogue(robot, ds: D.Dataset, case: D.SimulatorCase, chooser: str = "l
         if q is None:
             break
         ep.questions.append(q)
-        ans = answer(case, q, ep.command, valid, pointed=robot.point(m_p))
+        pointed = robot.point(m_p)
+        ans = answer(case, q, ep.command, valid, pointed=pointed)
         ep.answers.append(ans)
         if not ans.ok or ans.done:
             ep.refused = ans.refused
-            ep.point, ep.success = robot.point(m_p), ans.ok
+            ep.point, ep.success = pointed, ans.ok
             return ep
         ep.command = extend_command(ep.command, ans)
         m_p, m_u = robot.heatmaps(ep.command)

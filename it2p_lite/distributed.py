@@ -22,11 +22,13 @@ import torch.distributed as dist
 
 @dataclass
 class Group:
-    """This process's place in the run: ``rank`` of ``world`` processes, and its device."""
+    """This process's place in the run: ``rank`` of ``world`` processes (``local_world`` of
+    them on this machine), and its device."""
     rank: int = 0
     world: int = 1
     local_rank: int = 0
     device: str = "cpu"
+    local_world: int = 1
 
     @property
     def active(self) -> bool:
@@ -38,7 +40,8 @@ class Group:
 
 
 def setup(device: str) -> Group:
-    """Join the process group torchrun describes (``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK``),
+    """Join the process group torchrun describes (``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK``,
+    ``LOCAL_WORLD_SIZE``),
     or return a one-process group. Each rank on a GPU machine gets its own GPU."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world <= 1:
@@ -54,7 +57,7 @@ def setup(device: str) -> Group:
         backend = "gloo"
     if not dist.is_initialized():
         dist.init_process_group(backend)
-    return Group(rank, world, local, device)
+    return Group(rank, world, local, device, int(os.environ.get("LOCAL_WORLD_SIZE", world)))
 
 
 def wrap(model: torch.nn.Module, group: Group) -> torch.nn.Module:
@@ -88,8 +91,7 @@ def mean_over_ranks(value: float, group: Group) -> float:
     """The average of a number over all ranks (each rank gets it)."""
     if not group.active:
         return value
-    t = torch.tensor([value], dtype=torch.float64,
-                     device=group.device if group.device.startswith("cuda") else "cpu")
+    t = torch.tensor([value], dtype=torch.float64, device=group.device)
     dist.all_reduce(t)
     return float(t.item()) / group.world
 

@@ -35,6 +35,7 @@ from torch import nn
 from . import data as D
 from .dialogue import (LABELS, as_mass, augmented_heatmaps, candidate_axis, command_kinds,
                        near_peak, peak_share)
+from .questions import HORIZONTAL_LABELS, VERTICAL_LABELS
 from .simulator import QUESTION_WORDS, repeats
 from .uncertainty import ucb_map
 
@@ -168,6 +169,14 @@ def split_train_images(ds: D.Dataset) -> tuple[list[int], list[int]]:
             ids[::CALIBRATION_EVERY])
 
 
+def _label_swap(table: dict) -> torch.Tensor:
+    """(15,) index of each question's label in the mirrored scene (``questions.*_LABELS``)."""
+    return torch.tensor([D.QUESTIONS.index(table.get(q, q)) for q in D.QUESTIONS])
+
+
+HORIZONTAL_SWAP, VERTICAL_SWAP = _label_swap(HORIZONTAL_LABELS), _label_swap(VERTICAL_LABELS)
+
+
 class GroundedTask:
     """Batches and loss for ``GroundedChooser`` in ``train.train``: -log of the probability
     of the questions that settle the case (module docstring), over the ``question_ambiguous``
@@ -183,12 +192,12 @@ class GroundedTask:
         test_ids = ds.test_ids[:4] if cfg.max_train_images else ds.test_ids
         self.train_rows, self.test_rows = self._rows(ids), self._rows(test_ids)
         t2p = load_t2p()
-        keys = [(i, c, []) for i, c, _, _ in self.train_rows + self.test_rows]
+        keys = [(i, c) for i, c, _, _ in self.train_rows + self.test_rows]
         maps = heatmap_cache(t2p, ds, keys, path=heatmap_cache_path(), progress=progress)
-        self.feats = feature_cache(t2p, ds, [(i, c) for i, c, _ in keys], maps,
-                                   path=feature_cache_path(), progress=progress)
+        self.feats = feature_cache(t2p, ds, keys, maps, path=feature_cache_path(), progress=progress)
         self.batch = cfg.images_per_batch * cfg.commands_per_image
         self.steps_per_epoch = max(1, len(self.train_rows) // self.batch)
+        self.train_tensors, self.test_tensors = self.tensors(self.train_rows), self.tensors(self.test_rows)
 
     def _rows(self, ids):
         return [(i, c, labels, kind == "ambiguous") for i in ids for kind in ("ambiguous", "certain")
@@ -205,16 +214,14 @@ class GroundedTask:
         self.order = rng.permutation(len(self.train_rows))
 
     def loss(self, step: int, rng) -> torch.Tensor:
-        from .questions import HORIZONTAL_LABELS, VERTICAL_LABELS
-        rows = [self.train_rows[j] for j in self.order[step * self.batch:(step + 1) * self.batch]]
-        f, g, t, mask = self.tensors(rows)
+        rows = torch.as_tensor(self.order[step * self.batch:(step + 1) * self.batch])
+        f, g, t, mask = (x[rows] for x in self.train_tensors)
         labels = torch.arange(len(D.QUESTIONS)).repeat(len(rows), 1)
         if self.cfg.flip:
             for k in range(len(rows)):  # the mirrored scene: the same maps, other position names
-                for table, on in ((HORIZONTAL_LABELS, rng.random() < 0.5), (VERTICAL_LABELS, rng.random() < 0.5)):
+                for swap, on in ((HORIZONTAL_SWAP, rng.random() < 0.5), (VERTICAL_SWAP, rng.random() < 0.5)):
                     if on:
-                        labels[k] = torch.tensor([D.QUESTIONS.index(table.get(D.QUESTIONS[j], D.QUESTIONS[j]))
-                                                  for j in labels[k].tolist()])
+                        labels[k] = swap[labels[k]]
         logits = self.model(f, g, labels).masked_fill(~mask, float("-inf"))
         good = (t > 0) & mask
         keep = good.any(1)  # a command whose every valid question repeats it teaches nothing
@@ -225,7 +232,7 @@ class GroundedTask:
     def evaluate(self) -> float:
         """Share of test commands whose best allowed question is one of their valid ones."""
         self.model.eval()
-        f, g, _, mask = self.tensors(self.test_rows)
+        f, g, _, mask = self.test_tensors
         best = self.model(f, g).masked_fill(~mask, float("-inf")).argmax(1).tolist()
         self.model.train()
         return float(np.mean([D.QUESTIONS[b] in labels for b, (_, _, labels, _) in zip(best, self.test_rows)]))

@@ -17,7 +17,8 @@ from . import data as D
 from .hourglass import images_to_tensor
 from .language import CommandBank
 from .simulator import Answer
-from .uncertainty import BETA, T_SAMPLES, mc_dropout_heatmaps, ucb_map
+from .questions import question_values
+from .uncertainty import BETA, T_SAMPLES, mc_dropout_heatmaps
 
 
 class Robot:
@@ -27,9 +28,9 @@ class Robot:
 
     def __init__(self, t2p=None, qgn=None, samples: int = T_SAMPLES, seed: int = 0,
                  beta: float = BETA, chooser=None):
-        from .weights import load_qgn, load_t2p
+        from .weights import load_t2p
         self.t2p = t2p if t2p is not None else load_t2p()
-        self._qgn, self._load_qgn = qgn, load_qgn
+        self._qgn = qgn
         self._chooser = chooser
         self.samples, self.seed, self.beta = samples, seed, beta
         self.bank = CommandBank()
@@ -76,7 +77,8 @@ class Robot:
     def qgn(self):
         """F_Q, loaded on first use (the look-ahead chooser does not need it)."""
         if self._qgn is None:
-            self._qgn = self._load_qgn()
+            from .weights import load_qgn
+            self._qgn = load_qgn()
         return self._qgn
 
     def look(self, image) -> None:
@@ -120,8 +122,7 @@ class Robot:
         if self._tensors[1] is None:
             self._tensors[1] = images_to_tensor([self._image], self.qgn.heatmap_size)
         w, n = self.bank.batch([command])
-        m_c = ucb_map(m_p, m_u, self.beta)[None]
-        return self.qgn(m_c, self._tensors[1], w, n)[0]
+        return question_values(self.qgn, self._tensors[1], m_p, m_u, w, n, self.beta)
 
     def point(self, m_p) -> tuple[float, float]:
         """The pixel of the current image that M_p's argmax maps back to."""

@@ -90,8 +90,7 @@ class Conversation:
         m_p, m_u = self.robot.heatmaps(command)
         self._maps = (m_p, m_u)
         self.turns.append(Turn(command, self.robot.point(m_p)))
-        asked = sum(t.question is not None for t in self.turns)
-        if confident(m_p, m_u) or asked >= self.max_questions:
+        if confident(m_p, m_u):
             return self._pick()
         return self._ask(command, m_p, m_u)
 

@@ -16,8 +16,8 @@ import torch
 from . import data as D
 from . import language as L
 from .hourglass import images_to_tensor
-from .questions import rank_questions
-from .uncertainty import T_SAMPLES, mc_dropout_heatmaps, ucb_map
+from .questions import question_values, rank_questions
+from .uncertainty import T_SAMPLES, mc_dropout_heatmaps
 
 
 class CasesError(ValueError):
@@ -36,6 +36,7 @@ class Predictor:
             qgn = load_qgn() if "qgn" in manifest() else None
         self.qgn = qgn  #: the question network F_Q, or None (then no questions are ranked)
         self.samples, self.seed = samples, seed
+        self._last = None  # (image, words, lengths) of the last ``heatmaps`` call
 
     def heatmaps(self, image, command: str):
         """(M_p, M_u) as (64, 64) float32 arrays, and the image's (width, height).
@@ -55,10 +56,11 @@ class Predictor:
         """The 15 question labels ranked by F_Q's V_Q for the last ``heatmaps`` call."""
         if self.qgn is None:
             return []
+        if self._last is None:
+            raise ValueError("rank_questions ranks the maps of the last heatmaps() call: call it first")
         im, w, n = self._last
         image = images_to_tensor([im], self.qgn.heatmap_size)
-        m_c = ucb_map(torch.as_tensor(m_p), torch.as_tensor(m_u))[None]
-        return rank_questions(self.qgn(m_c, image, w, n)[0])
+        return rank_questions(question_values(self.qgn, image, m_p, m_u, w, n))
 
     def predict(self, image, command: str) -> dict:
         """``{"x", "y", "questions"}`` for one image and command (x, y in its own pixels)."""
@@ -101,7 +103,7 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
     Relative image paths are taken from the working directory. A bad line raises
     :class:`CasesError` naming it; the lines before it are already written."""
     predictor = predictor or Predictor(samples=samples)
-    n = 0
+    n, base = 0, os.getcwd()
     with _opened(cases, "rb", "read the cases file") as fin, \
             _opened(out, "w", "write the predictions") as fout:
         for lineno, raw in enumerate(fin, 1):
@@ -112,7 +114,7 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
                 raise CasesError(f"{where}: not UTF-8 text (byte {e.start})") from None
             if not line.strip():
                 continue
-            image, command = _parse_case(line, where, os.getcwd())
+            image, command = _parse_case(line, where, base)
             try:
                 result = predictor.predict(image, command)
             except (D.DataError, ValueError) as e:

@@ -20,6 +20,7 @@ from torch import nn
 from . import data as D
 from .baseline import conv_pool_stack
 from .lstm import LSTMEncoder
+from .uncertainty import BETA, ucb_map
 
 
 class QuestionNet(nn.Module):
@@ -44,6 +45,13 @@ class QuestionNet(nn.Module):
         g = self.encoder(words, lengths)
         f3 = F.relu(self.f3(torch.cat([f2, g], dim=1)))
         return self.out(f3 * g)
+
+
+def question_values(qgn, image, m_p, m_u, words, lengths, beta: float = BETA) -> torch.Tensor:
+    """V_Q (15,) of F_Q for one command: the UCB map of eq. (6) from M_p and M_u, with the
+    image (1, 3, n, n) at F_Q's size and the command's word vectors."""
+    m_c = ucb_map(torch.as_tensor(m_p), torch.as_tensor(m_u), beta)[None]
+    return qgn(m_c, image, words, lengths)[0]
 
 
 def rank_questions(scores: torch.Tensor) -> list[str]:
@@ -74,14 +82,14 @@ def question_examples(ds: D.Dataset, ids) -> list[tuple[int, str, list[str]]]:
 @torch.no_grad()
 def heatmap_cache(t2p, ds: D.Dataset, examples, samples: int = 100, seed: int = 0,
                   path=None, progress: bool = True) -> dict[tuple[int, str], tuple]:
-    """M_p and M_u (float16, 64x64) from the shipped F_T for each (image, command) of
+    """M_p and M_u (float16, 64x64) from the shipped F_T for each (image, command, ...) of
     ``examples``, computed once with MC dropout and cached in ``path`` (tensors only)."""
     from tqdm import tqdm
 
     from .hourglass import images_to_tensor
     from .language import CommandBank
     from .uncertainty import mc_dropout_heatmaps
-    keys = sorted({(i, c) for i, c, _ in examples})
+    keys = sorted({(e[0], e[1]) for e in examples})
     cache = read_cache(path, ("m_p", "m_u"))
     todo = [k for k in keys if k not in cache]
     bank, image, tensor = CommandBank(), None, None
@@ -160,7 +168,6 @@ class QuestionTask:
     def inputs(self, keys, hflips=None, vflips=None):
         """(M_c, image, words, lengths) for a list of (image, command) keys."""
         from .language import mirror_command
-        from .uncertainty import ucb_map
         mcs, ims, texts = [], [], []
         for k, (i, c) in enumerate(keys):
             m_p, m_u = self.maps[(i, c)]

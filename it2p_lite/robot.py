@@ -120,13 +120,26 @@ def finger_fraction(width: float, arm: str = "left") -> float:
     return float(np.clip((width - closed) / (opened - closed), 0.0, 1.0))
 
 
+@lru_cache(maxsize=1)
+def _full_data():
+    return full_model().createData()
+
+
 def frame_pose(q, frame: str) -> np.ndarray:
     """4x4 pose of a frame (e.g. ``left_gripper``) in the base frame for a full configuration."""
     import pinocchio as pin
-    m = full_model()
-    d = m.createData()
+    m, d = full_model(), _full_data()
     pin.framesForwardKinematics(m, d, np.asarray(q, dtype=float))
     return d.oMf[m.getFrameId(frame)].homogeneous
+
+
+def joint_poses(q) -> dict[str, np.ndarray]:
+    """4x4 pose of every joint of the full model (``universe`` included) in the base frame,
+    by joint name, for a full configuration."""
+    import pinocchio as pin
+    m, d = full_model(), _full_data()
+    pin.forwardKinematics(m, d, np.asarray(q, dtype=float))
+    return {m.names[j]: d.oMi[j].homogeneous for j in range(m.njoints)}
 
 
 # ---------------------------------------------------------------- the camera

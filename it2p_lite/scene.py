@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import robot as R
+
 TIMEOUT_S = 5.0   #: a call to the server that gets no answer in this time raises SceneError
 START_TIMEOUT_S = 20.0
 #: Block colours as the dataset's commands name them (RGB hex).
@@ -214,29 +216,18 @@ def _window_class():
         def get_scene(self):
             return self._call(lambda: ViewerWindow.get_scene(self), "get_scene")
 
-        def request_web_url(self):
-            return self._call(lambda: ViewerWindow.request_web_url(self), "url")
-
         def close(self):
             self.zmq_socket.close()
 
     return Window
 
 
-def connect(srv: MeshcatServer | None = None, zmq_url: str | None = None,
-            timeout: float = TIMEOUT_S):
-    """A meshcat ``Visualizer`` talking to ``srv`` (default: the package's server), or to
-    any server at ``zmq_url``, with time-outs on every call."""
+def connect(srv: MeshcatServer | None = None, timeout: float = TIMEOUT_S):
+    """A meshcat ``Visualizer`` talking to ``srv`` (default: the package's server), with
+    time-outs on every call."""
     from meshcat import Visualizer
-    if zmq_url is None:
-        srv = srv or server()
-        zmq_url, web_url = srv.zmq_url, srv.web_url
-    else:
-        web_url = None
-    window = _window_class()(zmq_url, web_url, timeout)
-    if web_url is None:
-        window.web_url = window.request_web_url()
-    return Visualizer(window=window)
+    srv = srv or server()
+    return Visualizer(window=_window_class()(srv.zmq_url, srv.web_url, timeout))
 
 
 # ---------------------------------------------------------------- drawing
@@ -258,7 +249,6 @@ def robot_links():
     """Baxter as rods, one group per joint of the full model: {joint name: [(a, b, radius)]}
     with a, b in that joint's frame (from the joint to each child joint, and to the gripper
     and finger-tip frames). A light stand-in for the 42 MB of meshes."""
-    from . import robot as R
     m = R.full_model()
     links = {m.names[j]: [] for j in range(m.njoints)}
     radius = {"s0": 0.07, "s1": 0.065, "e0": 0.06, "e1": 0.055, "w0": 0.045, "w1": 0.04, "w2": 0.035}
@@ -281,7 +271,6 @@ class Scene:
     """The table, the blocks and Baxter in a meshcat viewer (a light, mesh-free robot)."""
 
     def __init__(self, vis=None, camera=None):
-        from . import robot as R
         self.vis = vis if vis is not None else connect()
         self.camera = camera or R.Camera()
         self.blocks: list[tuple[str, np.ndarray]] = []
@@ -304,7 +293,6 @@ class Scene:
         self.vis["/Grid"].set_property("visible", False)
         self.vis["/Axes"].set_property("visible", False)
         self.set_view()
-        self._drawn = False
 
     def set_view(self, eye=(1.95, 0.7, 0.75), target=(0.45, 0.0, -0.2)) -> None:
         """Look from ``eye`` at ``target`` (base frame). meshcat's camera starts out looking at
@@ -336,7 +324,6 @@ class Scene:
 
     def draw_table(self) -> None:
         import meshcat.geometry as g
-        from . import robot as R
         c = self.camera
         size = [c.x_range[1] - c.x_range[0] + 0.2, c.y_range[1] - c.y_range[0] + 0.2, 0.04]
         T = np.eye(4)
@@ -356,7 +343,6 @@ class Scene:
         """``blocks``: [(colour word, (u, v) pixel)] from the image; each becomes a cube on the
         table where the camera model puts that pixel."""
         import meshcat.geometry as g
-        from . import robot as R
         size = size or R.BLOCK
         self.vis["blocks"].delete()
         self.blocks = []
@@ -372,7 +358,6 @@ class Scene:
     def draw_robot(self, q=None) -> None:
         """Baxter as dark rods, a torso, a pedestal and a head, at configuration ``q``."""
         import meshcat.geometry as g
-        from . import robot as R
         mat = g.MeshLambertMaterial(color=ROBOT_COLOUR)
         for joint, rods in self._links.items():
             for k, (a, b, r) in enumerate(rods):
@@ -390,20 +375,11 @@ class Scene:
         T[:3, 3] = [0.08, 0, 0.0]
         self.vis["robot/head_pan/screen"].set_object(g.Box([0.03, 0.28, 0.18]), mat)
         self.vis["robot/head_pan/screen"].set_transform(T)
-        self._drawn = True
         self.set_configuration(R.full_configuration("left", R.SEED["left"]) if q is None else q)
-
-    def _poses(self, q):
-        import pinocchio as pin
-        from . import robot as R
-        m = R.full_model()
-        d = m.createData()
-        pin.forwardKinematics(m, d, np.asarray(q, float))
-        return {m.names[j]: d.oMi[j].homogeneous for j in range(m.njoints)}
 
     def set_configuration(self, q, block_poses=None) -> None:
         """Move the robot to ``q`` (19 joints) and blocks to ``{index: 4x4 pose}``."""
-        for joint, T in self._poses(q).items():
+        for joint, T in R.joint_poses(q).items():
             self.vis[f"robot/{joint}"].set_transform(T)
         for k, T in (block_poses or {}).items():
             self.vis[f"blocks/{k}"].set_transform(T)
@@ -422,7 +398,7 @@ class Scene:
         anim = Animation(default_framerate=fps)
         for k, q in enumerate(traj.q):
             with anim.at_frame(self.vis, k) as frame:
-                for joint, T in self._poses(q).items():
+                for joint, T in R.joint_poses(q).items():
                     frame[f"robot/{joint}"].set_transform(T)
                 if block is not None:
                     frame[f"blocks/{block}"].set_transform(traj.block[k])
@@ -436,16 +412,16 @@ class Scene:
             page = page.replace("</head>", "<style>.dg { display: none !important; }</style></head>", 1)
         return page
 
-    def snapshot(self, png, html=None, size=(800, 600), timeout: float = 60.0) -> Path:
-        """Render the scene's current state in headless Chromium and save a PNG; also keep
-        the HTML at ``html`` if given. Raises :class:`SceneError` if Chromium is missing."""
+    def snapshot(self, png, size=(800, 600), timeout: float = 60.0) -> Path:
+        """Render the scene's current state in headless Chromium and save a PNG. Raises
+        :class:`SceneError` if Chromium is missing."""
         page = self.html()
         png = Path(png)
         png.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix="it2p-chromium-") as tmp:
-            src = Path(html) if html else Path(tmp) / "scene.html"
+            src = Path(tmp) / "scene.html"
             src.write_text(page, encoding="utf-8")
-            screenshot(src, png, size=size, timeout=timeout, profile=Path(tmp) / "profile")
+            _chromium_screenshot(src, png, size, timeout, profile=Path(tmp) / "profile")
         return png
 
 
@@ -459,24 +435,29 @@ def chromium() -> str | None:
     return None
 
 
-def screenshot(html, png, size=(800, 600), timeout: float = 60.0, profile=None) -> Path:
+def screenshot(html, png, size=(800, 600), timeout: float = 60.0) -> Path:
     """Open a local HTML file in headless Chromium and save what it shows as a PNG."""
+    with tempfile.TemporaryDirectory(prefix="it2p-chromium-") as profile:
+        return _chromium_screenshot(html, png, size, timeout, profile)
+
+
+def _chromium_screenshot(html, png, size, timeout: float, profile) -> Path:
+    """The screenshot itself, with Chromium's profile in the folder ``profile``."""
     exe = chromium()
     if exe is None:
         raise SceneError("Chromium is not installed (apt-get install chromium); "
                          "no PNG of the scene was written")
     png = Path(png).resolve()
-    with tempfile.TemporaryDirectory(prefix="it2p-chromium-") as tmp:
-        cmd = [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile or tmp}",
-               f"--screenshot={png}", f"--window-size={size[0]},{size[1]}",
-               "--virtual-time-budget=3000", Path(html).resolve().as_uri()]
-        if png.exists():
-            png.unlink()
-        try:
-            r = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True,
-                               timeout=timeout)
-        except subprocess.TimeoutExpired:
-            raise SceneError(f"Chromium did not finish the screenshot within {timeout:.0f} s") from None
+    cmd = [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+           f"--screenshot={png}", f"--window-size={size[0]},{size[1]}",
+           "--virtual-time-budget=3000", Path(html).resolve().as_uri()]
+    if png.exists():
+        png.unlink()
+    try:
+        r = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                           timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise SceneError(f"Chromium did not finish the screenshot within {timeout:.0f} s") from None
     if not png.exists():
         raise SceneError(f"Chromium wrote no screenshot (exit {r.returncode}): {r.stderr[-1000:]}")
     return png

@@ -21,6 +21,7 @@ import torch
 import torch.nn.functional as F
 
 from . import data as D
+from . import distributed as DP
 from . import language as L
 from .baseline import Baseline, summed_word_vectors
 from .evaluate import unambiguous_accuracy
@@ -103,9 +104,8 @@ def check_config(cfg: TrainConfig):
                          "kernel); use --amp bf16 on the CPU")
 
 
-def autocast_dtype(cfg: TrainConfig, device: str):
-    """The dtype mixed precision computes in on ``device`` (None: full float32)."""
-    amp = cfg.amp
+def autocast_dtype(amp: str, device: str):
+    """The dtype mixed precision ``amp`` computes in on ``device`` (None: full float32)."""
     if amp == "auto":
         if not device.startswith("cuda"):
             return None
@@ -153,7 +153,7 @@ def random_states() -> dict:
 
 
 def restore_random_states(rng: dict):
-    random.setstate(tuple(x if not isinstance(x, list) else tuple(x) for x in rng["python"]))
+    random.setstate(rng["python"])
     name, keys, pos, has_gauss, gauss = rng["numpy"]
     np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, gauss))
     torch.set_rng_state(rng["torch"])
@@ -253,7 +253,6 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
     After every epoch the model, optimiser, schedule, history and random states are saved
     atomically to ``run_dir/checkpoint.pt``; the same call resumes from there. Started by
     ``torchrun``, each process trains on its share of every epoch (``distributed.py``)."""
-    from . import distributed as DP
     check_config(cfg)
     group = DP.setup(cfg.device)
     try:
@@ -265,13 +264,12 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
 def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
     from tqdm import tqdm
 
-    from . import distributed as DP
     if not group.is_main:
         progress, log = False, (lambda _msg: None)
     ckpt_path = run_dir / "checkpoint.pt"
     threads = cfg.threads
     if group.active and group.device == "cpu":  # the processes of a node share its cores
-        threads = max(1, threads // int(os.environ.get("LOCAL_WORLD_SIZE", group.world)))
+        threads = max(1, threads // group.local_world)
     set_seed(cfg.seed, threads)
     ds = ds or D.load_dataset()
     model = build_model(cfg).to(group.device)
@@ -281,7 +279,7 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     total = steps * cfg.epochs
     device_type = "cuda" if group.device.startswith("cuda") else "cpu"
-    amp_dtype = autocast_dtype(cfg, group.device)
+    amp_dtype = autocast_dtype(cfg.amp, group.device)
     scaler = torch.amp.GradScaler(device_type, enabled=amp_dtype == torch.float16)
 
     def lr_at(step):  # linear warm-up, then cosine to zero
@@ -296,14 +294,13 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
         if ck["config"] != asdict(cfg):
             raise TrainingError(f"{ckpt_path} was written by another configuration; "
                                "use another --run-dir or delete it")
-        if ck.get("world", 1) != group.world:
-            raise TrainingError(f"{ckpt_path} was written by {ck.get('world', 1)} processes, "
+        if ck["world"] != group.world:
+            raise TrainingError(f"{ckpt_path} was written by {ck['world']} processes, "
                                f"this run has {group.world}; resume with as many")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
-        if "scaler" in ck:
-            scaler.load_state_dict(ck["scaler"])
+        scaler.load_state_dict(ck["scaler"])
         state = ck["state"]
         restore_random_states(ck["rng"])
         log(f"resumed from {ckpt_path} after epoch {state['epoch']}")
@@ -331,11 +328,12 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
             scaler.step(opt)
             scaler.update()
             sched.step()
-            losses.append(loss.item())
-            if s % 10 == 0:
-                bar.set_postfix(loss=f"{np.mean(losses[-50:]):.5f}")
+            losses.append(loss.detach())  # no wait for the GPU at every step
+            if progress and s % 10 == 0:
+                bar.set_postfix(loss=f"{torch.stack(losses[-50:]).mean().item():.5f}")
         bar.close()
         task.model = model
+        losses = torch.stack(losses).tolist()
         epoch_loss = DP.mean_over_ranks(float(np.mean(losses)), group)
         DP.sync_buffers(model, group)
         acc = None

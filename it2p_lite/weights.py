@@ -1,6 +1,6 @@
-"""The shipped, trained networks: ``load_t2p()`` and ``load_baseline()`` read
-``it2p_lite/weights/*.pt`` after checking each file's sha256 against the manifest, with
-``torch.load(weights_only=True)`` so a checkpoint can hold tensors only, never code."""
+"""The shipped, trained networks: ``load_t2p()``, ``load_baseline()``, ``load_qgn()`` and
+``load_chooser()`` read ``it2p_lite/weights/*.pt`` after checking each file's sha256 against
+the manifest, with ``torch.load(weights_only=True)`` so a file can hold tensors only, never code."""
 from __future__ import annotations
 
 import json
@@ -53,11 +53,9 @@ def load_state(name: str, directory: Path | None = None) -> tuple[dict, dict]:
 @lru_cache(maxsize=4)
 def load_t2p(name: str = "t2p") -> Text2Pickup:
     """The shipped Text2Pickup network, in eval mode."""
-    entry, ck = load_state(name)
-    model = Text2Pickup(ModelConfig(**entry["model_config"]))
-    model.load_state_dict(ck["state_dict"])
+    model = _load(name, lambda entry: Text2Pickup(ModelConfig(**entry["model_config"])))
     # channels-last convolutions are ~20% faster on CPU for the MC batch
-    return model.to(memory_format=torch.channels_last).eval()
+    return model.to(memory_format=torch.channels_last)
 
 
 def _load(name: str, build):

@@ -22,6 +22,15 @@ def dataset():
         pytest.skip(str(e))
 
 
+@pytest.fixture
+def passes(capsys):
+    """passes(grader, fn): the grader accepts fn (prints 'passed: ...')."""
+    def check(grader, fn):
+        grader(fn)
+        assert capsys.readouterr().out.startswith("passed: ")
+    return check
+
+
 def _meshcat_servers():
     """(pid, parent pid it watches) of every it2p meshcat server process on this machine."""
     found = []

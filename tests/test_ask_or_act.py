@@ -5,17 +5,7 @@ import torch
 from it2p_lite import ask_or_act as A
 from it2p_lite import data as D
 
-
-def brute_force_threshold(scores, wrong, level):
-    """Reference: try every candidate tau, keep the largest whose corrected risk fits."""
-    n, best = len(scores), -np.inf
-    for tau in sorted(set(scores)):
-        risk = np.mean((scores <= tau) & wrong)
-        if (n * risk + 1) / (n + 1) <= 1 - level + 1e-12:
-            best = tau
-        else:
-            break  # the risk only grows with tau
-    return best
+from helpers import brute_force_threshold
 
 
 @pytest.mark.parametrize("seed", range(20))

@@ -3,8 +3,6 @@ and CLI argument, through the API and the CLI. Each row gets a correct result (a
 another size, layout or dtype predicts what the 250 px RGB original predicts, in its own
 pixels) or a one-line error that names what is wrong and where, never a traceback."""
 import json
-import subprocess
-import sys
 from types import SimpleNamespace
 
 import cv2
@@ -17,14 +15,7 @@ from it2p_lite import data as D
 from it2p_lite.predict import CasesError, Predictor, predict_cases
 from it2p_lite.uncertainty import ucb_map
 
-
-def assert_one_line_error(message: str, *must_contain: str):
-    """``message`` is one line, holds no traceback, and names each of ``must_contain``."""
-    text = message.strip()
-    assert text and "\n" not in text, f"not one line: {message!r}"
-    assert "Traceback" not in text
-    for part in must_contain:
-        assert part in text, f"{part!r} not in {text!r}"
+from helpers import assert_cli_error, assert_one_line_error, run_cli
 
 
 @pytest.fixture(scope="module")
@@ -231,9 +222,7 @@ def test_bad_cases_line_is_named_and_earlier_lines_are_kept(c, capsys, lines, li
     assert len(out.read_text().splitlines()) == kept
     out.unlink()
     assert _predict_cli(cases, out) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("error: ") and err.count("\n") == 1
-    assert_one_line_error(err, f"IN.jsonl:{lineno}: ", message)
+    assert_cli_error(capsys.readouterr().err, f"IN.jsonl:{lineno}: ", message)
     assert len(out.read_text().splitlines()) == kept
 
 
@@ -274,18 +263,14 @@ CLI_ERRORS = [
 def test_cli_bad_argument_gives_one_line_error_and_exit_2(c, capsys, argv, must_contain):
     (c.tmp / "empty.jsonl").write_bytes(b"")
     assert cli.main(argv(c)) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("error: ") and err.count("\n") == 1
-    assert_one_line_error(err, must_contain)
+    assert_cli_error(capsys.readouterr().err, must_contain)
 
 
 def test_cli_subprocess_truncated_image_prints_one_line_and_no_traceback(c):
     """A real process: nothing else (no traceback, no libjpeg warning) reaches stderr."""
     cases, out = c.tmp / "IN_sub.jsonl", c.tmp / "OUT_sub.jsonl"
     cases.write_text(_case(c) + "\n" + _case(c, c.file("truncated.jpg")) + "\n")
-    r = subprocess.run([sys.executable, "-m", "it2p_lite", "predict", "--cases", str(cases),
-                        "--out", str(out), "--samples", "2"], capture_output=True, text=True, check=False)
+    r = run_cli("predict", "--cases", str(cases), "--out", str(out), "--samples", "2")
     assert r.returncode == 2
-    assert r.stderr.startswith("error: ") and r.stderr.count("\n") == 1, r.stderr
-    assert_one_line_error(r.stderr, "IN_sub.jsonl:2", "truncated.jpg", "truncated JPEG")
+    assert_cli_error(r.stderr, "IN_sub.jsonl:2", "truncated.jpg", "truncated JPEG")
     assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]

@@ -11,18 +11,13 @@ from it2p_lite.hourglass import upsample2x
 from it2p_lite.uncertainty import mean_and_std, ucb_map
 
 
-def _passes(capsys, check, fn):
-    check(fn)
-    assert capsys.readouterr().out.startswith("passed: ")
-
-
 # ---- lesson 03
-def test_upsample2x_passes_on_reference(capsys):
-    _passes(capsys, checks.check_upsample2x, upsample2x)
+def test_upsample2x_passes_on_reference(passes):
+    passes(checks.check_upsample2x, upsample2x)
 
 
-def test_upsample2x_passes_with_interpolate(capsys):
-    _passes(capsys, checks.check_upsample2x, lambda x: F.interpolate(x, scale_factor=2, mode="nearest"))
+def test_upsample2x_passes_with_interpolate(passes):
+    passes(checks.check_upsample2x, lambda x: F.interpolate(x, scale_factor=2, mode="nearest"))
 
 
 def test_upsample2x_fails_with_bilinear():
@@ -39,8 +34,8 @@ def _reference_loss(pred, xs, ys):
     return F.mse_loss(pred, torch.from_numpy(D.gaussian_heatmap(np.array(xs), np.array(ys))))
 
 
-def test_heatmap_loss_passes_on_reference(capsys):
-    _passes(capsys, checks.check_heatmap_loss, _reference_loss)
+def test_heatmap_loss_passes_on_reference(passes):
+    passes(checks.check_heatmap_loss, _reference_loss)
 
 
 def test_heatmap_loss_fails_with_sum():
@@ -65,8 +60,8 @@ def _reference_mirror(command, x, y, hflip, vflip):
     return text, 249 - x if hflip else x, 249 - y if vflip else y
 
 
-def test_mirror_example_passes_on_reference(capsys):
-    _passes(capsys, checks.check_mirror_example, _reference_mirror)
+def test_mirror_example_passes_on_reference(passes):
+    passes(checks.check_mirror_example, _reference_mirror)
 
 
 def test_mirror_example_fails_with_250_minus_x():
@@ -92,12 +87,12 @@ def test_mirror_example_fails_with_axes_mixed_up():
 
 
 # ---- lesson 04
-def test_mean_and_std_passes_on_reference(capsys):
-    _passes(capsys, checks.check_mean_and_std, mean_and_std)
+def test_mean_and_std_passes_on_reference(passes):
+    passes(checks.check_mean_and_std, mean_and_std)
 
 
-def test_mean_and_std_passes_with_torch_std(capsys):
-    _passes(capsys, checks.check_mean_and_std, lambda s: (s.mean(0), s.std(0, unbiased=False)))
+def test_mean_and_std_passes_with_torch_std(passes):
+    passes(checks.check_mean_and_std, lambda s: (s.mean(0), s.std(0, unbiased=False)))
 
 
 def test_mean_and_std_fails_with_unbiased_std():
@@ -128,8 +123,8 @@ def test_mean_and_std_fails_with_variance():
         checks.check_mean_and_std(variance)
 
 
-def test_ucb_map_passes_on_reference(capsys):
-    _passes(capsys, checks.check_ucb_map, ucb_map)
+def test_ucb_map_passes_on_reference(passes):
+    passes(checks.check_ucb_map, ucb_map)
 
 
 def test_ucb_map_fails_with_beta_on_m_p():
@@ -147,8 +142,8 @@ def _reference_rate(preds, targets):
     return 100.0 * sum(hits) / len(hits)
 
 
-def test_success_rate_passes_on_reference(capsys):
-    _passes(capsys, checks.check_success_rate, _reference_rate)
+def test_success_rate_passes_on_reference(passes):
+    passes(checks.check_success_rate, _reference_rate)
 
 
 def test_success_rate_fails_with_20px_at_250():

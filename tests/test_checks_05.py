@@ -8,18 +8,13 @@ from it2p_lite import data as D
 from it2p_lite.uncertainty import ucb_map
 
 
-def _passes(capsys, check, fn):
-    check(fn)
-    assert capsys.readouterr().out.startswith("passed: ")
-
-
 # ---- the 4-channel input of F_Q
 def _reference_input(m_p, m_u, image, beta=2.0):
     return torch.cat([ucb_map(m_p, m_u, beta)[:, None], image], dim=1)
 
 
-def test_qgn_input_passes_on_reference(capsys):
-    _passes(capsys, checks.check_qgn_input, _reference_input)
+def test_qgn_input_passes_on_reference(passes):
+    passes(checks.check_qgn_input, _reference_input)
 
 
 def test_qgn_input_fails_with_image_first():
@@ -57,15 +52,15 @@ def _reference_head(f2, g, f3, out):
     return out(F.relu(f3(torch.cat([f2, g], 1))) * g)
 
 
-def test_question_head_passes_on_reference(capsys):
-    _passes(capsys, checks.check_question_head, _reference_head)
+def test_question_head_passes_on_reference(passes):
+    passes(checks.check_question_head, _reference_head)
 
 
-def test_question_head_passes_on_the_network_itself(capsys):
+def test_question_head_passes_on_the_network_itself(passes):
     # the same computation written out through QuestionNet's own modules
     def via_modules(f2, g, f3, out):
         return out(torch.relu(f3(torch.cat((f2, g), dim=-1))).mul(g))
-    _passes(capsys, checks.check_question_head, via_modules)
+    passes(checks.check_question_head, via_modules)
 
 
 @pytest.mark.parametrize("wrong, message", [
@@ -90,14 +85,14 @@ def _reference_best_valid(scores, valid):
     return max(valid, key=lambda q: float(scores[D.QUESTIONS.index(q)]))
 
 
-def test_best_valid_question_passes_on_reference(capsys):
-    _passes(capsys, checks.check_best_valid_question, _reference_best_valid)
+def test_best_valid_question_passes_on_reference(passes):
+    passes(checks.check_best_valid_question, _reference_best_valid)
 
 
-def test_best_valid_question_passes_with_rank_questions(capsys):
+def test_best_valid_question_passes_with_rank_questions(passes):
     from it2p_lite.questions import rank_questions
-    _passes(capsys, checks.check_best_valid_question,
-            lambda scores, valid: next(q for q in rank_questions(scores) if q in valid))
+    passes(checks.check_best_valid_question,
+           lambda scores, valid: next(q for q in rank_questions(scores) if q in valid))
 
 
 def test_best_valid_question_fails_when_ignoring_valid():

@@ -9,10 +9,7 @@ from it2p_lite.dialogue import as_mass, near_peak, peak_share
 from it2p_lite.language import tokenize
 from it2p_lite.simulator import QUESTION_WORDS
 
-
-def _passes(capsys, check, fn):
-    check(fn)
-    assert capsys.readouterr().out.startswith("passed: ")
+from helpers import brute_force_threshold
 
 
 # ---- the answering simulator
@@ -26,17 +23,17 @@ def _reference_answer(case, question, command, valid):
     return list(words) if question in labels else list(QUESTION_WORDS[labels[0]])
 
 
-def test_simulator_answer_passes_on_reference(capsys):
-    _passes(capsys, checks.check_simulator_answer, _reference_answer)
+def test_simulator_answer_passes_on_reference(passes):
+    passes(checks.check_simulator_answer, _reference_answer)
 
 
-def test_simulator_answer_passes_on_the_package(capsys):
+def test_simulator_answer_passes_on_the_package(passes):
     from it2p_lite.simulator import answer
 
     def via_package(case, question, command, valid):
         ans = answer(case, question, command, valid)
         return None if ans.refused else ans.words
-    _passes(capsys, checks.check_simulator_answer, via_package)
+    passes(checks.check_simulator_answer, via_package)
 
 
 def _without(rule):
@@ -116,8 +113,8 @@ def _reference_expected(m_p, answer_maps):
     return float((p * u).sum())
 
 
-def test_expected_uncertainty_passes_on_reference(capsys):
-    _passes(capsys, checks.check_expected_uncertainty, _reference_expected)
+def test_expected_uncertainty_passes_on_reference(passes):
+    passes(checks.check_expected_uncertainty, _reference_expected)
 
 
 def test_expected_uncertainty_matches_the_lookahead(capsys):
@@ -151,23 +148,13 @@ def test_expected_uncertainty_fails_without_the_uniform_fallback():
 
 
 # ---- conformal risk control
-def _reference_threshold(scores, wrong, level):
-    scores, wrong = np.asarray(scores, float), np.asarray(wrong, bool)
-    n, best = len(scores), -np.inf
-    for tau in np.unique(scores):
-        if (np.sum(wrong & (scores <= tau)) + 1) / (n + 1) > 1 - level + 1e-12:
-            break
-        best = float(tau)
-    return best
+def test_conformal_threshold_passes_on_reference(passes):
+    passes(checks.check_conformal_threshold, brute_force_threshold)
 
 
-def test_conformal_threshold_passes_on_reference(capsys):
-    _passes(capsys, checks.check_conformal_threshold, _reference_threshold)
-
-
-def test_conformal_threshold_passes_on_the_package(capsys):
+def test_conformal_threshold_passes_on_the_package(passes):
     from it2p_lite.ask_or_act import conformal_threshold
-    _passes(capsys, checks.check_conformal_threshold, conformal_threshold)
+    passes(checks.check_conformal_threshold, conformal_threshold)
 
 
 def _no_correction(scores, wrong, level):
@@ -203,8 +190,8 @@ def _ignoring_ties(scores, wrong, level):
     (_no_correction, "finite-sample correction"),
     (_risk_of_acted, "over all n"),
     (_ignoring_ties, "every equal score"),
-    (lambda s, w, level: max(_reference_threshold(s, w, level), float(np.min(s))), "always asks"),
-    (lambda s, w, level: None if _reference_threshold(s, w, level) == -np.inf else _reference_threshold(s, w, level),
+    (lambda s, w, level: max(brute_force_threshold(s, w, level), float(np.min(s))), "always asks"),
+    (lambda s, w, level: None if brute_force_threshold(s, w, level) == -np.inf else brute_force_threshold(s, w, level),
      "return -np.inf"),
 ])
 def test_conformal_threshold_fails_on_planted_errors(wrong_fn, message):

@@ -6,20 +6,15 @@ from it2p_lite import checks
 from it2p_lite import robot as R
 
 
-def _passes(capsys, check, fn):
-    check(fn)
-    assert capsys.readouterr().out.startswith("passed: ")
-
-
 # ---- pixel -> table point
 def _pixel_to_table(cam, u, v):
     ray = cam.rotation @ np.linalg.solve(cam.K, [u, v, 1.0])
     return cam.position + (cam.table_z - cam.position[2]) / ray[2] * ray
 
 
-def test_pixel_to_table_passes_on_reference(capsys):
-    _passes(capsys, checks.check_pixel_to_table, _pixel_to_table)
-    _passes(capsys, checks.check_pixel_to_table, lambda cam, u, v: cam.pixel_to_table(u, v))
+def test_pixel_to_table_passes_on_reference(passes):
+    passes(checks.check_pixel_to_table, _pixel_to_table)
+    passes(checks.check_pixel_to_table, lambda cam, u, v: cam.pixel_to_table(u, v))
 
 
 def test_pixel_to_table_fails_with_swapped_axes():
@@ -41,11 +36,11 @@ def test_pixel_to_table_fails_off_the_table():
 
 
 # ---- one DLS step
-def test_dls_step_passes_on_reference(capsys):
-    _passes(capsys, checks.check_dls_step, R.dls_step)
-    _passes(capsys, checks.check_dls_step,
-            lambda J, e, lam: np.linalg.solve(J.T @ J + lam * np.eye(J.shape[1]), J.T @ e) if lam > 0
-            else R.dls_step(J, e, lam))
+def test_dls_step_passes_on_reference(passes):
+    passes(checks.check_dls_step, R.dls_step)
+    passes(checks.check_dls_step,
+           lambda J, e, lam: np.linalg.solve(J.T @ J + lam * np.eye(J.shape[1]), J.T @ e) if lam > 0
+           else R.dls_step(J, e, lam))
 
 
 def test_dls_step_fails_as_a_gradient_step():
@@ -68,8 +63,8 @@ def _follows(G, k0, block):
     return np.array([block if k < k0 else G[k] @ np.linalg.solve(G[k0], block) for k in range(len(G))])
 
 
-def test_block_follows_passes_on_reference(capsys):
-    _passes(capsys, checks.check_block_follows, _follows)
+def test_block_follows_passes_on_reference(passes):
+    passes(checks.check_block_follows, _follows)
 
 
 def test_block_follows_fails_with_the_wrong_order():

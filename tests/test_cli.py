@@ -1,16 +1,11 @@
 import json
-import subprocess
-import sys
 
 import pytest
 
 from it2p_lite import fetch
 from it2p_lite.predict import CasesError, Predictor, predict_cases
 
-
-def run(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "it2p_lite", *args], capture_output=True,
-                          text=True, **kw)
+from helpers import run_cli
 
 
 def test_predict_cli_matches_api_in_each_image_own_pixels(dataset, tmp_path):
@@ -22,7 +17,7 @@ def test_predict_cli_matches_api_in_each_image_own_pixels(dataset, tmp_path):
     cases.write_text(json.dumps({"image": str(dataset.image_path(15)), "command": cmd.text}) + "\n"
                      + json.dumps({"image": str(big), "command": cmd.text}) + "\n")
     out = tmp_path / "out.jsonl"
-    r = run("predict", "--cases", str(cases), "--out", str(out), "--samples", "10")
+    r = run_cli("predict", "--cases", str(cases), "--out", str(out), "--samples", "10")
     assert r.returncode == 0, r.stderr
     rows = [json.loads(l) for l in out.read_text().splitlines()]
     from it2p_lite.data import QUESTIONS
@@ -38,7 +33,7 @@ def test_predict_names_the_bad_line_and_keeps_earlier_ones(dataset, tmp_path):
     good = json.dumps({"image": str(dataset.image_path(19)), "command": "pick up the red block"})
     cases.write_text(good + "\n" + json.dumps({"image": "nope.jpg", "command": "pick up it"}) + "\n")
     out = tmp_path / "out.jsonl"
-    r = run("predict", "--cases", str(cases), "--out", str(out), "--samples", "5")
+    r = run_cli("predict", "--cases", str(cases), "--out", str(out), "--samples", "5")
     assert r.returncode == 2 and "cases.jsonl:2" in r.stderr and "nope.jpg" in r.stderr
     assert "Traceback" not in r.stderr
     assert len(out.read_text().splitlines()) == 1
@@ -48,7 +43,7 @@ def test_predict_names_the_bad_line_and_keeps_earlier_ones(dataset, tmp_path):
 
 
 def test_bench_json_last_line(dataset):
-    r = run("bench", "--json", "--samples", "10", "--repeats", "2")
+    r = run_cli("bench", "--json", "--samples", "10", "--repeats", "2")
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert result["turn_ms"] > 0 and result["samples"] == 10
@@ -78,12 +73,12 @@ def test_fetch_refuses_network_under_tests(tmp_path):
 
 
 def test_check_data_missing_folder_is_clear(tmp_path):
-    r = run("check-data", str(tmp_path))
+    r = run_cli("check-data", str(tmp_path))
     assert r.returncode == 1 and "no dataset found" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_bench_ik_reports_the_whole_grid():
-    r = run("bench", "--ik")
+    r = run_cli("bench", "--ik")
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert result["points"] == 200 and result["percent"] == 100.0 and not result["unreachable"]

@@ -1,8 +1,5 @@
 import io
-import os
 import pickle
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -11,6 +8,8 @@ import numpy as np
 import pytest
 
 from it2p_lite import data as D
+
+from helpers import RunsCommand, run_cli
 
 
 def test_counts_and_split(dataset):
@@ -50,14 +49,9 @@ def _npz_with(payload: bytes, path: Path):
         zf.writestr("arr_0.npy", header.getvalue() + payload)
 
 
-class _RunsCommand:
-    def __reduce__(self):
-        return (os.system, ("touch /tmp/it2p_pwned",))
-
-
 def test_tampered_pickle_is_refused_and_runs_nothing(tmp_path):
     p = tmp_path / "0000.npz"
-    _npz_with(pickle.dumps(_RunsCommand(), protocol=2), p)
+    _npz_with(pickle.dumps(RunsCommand("/tmp/it2p_pwned"), protocol=2), p)
     with pytest.raises(D.DataError, match=f"{p}.*forbidden global (posix|os).system"):
         D.load_question_file(p)
     assert not Path("/tmp/it2p_pwned").exists()
@@ -78,8 +72,7 @@ def test_plain_question_file_round_trips(tmp_path):
 
 
 def test_check_data_cli_ok_and_names_bad_file(dataset, tmp_path):
-    ok = subprocess.run([sys.executable, "-m", "it2p_lite", "check-data", str(dataset.root)],
-                        capture_output=True, text=True)
+    ok = run_cli("check-data", str(dataset.root))
     assert ok.returncode == 0, ok.stderr
     bad = tmp_path / "it2p-baxter"
     for folder in D.LAYOUT:
@@ -88,8 +81,7 @@ def test_check_data_cli_ok_and_names_bad_file(dataset, tmp_path):
             (bad / folder / f.name).symlink_to(f)
     (bad / "train_img" / "0007.jpg").unlink()
     (bad / "train_img" / "0007.jpg").write_bytes(b"not a jpeg")
-    r = subprocess.run([sys.executable, "-m", "it2p_lite", "check-data", str(bad)],
-                       capture_output=True, text=True)
+    r = run_cli("check-data", str(bad))
     assert r.returncode != 0
     assert "0007.jpg" in r.stderr and "Traceback" not in r.stderr
 

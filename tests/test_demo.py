@@ -1,18 +1,15 @@
 """``python -m it2p_lite demo``: the whole loop, end to end, in a subprocess."""
 import os
-import subprocess
-import sys
 
 import pytest
 
+from helpers import run_cli
 
-def run(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "it2p_lite", "demo", *args], capture_output=True,
-                          text=True, timeout=300, **kw)
+TIMEOUT = 300  # s, for one demo process
 
 
 def test_demo_plays_the_dialogue_and_writes_the_figures(dataset, tmp_path):
-    r = run("--samples", "10", "--figures", str(tmp_path))
+    r = run_cli("demo", "--samples", "10", "--figures", str(tmp_path), timeout=TIMEOUT)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert "User: pick up the left block" in lines
@@ -29,8 +26,8 @@ def test_demo_plays_the_dialogue_and_writes_the_figures(dataset, tmp_path):
 
 
 def test_demo_ask_reads_the_answer_from_stdin(dataset, tmp_path):
-    r = run("--ask", "--samples", "10", "--no-scene", "--figures", str(tmp_path),
-            "--command", "pick up the left block", input="purple\n")
+    r = run_cli("demo", "--ask", "--samples", "10", "--no-scene", "--figures", str(tmp_path),
+                "--command", "pick up the left block", input="purple\n", timeout=TIMEOUT)
     assert r.returncode == 0, r.stderr
     assert "Robot: picking up the purple block" in r.stdout, r.stdout
     assert (tmp_path / "demo_heatmaps.png").exists() and not (tmp_path / "demo_scene.png").exists()
@@ -41,5 +38,5 @@ def test_demo_ask_reads_the_answer_from_stdin(dataset, tmp_path):
     (("--image", "9999",), "no image 9999"),
 ])
 def test_demo_errors_are_clear(dataset, tmp_path, args, message):
-    r = run(*args, "--figures", str(tmp_path))
+    r = run_cli("demo", *args, "--figures", str(tmp_path), timeout=TIMEOUT)
     assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr

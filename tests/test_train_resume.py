@@ -1,7 +1,11 @@
+import os
+
 import pytest
 import torch
 
 from it2p_lite.train import TrainConfig, train
+
+from helpers import RunsCommand, assert_cli_error
 
 
 class Interrupt(Exception):
@@ -36,28 +40,36 @@ def test_resume_refuses_another_configuration(dataset, tmp_path):
                           seed=1), tmp_path, dataset, progress=False, log=lambda s: None)
 
 
-class _RunsCommand:
-    def __reduce__(self):
-        import os
-        return (os.system, ("touch /tmp/it2p_checkpoint_pwned",))
+CHECKPOINT_PWNED = "/tmp/it2p_checkpoint_pwned"
+
+
+def _train_args(run_dir):
+    return ["train", "t2p", "--epochs", "1", "--max-train-images", "4", "--commands-per-image", "2",
+            "--eval-every", "0", "--no-ship", "--no-progress", "--run-dir", str(run_dir)]
+
+
+@pytest.fixture(scope="module")
+def checkpoint_bytes(dataset, tmp_path_factory):
+    """The checkpoint of one tiny run trained through the CLI (trained once per module)."""
+    from it2p_lite.cli import main
+    run_dir = tmp_path_factory.mktemp("tiny_run")
+    assert main(_train_args(run_dir)) == 0
+    ck = run_dir / "checkpoint.pt"
+    assert torch.load(ck, weights_only=True)["state"]["epoch"] == 1  # tensors and numbers only
+    return ck.read_bytes()
 
 
 @pytest.mark.parametrize("damage", ["truncated", "runs-a-command"])
-def test_a_damaged_checkpoint_is_refused_in_one_line_and_runs_nothing(dataset, tmp_path, capsys, damage):
+def test_a_damaged_checkpoint_is_refused_in_one_line_and_runs_nothing(checkpoint_bytes, tmp_path, capsys, damage):
     from it2p_lite.cli import main
-    args = ["train", "t2p", "--epochs", "1", "--max-train-images", "4", "--commands-per-image", "2",
-            "--eval-every", "0", "--no-ship", "--no-progress", "--run-dir", str(tmp_path)]
-    assert main(args) == 0
     ck = tmp_path / "checkpoint.pt"
-    assert torch.load(ck, weights_only=True)["state"]["epoch"] == 1  # tensors and numbers only
     if damage == "truncated":
-        ck.write_bytes(ck.read_bytes()[: ck.stat().st_size // 2])
+        ck.write_bytes(checkpoint_bytes[: len(checkpoint_bytes) // 2])
     else:
-        torch.save({"config": _RunsCommand()}, ck)
+        torch.save({"config": RunsCommand(CHECKPOINT_PWNED)}, ck)
     capsys.readouterr()
-    assert main(args) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith(f"error: {ck}: not a readable checkpoint") and "\n" not in err
-    assert "delete it" in err
-    import os
-    assert not os.path.exists("/tmp/it2p_checkpoint_pwned")
+    assert main(_train_args(tmp_path)) == 2
+    err = capsys.readouterr().err
+    assert_cli_error(err, "delete it")
+    assert err.startswith(f"error: {ck}: not a readable checkpoint")
+    assert not os.path.exists(CHECKPOINT_PWNED)

@@ -9,6 +9,8 @@ from it2p_lite import train as T
 from it2p_lite.cli import main, parser, train_config
 from it2p_lite.hourglass import PAPER
 
+from helpers import assert_cli_error
+
 
 def test_config_paper_is_the_papers_network_and_training(monkeypatch):
     monkeypatch.delenv("IT2P_FAST", raising=False)
@@ -63,8 +65,7 @@ def test_bad_training_settings_get_a_one_line_error_before_any_work(argv, messag
         assert e.value.code == 2 and "expected at least 1" in capsys.readouterr().err
         return
     assert main(["train", "t2p", "--run-dir", str(tmp_path), "--no-ship", *argv]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error: ") and message in err and "\n" not in err
+    assert_cli_error(capsys.readouterr().err, message)
     assert not any(tmp_path.iterdir())  # nothing written
 
 
