@@ -1,10 +1,30 @@
 """it2p-lite: Interactive Text2Pickup (Ahn et al., IROS 2018), rebuilt lesson by lesson.
 
-Modules, in lesson order: ``data`` (00) · ``language`` (01) · ``lstm`` (02) ·
-``hourglass``, ``train`` (03) · ``uncertainty``, ``baseline``, ``evaluate`` (04) ·
-``questions`` (05) · ``simulator``, ``interact``, ``dialogue``, ``grounded``, ``ask_or_act``,
-``panel`` (06) · ``robot``, ``scene``, ``demo`` (07) · around them ``weights`` (shipped
-networks), ``predict``, ``bench``, ``fetch``, ``distributed`` (training over several
-processes), ``checks`` (exercise graders) and ``cli`` (``python -m it2p_lite ...``).
+The package is a house of layers: a module imports only modules listed before it in
+``LAYERS`` (``tests/test_layers.py`` checks every import, in functions too). Lessons
+00-05 are flat modules; the interactive half (06), the pick (07), training, the programs
+and the graders are subpackages.
 """
 __version__ = "0.1.0"
+
+#: Every module of the package, lowest first: a module may import only those before it.
+LAYERS = (
+    "vocabulary",                       # 05: the questions, defined once
+    "data", "cache",                    # 00: the dataset; the disk cache
+    "language",                         # 01: tokens -> GloVe vectors
+    "lstm",                             # 02
+    "hourglass",                        # 03: F_T
+    "uncertainty", "baseline", "evaluate",  # 04: MC dropout, the baseline, the paper's table
+    "questions",                        # 05: F_Q
+    "weights",                          # the shipped networks
+    "interaction.simulator", "interaction.maps", "interaction.robot",  # 06
+    "interaction.lookahead", "interaction.grounded", "interaction.choosers",
+    "interaction.ask_or_act", "interaction.policy", "interaction.loop",
+    "interaction.evaluation", "interaction.panel",
+    "pick.kinematics", "pick.server", "pick.scene",  # 07
+    "training.configs", "training.distributed", "training.map_cache", "training.calibration",
+    "training.tasks", "training.loop",
+    "app.fetch", "app.predict", "app.calibrate", "app.reproduce", "app.demo", "app.bench",
+    "app.cli",
+    "graders.common", *(f"graders.lesson{k:02d}" for k in range(8)),
+)

@@ -1,4 +1,4 @@
-"""The paper's baseline (Sec. IV-B, Fig. 7a): three conv + max-pool layers over the image,
+"""The paper's baseline (Sec. IV-D, Fig. 7a): three conv + max-pool layers over the image,
 the *sum* of the command's word vectors as its language feature, and a regression of the
 target's position p = (x / n_i, y / n_i).
 
@@ -12,7 +12,7 @@ from torch import nn
 
 
 def conv_pool_stack(cin: int, filters=(16, 32, 64)) -> nn.Sequential:
-    """The paper's small CNN (Fig. 4 and Fig. 7a): a 3x3 conv, ReLU and 2x2 max-pool per
+    """The paper's small CNN (Fig. 3 and Fig. 7a): a 3x3 conv, ReLU and 2x2 max-pool per
     entry of ``filters``."""
     layers = []
     for f in filters:

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .vocabulary import PAPER
+
 IMAGE_SIZE = 250  #: side of the dataset's square camera images (px)
 HEATMAP_SIZE = 64  #: side of the paper's heatmaps (n_m)
 GT_VARIANCE = 500.0  #: upstream's Gaussian covariance, px^2 at 250 px
@@ -26,11 +28,8 @@ TEST_IMAGES = (15, 19, 26, 31, 66, 76, 111, 124, 127, 138, 189, 195, 235, 270, 2
                338, 367, 378, 390, 422, 445, 465)
 N_IMAGES = 478
 
-#: The 15 questions of the paper (n_q = 15), in DATASET.md's order.
-QUESTIONS = ("this", "red", "yellow", "green", "blue", "purple", "upper", "upperright",
-             "right", "lowerright", "lower", "lowerleft", "left", "upperleft", "middle")
-COLOURS = QUESTIONS[1:6]
-POSITIONS = QUESTIONS[6:]
+#: The 15 questions of the paper (n_q = 15), in DATASET.md's order (``vocabulary``).
+QUESTIONS, COLOURS, POSITIONS = PAPER.labels, PAPER.colours, PAPER.positions
 LABEL_FIXES = {"yelow": "yellow"}  # one upstream typo (question_ambiguous/0382.npz)
 
 #: What a folder must hold, as DATASET.md counts it: folder -> (suffix, number of files).
@@ -54,14 +53,15 @@ class DataError(RuntimeError):
 
 
 def find_data_root(root: str | os.PathLike | None = None) -> Path:
-    """The dataset folder: ``root`` if given, else ``$IT2P_DATA``, else
-    ``data/it2p-baxter/`` in the repository, else ``../shared/it2p-baxter`` beside it."""
+    """The dataset folder: ``root`` if given, else ``$IT2P_DATA``, else ``data/it2p-baxter/``
+    in the working directory (where ``fetch-data`` puts it), else those beside a checkout of
+    the repository: its ``data/it2p-baxter/`` and ``../shared/it2p-baxter``."""
     if root is not None:
         candidates = [Path(root)]
     elif os.environ.get("IT2P_DATA"):
         candidates = [Path(os.environ["IT2P_DATA"])]
     else:
-        candidates = [_REPO_DEFAULT, _SHARED_DEFAULT]
+        candidates = list(dict.fromkeys([Path("data") / "it2p-baxter", _REPO_DEFAULT, _SHARED_DEFAULT]))
     for c in candidates:
         if (c / "train_img").is_dir():
             return c

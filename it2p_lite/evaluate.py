@@ -1,5 +1,6 @@
-"""The paper's table (Sec. IV-B, Fig. 7b): the baseline and Text2Pickup on the 994
-unambiguous test commands and on the 265 ambiguous simulator cases with no question.
+"""The paper's table (Sec. IV-D, Fig. 7b): the baseline and Text2Pickup on the 994
+unambiguous test commands and on the 265 ambiguous simulator cases with no question, and
+the table's rows and layout (the interactive rows come from ``interaction.evaluation``).
 ``python -m it2p_lite reproduce`` prints it beside the paper's numbers and draws Fig. 7b.
 
 Introduced in lesson 04 (``notebooks/04_uncertainty.ipynb``).
@@ -29,9 +30,6 @@ NAMES = {"baseline": "Baseline (CNN + summed word vectors)", "t2p": "Text2Pickup
          "it2p-combined": "Interactive T2P (F_Q x grounded)",
          "it2p-lookahead": "Interactive T2P (look-ahead)",
          "ask-or-act": "Ask or act (conformal, F_Q x grounded)"}
-#: chooser (``dialogue.choose``) -> system name in the table
-SYSTEMS = {"learned": "it2p", "grounded": "it2p-grounded", "combined": "it2p-combined",
-           "lookahead": "it2p-lookahead"}
 SETS = {"unambiguous": "{n} unambiguous", "ambiguous": "{n} ambiguous, no question",
         "one question": "{n} ambiguous, one question",
         "multi-turn": "{n} ambiguous, <=3 questions",
@@ -56,7 +54,7 @@ class Row:
         return PAPER.get((self.system, self.cases))
 
 
-def test_cases(ds: D.Dataset, which: str):
+def case_set(ds: D.Dataset, which: str):
     """[(image id, command, x, y)] of a test set: ``unambiguous`` or ``ambiguous``."""
     if which == "unambiguous":
         return [(c.image, c.text, c.x, c.y) for c in ds.test_commands()]
@@ -116,7 +114,7 @@ def baseline_predictions(model, ds, cases):
 def unambiguous_accuracy(model, kind: str, ds) -> float:
     """Share (0-1) of the 994 test commands a ``t2p`` or ``baseline`` model gets right
     (one deterministic pass): the number training prints after each epoch."""
-    cases = test_cases(ds, "unambiguous")
+    cases = case_set(ds, "unambiguous")
     preds = t2p_predictions(model, ds, cases, 0) if kind == "t2p" else baseline_predictions(model, ds, cases)
     return score(kind, "unambiguous", preds, cases).hits / len(cases)
 
@@ -126,64 +124,15 @@ def score(system, which, preds, cases) -> Row:
     return Row(system, which, len(cases), int(hits))
 
 
-def paper_table(ds=None, t2p=None, baseline=None, samples: int = T_SAMPLES) -> list[Row]:
-    """The four rows of Fig. 7b, from the shipped weights unless models are given."""
-    from .weights import load_baseline, load_t2p
-    ds = ds or D.load_dataset()
-    t2p = t2p or load_t2p()
-    baseline = baseline or load_baseline()
+def paper_table(ds, t2p, baseline, samples: int = T_SAMPLES) -> list[Row]:
+    """The four rows of Fig. 7b for the networks ``t2p`` and ``baseline``."""
     rows = []
     for which in ("unambiguous", "ambiguous"):
-        cases = test_cases(ds, which)
+        cases = case_set(ds, which)
         rows.append(score("baseline", which, baseline_predictions(baseline, ds, cases), cases))
         rows.append(score("t2p", which, t2p_predictions(t2p, ds, cases, samples), cases))
     order = {"baseline": 0, "t2p": 1}
     return sorted(rows, key=lambda r: (order[r.system], r.cases != "unambiguous"))
-
-
-def interactive_rows(ds=None, robot=None, choosers=("learned", "grounded", "combined", "lookahead"),
-                     multi_turn=("combined", "lookahead"), cases=None, tau: float | None = None
-                     ) -> list[Row]:
-    """The interactive rows of Fig. 8 on the 265 ambiguous cases (or ``cases``): for each
-    chooser of ``choosers`` (``dialogue.choose``), one question, the simulator's answer and
-    a second run of F_T; for each of ``multi_turn``, a dialogue of at most 3 questions that
-    stops once the robot is sure (``dialogue.play_dialogue``): for a learned chooser, when
-    ask-or-act would act (``ask_or_act.calibrated_stop(tau)``, if ``tau`` is given), else
-    when ``dialogue.confident`` holds."""
-    from .dialogue import play_dialogue
-    from .interact import Robot, play_one_question
-    ds = ds or D.load_dataset()
-    robot = robot or Robot()
-    cases = ds.simulator_cases() if cases is None else cases
-    games = [(SYSTEMS[c], "one question", lambda r, d, case, c=c: play_one_question(r, d, case, c))
-             for c in choosers]
-    from .ask_or_act import calibrated_stop
-    stop = lambda c: calibrated_stop(tau) if tau is not None and c != "lookahead" else True
-    games += [(SYSTEMS[c], "multi-turn",
-               lambda r, d, case, c=c, s=stop(c): play_dialogue(r, d, case, c, stop=s))
-              for c in (multi_turn or ())]
-    rows = []
-    for name, which, play in games:
-        episodes = [play(robot, ds, c) for c in cases]
-        rows.append(Row(name, which, len(episodes), sum(e.success for e in episodes),
-                        questions=float(np.mean([len(e.questions) for e in episodes])),
-                        refused=sum(e.refused for e in episodes)))
-    return rows
-
-
-def ask_or_act_row(ds=None, robot=None, level: float = 0.98, calibration=None, cases=None,
-                   chooser: str = "combined"):
-    """(Row, AskOrActResult) of calibrated ask-or-act on all 1,259 test cases (or
-    ``cases``), with the threshold from training images (``ask_or_act.calibration_set``)."""
-    from .ask_or_act import calibration_set, evaluate_ask_or_act
-    from .interact import Robot
-    ds = ds or D.load_dataset()
-    robot = robot or Robot()
-    calibration = calibration or calibration_set(ds, robot.t2p, robot.chooser)
-    res = evaluate_ask_or_act(robot, ds, calibration, level, chooser=chooser, cases=cases)
-    row = Row("ask-or-act", "all", res.n, res.success,
-              questions=(res.asked_unambiguous + res.asked_ambiguous) / res.n, refused=res.refused)
-    return row, res
 
 
 def format_table(rows: list[Row]) -> str:
@@ -201,11 +150,11 @@ def format_table(rows: list[Row]) -> str:
 
 
 def plot_fig7b(rows: list[Row], path: str | Path, title="Text2Pickup vs. the baseline (cf. Fig. 7b)"):
-    """Bar chart of Fig. 7b (or 8): ours beside the paper's, per system and case set."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    """Bar chart of Fig. 7b (or 8): ours beside the paper's, per system and case set,
+    written to ``path`` (a figure of its own: pyplot's state is left as it was)."""
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(7, 3.6))
+    ax = fig.subplots()
     labels = [f"{r.system}\n{r.cases}" for r in rows]
     xs = np.arange(len(rows))
     ax.bar(xs - 0.2, [r.accuracy for r in rows], 0.4, label="it2p-lite")
@@ -220,5 +169,4 @@ def plot_fig7b(rows: list[Row], path: str | Path, title="Text2Pickup vs. the bas
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return Path(path)

@@ -1,10 +1,13 @@
-"""The shipped, trained networks: ``load_t2p()``, ``load_baseline()``, ``load_qgn()`` and
-``load_chooser()`` read ``it2p_lite/weights/*.pt`` after checking each file's sha256 against
-the manifest, with ``torch.load(weights_only=True)`` so a file can hold tensors only, never code."""
+"""The shipped, trained networks: ``load_t2p()``, ``load_baseline()``, ``load_qgn()`` (and
+``load_network(name, build)`` for any other, e.g. the grounded chooser of lesson 06) read
+``it2p_lite/weights/*.pt`` after checking each file's sha256 against the manifest, with
+``torch.load(weights_only=True)`` so a file can hold tensors only, never code.
+
+Every call returns a new network: a caller that changes its copy (trains it, swaps a layer)
+changes no one else's. The verified tensors are read from disk once per file version."""
 from __future__ import annotations
 
 import json
-from functools import lru_cache
 from pathlib import Path
 
 import torch
@@ -12,6 +15,7 @@ import torch
 from .baseline import Baseline
 from .data import file_sha256 as sha256
 from .hourglass import ModelConfig, Text2Pickup
+from .questions import QuestionNet
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 MANIFEST = WEIGHTS_DIR / "manifest.json"
@@ -29,6 +33,9 @@ def manifest(directory: Path | None = None) -> dict:
     return json.loads(path.read_text())
 
 
+_VERIFIED: dict = {}  # (path, size, mtime) -> checkpoint, read and checked once
+
+
 def load_state(name: str, directory: Path | None = None) -> tuple[dict, dict]:
     """(entry of the manifest, checkpoint dict) for shipped weights ``name``, verified."""
     directory = Path(directory or WEIGHTS_DIR)
@@ -39,6 +46,10 @@ def load_state(name: str, directory: Path | None = None) -> tuple[dict, dict]:
     path = directory / entry["file"]
     if not path.exists():
         raise WeightsError(f"{path} is missing")
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns, entry["sha256"])
+    if key in _VERIFIED:
+        return entry, _VERIFIED[key]
     digest = sha256(path)
     if digest != entry["sha256"]:
         raise WeightsError(f"{path}: sha256 {digest[:12]}... does not match the manifest's "
@@ -47,40 +58,42 @@ def load_state(name: str, directory: Path | None = None) -> tuple[dict, dict]:
         ck = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as e:  # noqa: BLE001 - any unpickling failure means a bad file
         raise WeightsError(f"{path}: cannot be read as weights ({type(e).__name__}: {e})") from None
+    _VERIFIED[key] = ck
     return entry, ck
 
 
-@lru_cache(maxsize=4)
-def load_t2p(name: str = "t2p") -> Text2Pickup:
-    """The shipped Text2Pickup network, in eval mode."""
-    model = _load(name, lambda entry: Text2Pickup(ModelConfig(**entry["model_config"])))
-    # channels-last convolutions are ~20% faster on CPU for the MC batch
-    return model.to(memory_format=torch.channels_last)
-
-
-def _load(name: str, build):
-    """A shipped network: ``build(manifest entry)`` makes it, the verified weights fill it."""
-    entry, ck = load_state(name)
+def load_network(name: str, build, directory: Path | None = None):
+    """A shipped network: ``build(manifest entry)`` makes it, the verified weights fill it
+    (copied: the returned network shares no tensor with any other), in eval mode."""
+    entry, ck = load_state(name, directory)
     model = build(entry)
     model.load_state_dict(ck["state_dict"])
     return model.eval()
 
 
-@lru_cache(maxsize=2)
-def load_baseline(name: str = "baseline") -> Baseline:
+def load_t2p(name: str = "t2p", directory: Path | None = None) -> Text2Pickup:
+    """The shipped Text2Pickup network, in eval mode."""
+    model = load_network(name, lambda entry: Text2Pickup(ModelConfig(**entry["model_config"])),
+                         directory)
+    # channels-last convolutions are ~20% faster on CPU for the MC batch
+    return model.to(memory_format=torch.channels_last)
+
+
+def load_baseline(name: str = "baseline", directory: Path | None = None) -> Baseline:
     """The shipped baseline network, in eval mode."""
-    return _load(name, lambda entry: Baseline(entry["model_config"]["input_size"]))
+    return load_network(name, lambda entry: Baseline(entry["model_config"]["input_size"]), directory)
 
 
-@lru_cache(maxsize=2)
-def load_qgn(name: str = "qgn"):
+def load_qgn(name: str = "qgn", directory: Path | None = None) -> QuestionNet:
     """The shipped question network F_Q, in eval mode."""
-    from .questions import QuestionNet
-    return _load(name, lambda _entry: QuestionNet())
+    return load_network(name, lambda _entry: QuestionNet(), directory)
 
 
-@lru_cache(maxsize=2)
-def load_chooser(name: str = "chooser"):
-    """The shipped grounded question chooser (``grounded.GroundedChooser``), in eval mode."""
-    from .grounded import GroundedChooser
-    return _load(name, lambda _entry: GroundedChooser())
+def act_threshold(name: str = "chooser", directory: Path | None = None) -> dict:
+    """The ask-or-act threshold calibrated for the shipped chooser ``name``:
+    ``{"level", "tau", "calibration_commands"}`` (written by ``python -m it2p_lite calibrate``)."""
+    entries = manifest(directory)
+    if name not in entries or "act_threshold" not in entries[name]:
+        raise WeightsError(f"the shipped {name!r} has no calibrated ask-or-act threshold: run "
+                           "`python -m it2p_lite calibrate`")
+    return dict(entries[name]["act_threshold"])

@@ -5,6 +5,10 @@ import torch
 
 from it2p_lite import data as D
 
+# The tests never download: fetch-data refuses every non-local address (an explicit setting
+# of it2p_lite.app.fetch, not a guess from pytest's variables).
+os.environ["IT2P_OFFLINE"] = "1"
+
 
 @pytest.fixture(scope="session", autouse=True)
 def _threads():
@@ -42,7 +46,7 @@ def _meshcat_servers():
                 argv = f.read().split(b"\0")
         except OSError:
             continue
-        if b"it2p_lite.scene" in argv and b"--serve" in argv:
+        if b"it2p_lite.pick.server" in argv and b"--serve" in argv:
             found.append((int(d), int(argv[argv.index(b"--serve") + 3])))
     return found
 
@@ -62,8 +66,8 @@ def _no_meshcat_server_survives():
     yield
     import time
     import sys
-    if "it2p_lite.scene" in sys.modules:
-        sys.modules["it2p_lite.scene"].stop_all()
+    if "it2p_lite.pick.server" in sys.modules:
+        sys.modules["it2p_lite.pick.server"].stop_all()
     deadline = time.monotonic() + 5
     while True:
         left = [(pid, parent) for pid, parent in _meshcat_servers()

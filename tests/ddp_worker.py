@@ -9,7 +9,7 @@ from pathlib import Path
 
 import torch
 
-from it2p_lite.train import TrainConfig, train
+from it2p_lite.training.loop import TrainConfig, train
 
 out = Path(sys.argv[1])
 stop_after = os.environ.get("STOP_AFTER_EPOCH")

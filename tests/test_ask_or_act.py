@@ -2,8 +2,16 @@ import numpy as np
 import pytest
 import torch
 
-from it2p_lite import ask_or_act as A
 from it2p_lite import data as D
+from it2p_lite.evaluate import Row, format_table
+from it2p_lite.interaction import ask_or_act as A
+from it2p_lite.interaction.choosers import FQChooser, GroundedChooser, load_grounded
+from it2p_lite.interaction.evaluation import ask_or_act_cases, interactive_rows, table_policies
+from it2p_lite.interaction.loop import play
+from it2p_lite.interaction.policy import ask_or_act
+from it2p_lite.interaction.robot import Robot
+from it2p_lite.training.calibration import calibration_set, split_train_images
+from it2p_lite.weights import load_t2p
 
 from helpers import brute_force_threshold
 
@@ -53,7 +61,6 @@ def test_act_score_is_one_minus_the_chance_of_this_among_allowed_questions():
 
 
 def test_calibration_defaults_to_the_images_the_chooser_never_saw(dataset):
-    from it2p_lite.grounded import split_train_images
     fit, held = split_train_images(dataset)
     assert not set(fit) & set(held) and sorted(fit + held) == sorted(dataset.train_ids)
     assert len(held) == len(dataset.train_ids[::5])
@@ -61,8 +68,9 @@ def test_calibration_defaults_to_the_images_the_chooser_never_saw(dataset):
 
 def test_calibration_uses_training_images_in_the_test_mixture(dataset):
     with pytest.raises(ValueError, match="training images only"):
-        A.calibration_set(dataset, images=[dataset.test_ids[0]])
-    cal = A.calibration_set(dataset, images=dataset.train_ids[:6], progress=False)
+        calibration_set(dataset, load_t2p(), load_grounded(), images=[dataset.test_ids[0]])
+    cal = calibration_set(dataset, load_t2p(), load_grounded(), images=dataset.train_ids[:6],
+                          progress=False)
     share = cal.ambiguous.mean()
     assert len(cal.scores) == len(cal.wrong) == len(cal.ambiguous) > 10
     assert abs(share - A.AMBIGUOUS_SHARE) < 0.1 and cal.wrong[cal.ambiguous].all()
@@ -70,33 +78,33 @@ def test_calibration_uses_training_images_in_the_test_mixture(dataset):
 
 
 def test_all_test_cases_and_what_the_simulator_accepts(dataset):
-    cases = A.test_cases(dataset)
+    cases = ask_or_act_cases(dataset)
     assert len(cases) == 1259 and sum(a for _, _, a in cases) == 265
     assert all(v == ["this"] for _, v, a in cases if not a)
 
 
 def test_ask_or_act_acts_below_the_threshold_and_asks_above(dataset):
-    from it2p_lite.interact import Robot
     robot = Robot(samples=8)
-    case, valid, _ = next(c for c in A.test_cases(dataset) if c[2])
-    acted = A.play_ask_or_act(robot, dataset, case, valid, tau=np.inf)
+    case, valid, _ = next(c for c in ask_or_act_cases(dataset) if c[2])
+    grounded = GroundedChooser()
+    acted = play(robot, dataset, case, ask_or_act(grounded, grounded, tau=np.inf), valid)
     assert acted.questions == [] and acted.command == case.text
-    asked = A.play_ask_or_act(robot, dataset, case, valid, tau=-np.inf)
+    asked = play(robot, dataset, case, ask_or_act(grounded, grounded, tau=-np.inf), valid)
     assert len(asked.questions) == 1
 
 
 def test_table_rows_on_a_few_cases_count_questions_and_refusals(dataset):
-    from it2p_lite import evaluate
-    from it2p_lite.interact import Robot
     robot = Robot(samples=8)
     cases = dataset.simulator_cases()[:6]
-    rows = evaluate.interactive_rows(dataset, robot, choosers=("learned", "combined"),
-                                     multi_turn=("combined",), cases=cases, tau=0.5)
+    grounded = GroundedChooser()
+    policies = table_policies(FQChooser(), grounded, tau=0.5)
+    chosen = [policies[0], policies[2], policies[4]]
+    rows = interactive_rows(dataset, robot, chosen, cases=cases)
     assert [(r.system, r.cases) for r in rows] == [
         ("it2p", "one question"), ("it2p-combined", "one question"), ("it2p-combined", "multi-turn")]
     for r in rows:
         assert r.n == 6 and 0 <= r.hits <= 6 and 0 <= r.refused <= 6
     assert rows[0].questions == rows[1].questions == 1.0 and rows[2].questions <= 3
-    always_act = A.calibrated_stop(np.inf)
+    always_act = A.CalibratedStop(grounded, np.inf)
     assert always_act(robot, cases[0].text, *robot.heatmaps(cases[0].text))
-    assert "ask or act" in evaluate.format_table(rows + [evaluate.Row("ask-or-act", "all", 4, 3, 0.5, 1)])
+    assert "ask or act" in format_table(rows + [Row("ask-or-act", "all", 4, 3, 0.5, 1)])

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from it2p_lite import cli
+from it2p_lite.app import cli
 from it2p_lite import data as D
-from it2p_lite.predict import CasesError, Predictor, predict_cases
+from it2p_lite.app.predict import CasesError, Predictor, predict_cases
 from it2p_lite.uncertainty import ucb_map
 
 from helpers import assert_cli_error, assert_one_line_error, run_cli

@@ -4,31 +4,31 @@ import pytest
 import torch
 from torch import nn
 
-from it2p_lite import checks
 from it2p_lite import data as D
 from it2p_lite import language as L
+from it2p_lite.graders import lesson00, lesson01, lesson02
 from it2p_lite.lstm import lstm_cell
 
 
 # ---- lesson 00
 def test_gaussian_heatmap_passes_on_reference(capsys):
-    checks.check_gaussian_heatmap(lambda x, y, size: D.gaussian_heatmap(x, y, size=size))
+    lesson00.check_gaussian_heatmap(lambda x, y, size: D.gaussian_heatmap(x, y, size=size))
     assert capsys.readouterr().out.startswith("passed: ")
 
 
 def test_gaussian_heatmap_fails_with_wrong_variance():
     with pytest.raises(AssertionError, match="variance"):
-        checks.check_gaussian_heatmap(
+        lesson00.check_gaussian_heatmap(
             lambda x, y, size: D.gaussian_heatmap(x, y, size=size, variance=22.4))
 
 
 def test_gaussian_heatmap_fails_with_x_and_y_swapped():
     with pytest.raises(AssertionError, match="mirrored"):
-        checks.check_gaussian_heatmap(lambda x, y, size: D.gaussian_heatmap(y, x, size=size))
+        lesson00.check_gaussian_heatmap(lambda x, y, size: D.gaussian_heatmap(y, x, size=size))
 
 
 def test_heatmap_to_pixel_passes_on_reference(capsys):
-    checks.check_heatmap_to_pixel(D.heatmap_argmax)
+    lesson00.check_heatmap_to_pixel(D.heatmap_argmax)
     assert "passed" in capsys.readouterr().out
 
 
@@ -37,43 +37,43 @@ def test_heatmap_to_pixel_fails_without_half_cell():
         r, c = np.unravel_index(np.argmax(m), m.shape)
         return c * 250 / m.shape[1], r * 250 / m.shape[0]
     with pytest.raises(AssertionError, match="half a cell"):
-        checks.check_heatmap_to_pixel(no_half_cell)
+        lesson00.check_heatmap_to_pixel(no_half_cell)
 
 
 def test_heatmap_to_pixel_fails_with_row_and_column_swapped():
     with pytest.raises(AssertionError, match="swapped"):
-        checks.check_heatmap_to_pixel(lambda m: D.heatmap_argmax(m)[::-1])
+        lesson00.check_heatmap_to_pixel(lambda m: D.heatmap_argmax(m)[::-1])
 
 
 def test_is_success_passes_on_reference(capsys):
-    checks.check_is_success(D.is_success)
+    lesson00.check_is_success(D.is_success)
     assert "passed" in capsys.readouterr().out
 
 
 def test_is_success_fails_with_20px_at_250():
     with pytest.raises(AssertionError, match="19.53"):
-        checks.check_is_success(lambda px, py, x, y: np.hypot(px - x, py - y) < 20)
+        lesson00.check_is_success(lambda px, py, x, y: np.hypot(px - x, py - y) < 20)
 
 
 # ---- lesson 01
 def test_tokenize_passes_on_reference(capsys):
-    checks.check_tokenize(L.tokenize)
+    lesson01.check_tokenize(L.tokenize)
     assert "passed" in capsys.readouterr().out
 
 
 def test_tokenize_fails_on_plain_split():
     with pytest.raises(AssertionError):
-        checks.check_tokenize(lambda c: c.lower().split())
+        lesson01.check_tokenize(lambda c: c.lower().split())
 
 
 def test_cosine_passes_on_reference(capsys):
-    checks.check_cosine_similarity(lambda a, b: a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+    lesson01.check_cosine_similarity(lambda a, b: a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
     assert "passed" in capsys.readouterr().out
 
 
 def test_cosine_fails_without_normalisation():
     with pytest.raises(AssertionError, match="dot product"):
-        checks.check_cosine_similarity(lambda a, b: a @ b)
+        lesson01.check_cosine_similarity(lambda a, b: a @ b)
 
 
 def _pca(x):
@@ -83,8 +83,8 @@ def _pca(x):
 
 
 def test_pca_passes_on_reference_and_sign_flips(capsys):
-    checks.check_pca_2d(_pca)
-    checks.check_pca_2d(lambda x: _pca(x) * np.array([-1.0, 1.0]))
+    lesson01.check_pca_2d(_pca)
+    lesson01.check_pca_2d(lambda x: _pca(x) * np.array([-1.0, 1.0]))
     assert capsys.readouterr().out.count("passed") == 2
 
 
@@ -93,12 +93,12 @@ def test_pca_fails_without_centring():
         _, _, vt = np.linalg.svd(x, full_matrices=False)
         return x @ vt[:2].T
     with pytest.raises(AssertionError, match="centre"):
-        checks.check_pca_2d(uncentred)
+        lesson01.check_pca_2d(uncentred)
 
 
 # ---- lesson 02
 def test_lstm_cell_passes_on_reference(capsys):
-    checks.check_lstm_cell(lstm_cell)
+    lesson02.check_lstm_cell(lstm_cell)
     assert "passed" in capsys.readouterr().out
 
 
@@ -109,7 +109,7 @@ def test_lstm_cell_fails_with_input_and_forget_swapped():
         c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
         return torch.sigmoid(o) * torch.tanh(c), c
     with pytest.raises(AssertionError, match="c_t is wrong"):
-        checks.check_lstm_cell(swapped)
+        lesson02.check_lstm_cell(swapped)
 
 
 def test_lstm_cell_fails_without_output_gate():
@@ -117,24 +117,24 @@ def test_lstm_cell_fails_without_output_gate():
         _, c = lstm_cell(x, h, c, w_ih, w_hh, b_ih, b_hh)
         return torch.tanh(c), c
     with pytest.raises(AssertionError, match="h_t is wrong"):
-        checks.check_lstm_cell(no_o)
+        lesson02.check_lstm_cell(no_o)
 
 
 def test_last_valid_state_passes_on_reference(capsys):
-    checks.check_last_valid_state(lambda out, n: out[torch.arange(len(n)), n - 1])
+    lesson02.check_last_valid_state(lambda out, n: out[torch.arange(len(n)), n - 1])
     assert "passed" in capsys.readouterr().out
 
 
 def test_last_valid_state_fails_on_last_padded_step():
     with pytest.raises(AssertionError, match="padded"):
-        checks.check_last_valid_state(lambda out, n: out[:, -1])
+        lesson02.check_last_valid_state(lambda out, n: out[:, -1])
 
 
 def test_lstm_param_count_passes_on_reference(capsys):
-    checks.check_lstm_param_count(lambda e, h: sum(p.numel() for p in nn.LSTM(e, h).parameters()))
+    lesson02.check_lstm_param_count(lambda e, h: sum(p.numel() for p in nn.LSTM(e, h).parameters()))
     assert "passed" in capsys.readouterr().out
 
 
 def test_lstm_param_count_fails_with_one_bias():
     with pytest.raises(AssertionError, match="two bias"):
-        checks.check_lstm_param_count(lambda e, h: 4 * h * (e + h) + 4 * h)
+        lesson02.check_lstm_param_count(lambda e, h: 4 * h * (e + h) + 4 * h)

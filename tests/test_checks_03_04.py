@@ -4,30 +4,30 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from it2p_lite import checks
 from it2p_lite import data as D
 from it2p_lite import language as L
+from it2p_lite.graders import lesson03, lesson04
 from it2p_lite.hourglass import upsample2x
 from it2p_lite.uncertainty import mean_and_std, ucb_map
 
 
 # ---- lesson 03
 def test_upsample2x_passes_on_reference(passes):
-    passes(checks.check_upsample2x, upsample2x)
+    passes(lesson03.check_upsample2x, upsample2x)
 
 
 def test_upsample2x_passes_with_interpolate(passes):
-    passes(checks.check_upsample2x, lambda x: F.interpolate(x, scale_factor=2, mode="nearest"))
+    passes(lesson03.check_upsample2x, lambda x: F.interpolate(x, scale_factor=2, mode="nearest"))
 
 
 def test_upsample2x_fails_with_bilinear():
     with pytest.raises(AssertionError, match="bilinear"):
-        checks.check_upsample2x(lambda x: F.interpolate(x, scale_factor=2, mode="bilinear"))
+        lesson03.check_upsample2x(lambda x: F.interpolate(x, scale_factor=2, mode="bilinear"))
 
 
 def test_upsample2x_fails_with_tiling():
     with pytest.raises(AssertionError, match="repeat_interleave"):
-        checks.check_upsample2x(lambda x: x.repeat(1, 1, 2, 2))
+        lesson03.check_upsample2x(lambda x: x.repeat(1, 1, 2, 2))
 
 
 def _reference_loss(pred, xs, ys):
@@ -35,24 +35,24 @@ def _reference_loss(pred, xs, ys):
 
 
 def test_heatmap_loss_passes_on_reference(passes):
-    passes(checks.check_heatmap_loss, _reference_loss)
+    passes(lesson03.check_heatmap_loss, _reference_loss)
 
 
 def test_heatmap_loss_fails_with_sum():
     def summed(pred, xs, ys):
         return ((pred - torch.from_numpy(D.gaussian_heatmap(np.array(xs), np.array(ys)))) ** 2).sum()
     with pytest.raises(AssertionError, match="sum"):
-        checks.check_heatmap_loss(summed)
+        lesson03.check_heatmap_loss(summed)
 
 
 def test_heatmap_loss_fails_with_x_and_y_swapped():
     with pytest.raises(AssertionError, match="swapped"):
-        checks.check_heatmap_loss(lambda pred, xs, ys: _reference_loss(pred, ys, xs))
+        lesson03.check_heatmap_loss(lambda pred, xs, ys: _reference_loss(pred, ys, xs))
 
 
 def test_heatmap_loss_fails_without_gradient():
     with pytest.raises(AssertionError, match="gradient"):
-        checks.check_heatmap_loss(lambda pred, xs, ys: _reference_loss(pred.detach(), xs, ys))
+        lesson03.check_heatmap_loss(lambda pred, xs, ys: _reference_loss(pred.detach(), xs, ys))
 
 
 def _reference_mirror(command, x, y, hflip, vflip):
@@ -61,7 +61,7 @@ def _reference_mirror(command, x, y, hflip, vflip):
 
 
 def test_mirror_example_passes_on_reference(passes):
-    passes(checks.check_mirror_example, _reference_mirror)
+    passes(lesson03.check_mirror_example, _reference_mirror)
 
 
 def test_mirror_example_fails_with_250_minus_x():
@@ -69,42 +69,42 @@ def test_mirror_example_fails_with_250_minus_x():
         text, _, _ = _reference_mirror(command, x, y, hflip, vflip)
         return text, 250 - x if hflip else x, 250 - y if vflip else y
     with pytest.raises(AssertionError, match="off by one"):
-        checks.check_mirror_example(off_by_one)
+        lesson03.check_mirror_example(off_by_one)
 
 
 def test_mirror_example_fails_when_words_stay():
     def words_stay(command, x, y, hflip, vflip):
         return (command,) + _reference_mirror(command, x, y, hflip, vflip)[1:]
     with pytest.raises(AssertionError, match="mirror_command"):
-        checks.check_mirror_example(words_stay)
+        lesson03.check_mirror_example(words_stay)
 
 
 def test_mirror_example_fails_with_axes_mixed_up():
     def mixed(command, x, y, hflip, vflip):
         return _reference_mirror(command, x, y, vflip, hflip)
     with pytest.raises(AssertionError):
-        checks.check_mirror_example(mixed)
+        lesson03.check_mirror_example(mixed)
 
 
 # ---- lesson 04
 def test_mean_and_std_passes_on_reference(passes):
-    passes(checks.check_mean_and_std, mean_and_std)
+    passes(lesson04.check_mean_and_std, mean_and_std)
 
 
 def test_mean_and_std_passes_with_torch_std(passes):
-    passes(checks.check_mean_and_std, lambda s: (s.mean(0), s.std(0, unbiased=False)))
+    passes(lesson04.check_mean_and_std, lambda s: (s.mean(0), s.std(0, unbiased=False)))
 
 
 def test_mean_and_std_fails_with_unbiased_std():
     def unbiased(s):
         return s.mean(0), s.std(0, unbiased=True) if s.shape[0] > 1 else torch.zeros(s.shape[1:])
     with pytest.raises(AssertionError, match="unbiased"):
-        checks.check_mean_and_std(unbiased)
+        lesson04.check_mean_and_std(unbiased)
 
 
 def test_mean_and_std_fails_with_torch_default_std():
     with pytest.raises(AssertionError, match="unbiased"):
-        checks.check_mean_and_std(lambda s: (s.mean(0), s.std(0)))
+        lesson04.check_mean_and_std(lambda s: (s.mean(0), s.std(0)))
 
 
 def test_mean_and_std_fails_without_clamp():
@@ -112,7 +112,7 @@ def test_mean_and_std_fails_without_clamp():
         m = s.mean(0)
         return m, ((s * s).mean(0) - m * m).sqrt()
     with pytest.raises(AssertionError, match="clamp"):
-        checks.check_mean_and_std(no_clamp)
+        lesson04.check_mean_and_std(no_clamp)
 
 
 def test_mean_and_std_fails_with_variance():
@@ -120,21 +120,21 @@ def test_mean_and_std_fails_with_variance():
         m = s.mean(0)
         return m, ((s - m) ** 2).mean(0)
     with pytest.raises(AssertionError, match="variance"):
-        checks.check_mean_and_std(variance)
+        lesson04.check_mean_and_std(variance)
 
 
 def test_ucb_map_passes_on_reference(passes):
-    passes(checks.check_ucb_map, ucb_map)
+    passes(lesson04.check_ucb_map, ucb_map)
 
 
 def test_ucb_map_fails_with_beta_on_m_p():
     with pytest.raises(AssertionError, match="scales M_p"):
-        checks.check_ucb_map(lambda m_p, m_u, beta=2.0: beta * m_p + m_u)
+        lesson04.check_ucb_map(lambda m_p, m_u, beta=2.0: beta * m_p + m_u)
 
 
 def test_ucb_map_fails_with_wrong_default():
     with pytest.raises(AssertionError, match="default beta"):
-        checks.check_ucb_map(lambda m_p, m_u, beta=1.0: m_p + beta * m_u)
+        lesson04.check_ucb_map(lambda m_p, m_u, beta=1.0: m_p + beta * m_u)
 
 
 def _reference_rate(preds, targets):
@@ -143,7 +143,7 @@ def _reference_rate(preds, targets):
 
 
 def test_success_rate_passes_on_reference(passes):
-    passes(checks.check_success_rate, _reference_rate)
+    passes(lesson04.check_success_rate, _reference_rate)
 
 
 def test_success_rate_fails_with_20px_at_250():
@@ -151,9 +151,9 @@ def test_success_rate_fails_with_20px_at_250():
         d = np.hypot(*(np.array(preds) - np.array(targets)).T)
         return 100.0 * float(np.mean(d < 20.0))
     with pytest.raises(AssertionError, match="19.53"):
-        checks.check_success_rate(loose)
+        lesson04.check_success_rate(loose)
 
 
 def test_success_rate_fails_with_fraction():
     with pytest.raises(AssertionError, match="fraction"):
-        checks.check_success_rate(lambda p, t: _reference_rate(p, t) / 100)
+        lesson04.check_success_rate(lambda p, t: _reference_rate(p, t) / 100)

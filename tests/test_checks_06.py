@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 import torch
 
-from it2p_lite import checks
 from it2p_lite import data as D
-from it2p_lite.dialogue import as_mass, near_peak, peak_share
+from it2p_lite.graders import lesson06
+from it2p_lite.interaction.maps import as_mass, near_peak, peak_share
 from it2p_lite.language import tokenize
-from it2p_lite.simulator import QUESTION_WORDS
+from it2p_lite.vocabulary import QUESTION_WORDS
 
 from helpers import brute_force_threshold
 
@@ -24,16 +24,16 @@ def _reference_answer(case, question, command, valid):
 
 
 def test_simulator_answer_passes_on_reference(passes):
-    passes(checks.check_simulator_answer, _reference_answer)
+    passes(lesson06.check_simulator_answer, _reference_answer)
 
 
 def test_simulator_answer_passes_on_the_package(passes):
-    from it2p_lite.simulator import answer
+    from it2p_lite.interaction.simulator import answer
 
     def via_package(case, question, command, valid):
         ans = answer(case, question, command, valid)
         return None if ans.refused else ans.words
-    passes(checks.check_simulator_answer, via_package)
+    passes(lesson06.check_simulator_answer, via_package)
 
 
 def _without(rule):
@@ -54,7 +54,7 @@ def _without(rule):
                                            ("repeats", "repeats the command")])
 def test_simulator_answer_fails_without_a_refusal_rule(rule, message):
     with pytest.raises(AssertionError, match=message):
-        checks.check_simulator_answer(_without(rule))
+        lesson06.check_simulator_answer(_without(rule))
 
 
 def test_simulator_answer_fails_with_split_instead_of_tokenize():
@@ -63,7 +63,7 @@ def test_simulator_answer_fails_with_split_instead_of_tokenize():
             return None
         return _without("both")(case, question, command, valid)
     with pytest.raises(AssertionError, match="L.tokenize"):
-        checks.check_simulator_answer(split_words)
+        lesson06.check_simulator_answer(split_words)
 
 
 def test_simulator_answer_fails_when_echoing_the_colour_asked():
@@ -71,7 +71,7 @@ def test_simulator_answer_fails_when_echoing_the_colour_asked():
         ref = _reference_answer(case, question, command, valid)
         return [question] if ref is not None and question in D.COLOURS else ref
     with pytest.raises(AssertionError, match="intended block's colour"):
-        checks.check_simulator_answer(echo)
+        lesson06.check_simulator_answer(echo)
 
 
 def test_simulator_answer_fails_with_the_whole_position_field():
@@ -81,7 +81,7 @@ def test_simulator_answer_fails_with_the_whole_position_field():
             return ref
         return case.position.split()
     with pytest.raises(AssertionError, match="several labels"):
-        checks.check_simulator_answer(whole)
+        lesson06.check_simulator_answer(whole)
 
 
 def test_simulator_answer_fails_with_labels_for_words():
@@ -91,17 +91,17 @@ def test_simulator_answer_fails_with_labels_for_words():
             return ref
         return [question] if question in case.position.split() else [case.position.split()[0]]
     with pytest.raises(AssertionError, match="label's words"):
-        checks.check_simulator_answer(labels)
+        lesson06.check_simulator_answer(labels)
 
 
 def test_simulator_answer_fails_with_empty_refusal():
     with pytest.raises(AssertionError, match="not an empty list"):
-        checks.check_simulator_answer(lambda *a: _reference_answer(*a) or [])
+        lesson06.check_simulator_answer(lambda *a: _reference_answer(*a) or [])
 
 
 def test_simulator_answer_fails_with_a_string():
     with pytest.raises(AssertionError, match="list of words"):
-        checks.check_simulator_answer(
+        lesson06.check_simulator_answer(
             lambda *a: None if _reference_answer(*a) is None else " ".join(_reference_answer(*a)))
 
 
@@ -114,12 +114,12 @@ def _reference_expected(m_p, answer_maps):
 
 
 def test_expected_uncertainty_passes_on_reference(passes):
-    passes(checks.check_expected_uncertainty, _reference_expected)
+    passes(lesson06.check_expected_uncertainty, _reference_expected)
 
 
 def test_expected_uncertainty_matches_the_lookahead(capsys):
     # the package's own computation, through score_maps on a made-up batch of maps
-    from it2p_lite.dialogue import LABELS, score_maps
+    from it2p_lite.interaction.lookahead import LABELS, score_maps
     heat = torch.from_numpy(np.stack([D.gaussian_heatmap(60 + 9 * k, 60 + 5 * k) for k in range(1 + len(LABELS))]))
     m_p = torch.from_numpy(D.gaussian_heatmap(60, 60) + 0.8 * D.gaussian_heatmap(190, 190))
     la = score_maps("pick up the block", heat.float(), m_p.float(), torch.zeros(64, 64))
@@ -136,7 +136,7 @@ def test_expected_uncertainty_matches_the_lookahead(capsys):
 ])
 def test_expected_uncertainty_fails_on_planted_errors(wrong, message):
     with pytest.raises(AssertionError, match=message):
-        checks.check_expected_uncertainty(wrong)
+        lesson06.check_expected_uncertainty(wrong)
 
 
 def test_expected_uncertainty_fails_without_the_uniform_fallback():
@@ -144,17 +144,17 @@ def test_expected_uncertainty_fails_without_the_uniform_fallback():
         p = (near_peak(maps) * as_mass(m_p[None])[0]).sum(1)
         return float((p / p.sum() * (1 - peak_share(maps))).sum())
     with pytest.raises(AssertionError, match="equal weights"):
-        checks.check_expected_uncertainty(no_fallback)
+        lesson06.check_expected_uncertainty(no_fallback)
 
 
 # ---- conformal risk control
 def test_conformal_threshold_passes_on_reference(passes):
-    passes(checks.check_conformal_threshold, brute_force_threshold)
+    passes(lesson06.check_conformal_threshold, brute_force_threshold)
 
 
 def test_conformal_threshold_passes_on_the_package(passes):
-    from it2p_lite.ask_or_act import conformal_threshold
-    passes(checks.check_conformal_threshold, conformal_threshold)
+    from it2p_lite.interaction.ask_or_act import conformal_threshold
+    passes(lesson06.check_conformal_threshold, conformal_threshold)
 
 
 def _no_correction(scores, wrong, level):
@@ -196,4 +196,4 @@ def _ignoring_ties(scores, wrong, level):
 ])
 def test_conformal_threshold_fails_on_planted_errors(wrong_fn, message):
     with pytest.raises(AssertionError, match=message):
-        checks.check_conformal_threshold(wrong_fn)
+        lesson06.check_conformal_threshold(wrong_fn)

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from it2p_lite import checks
-from it2p_lite import robot as R
+from it2p_lite.graders import lesson07
+from it2p_lite.pick import kinematics as R
 
 
 # ---- pixel -> table point
@@ -13,13 +13,13 @@ def _pixel_to_table(cam, u, v):
 
 
 def test_pixel_to_table_passes_on_reference(passes):
-    passes(checks.check_pixel_to_table, _pixel_to_table)
-    passes(checks.check_pixel_to_table, lambda cam, u, v: cam.pixel_to_table(u, v))
+    passes(lesson07.check_pixel_to_table, _pixel_to_table)
+    passes(lesson07.check_pixel_to_table, lambda cam, u, v: cam.pixel_to_table(u, v))
 
 
 def test_pixel_to_table_fails_with_swapped_axes():
     with pytest.raises(AssertionError, match="u is the column"):
-        checks.check_pixel_to_table(lambda cam, u, v: _pixel_to_table(cam, v, u))
+        lesson07.check_pixel_to_table(lambda cam, u, v: _pixel_to_table(cam, v, u))
 
 
 def test_pixel_to_table_fails_without_the_rotation():
@@ -27,35 +27,35 @@ def test_pixel_to_table_fails_without_the_rotation():
         ray = np.linalg.solve(cam.K, [u, v, 1.0])
         return cam.position + (cam.table_z - cam.position[2]) / ray[2] * ray
     with pytest.raises(AssertionError, match="camera.rotation"):
-        checks.check_pixel_to_table(unturned)
+        lesson07.check_pixel_to_table(unturned)
 
 
 def test_pixel_to_table_fails_off_the_table():
     with pytest.raises(AssertionError, match="lie on the table"):
-        checks.check_pixel_to_table(lambda cam, u, v: cam.position + cam.rotation @ np.linalg.solve(cam.K, [u, v, 1.0]))
+        lesson07.check_pixel_to_table(lambda cam, u, v: cam.position + cam.rotation @ np.linalg.solve(cam.K, [u, v, 1.0]))
 
 
 # ---- one DLS step
 def test_dls_step_passes_on_reference(passes):
-    passes(checks.check_dls_step, R.dls_step)
-    passes(checks.check_dls_step,
+    passes(lesson07.check_dls_step, R.dls_step)
+    passes(lesson07.check_dls_step,
            lambda J, e, lam: np.linalg.solve(J.T @ J + lam * np.eye(J.shape[1]), J.T @ e) if lam > 0
            else R.dls_step(J, e, lam))
 
 
 def test_dls_step_fails_as_a_gradient_step():
     with pytest.raises(AssertionError, match="gradient step"):
-        checks.check_dls_step(lambda J, e, lam: J.T @ e)
+        lesson07.check_dls_step(lambda J, e, lam: J.T @ e)
 
 
 def test_dls_step_fails_with_squared_damping():
     with pytest.raises(AssertionError, match="not squared"):
-        checks.check_dls_step(lambda J, e, lam: J.T @ np.linalg.solve(J @ J.T + lam ** 2 * np.eye(len(e)), e))
+        lesson07.check_dls_step(lambda J, e, lam: J.T @ np.linalg.solve(J @ J.T + lam ** 2 * np.eye(len(e)), e))
 
 
 def test_dls_step_fails_without_damping():
     with pytest.raises(AssertionError, match="damping"):
-        checks.check_dls_step(lambda J, e, lam: J.T @ np.linalg.solve(J @ J.T, e))
+        lesson07.check_dls_step(lambda J, e, lam: J.T @ np.linalg.solve(J @ J.T, e))
 
 
 # ---- the block follows the gripper
@@ -64,12 +64,12 @@ def _follows(G, k0, block):
 
 
 def test_block_follows_passes_on_reference(passes):
-    passes(checks.check_block_follows, _follows)
+    passes(lesson07.check_block_follows, _follows)
 
 
 def test_block_follows_fails_with_the_wrong_order():
     with pytest.raises(AssertionError, match="order matters"):
-        checks.check_block_follows(lambda G, k0, b: np.array(
+        lesson07.check_block_follows(lambda G, k0, b: np.array(
             [b if k < k0 else np.linalg.solve(G[k0], b) @ G[k] for k in range(len(G))]))
 
 
@@ -80,10 +80,10 @@ def test_block_follows_fails_when_the_block_only_translates():
             out[k, :3, 3] = b[:3, 3] + G[k, :3, 3] - G[k0, :3, 3]
         return out
     with pytest.raises(AssertionError, match="turn"):
-        checks.check_block_follows(shift)
+        lesson07.check_block_follows(shift)
 
 
 def test_block_follows_fails_when_the_block_moves_before_the_grasp():
     with pytest.raises(AssertionError, match="before the grasp"):
-        checks.check_block_follows(lambda G, k0, b: np.array(
+        lesson07.check_block_follows(lambda G, k0, b: np.array(
             [G[k] @ np.linalg.solve(G[k0], b) for k in range(len(G))]))

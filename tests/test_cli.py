@@ -2,8 +2,8 @@ import json
 
 import pytest
 
-from it2p_lite import fetch
-from it2p_lite.predict import CasesError, Predictor, predict_cases
+from it2p_lite.app import fetch
+from it2p_lite.app.predict import CasesError, Predictor, predict_cases
 
 from helpers import run_cli
 
@@ -67,9 +67,14 @@ def test_fetch_verifies_resumes_and_never_leaves_bad_files(dataset, tmp_path):
     assert not list(dest.rglob("*.part"))
 
 
-def test_fetch_refuses_network_under_tests(tmp_path):
+def test_fetch_refuses_network_when_offline(tmp_path, monkeypatch):
+    with pytest.raises(fetch.FetchError, match="network"):
+        fetch.fetch_data(tmp_path, progress=False, only=["train_script/0000.txt"], offline=True)
+    monkeypatch.setenv("IT2P_OFFLINE", "1")  # the tests' setting (conftest)
     with pytest.raises(fetch.FetchError, match="network"):
         fetch.fetch_data(tmp_path, progress=False, only=["train_script/0000.txt"])
+    monkeypatch.setenv("IT2P_OFFLINE", "0")
+    assert not fetch.offline_by_default()
 
 
 def test_check_data_missing_folder_is_clear(tmp_path):
@@ -87,5 +92,6 @@ def test_bench_ik_reports_the_whole_grid():
 
 
 def test_bench_default_samples_is_the_papers_t():
-    from it2p_lite import bench, uncertainty
+    from it2p_lite import uncertainty
+    from it2p_lite.app import bench
     assert bench.T_SAMPLES == uncertainty.T_SAMPLES

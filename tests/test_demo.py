@@ -17,7 +17,7 @@ def test_demo_plays_the_dialogue_and_writes_the_figures(dataset, tmp_path):
     assert lines[asked + 1].startswith("User: ")
     assert any(l.startswith("Robot: picking up the") and "arm" in l for l in lines[asked + 2:])
     assert (tmp_path / "demo_heatmaps.png").stat().st_size > 10_000
-    from it2p_lite import scene as S
+    from it2p_lite.pick import scene as S
     if S.chromium() is not None or os.environ.get("CI"):
         assert (tmp_path / "demo_scene.png").stat().st_size > 5_000, r.stdout
         assert (tmp_path / "demo_scene.html").stat().st_size < 2_000_000

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from it2p_lite import distributed as DP
+from it2p_lite.training import distributed as DP
 
 WORKER = Path(__file__).with_name("ddp_worker.py")
 

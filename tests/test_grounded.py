@@ -4,7 +4,12 @@ import os
 import torch
 
 from it2p_lite import data as D
-from it2p_lite import grounded as G
+from it2p_lite.interaction import grounded as G
+from it2p_lite.interaction.choosers import CombinedChooser, GroundedChooser
+from it2p_lite.interaction.maps import LABELS
+from it2p_lite.interaction.policy import one_question
+from it2p_lite.interaction.robot import Robot
+from it2p_lite.training.tasks import targets
 
 
 def two_blocks():
@@ -16,9 +21,9 @@ def test_features_say_which_question_resolves_and_which_block_is_a_candidate():
     one = torch.from_numpy(D.gaussian_heatmap(60, 60))           # the block at the upper left
     far = torch.from_numpy(D.gaussian_heatmap(200, 220))         # a block that is no candidate
     flat = torch.full((64, 64), 0.1)
-    k = {q: j for j, q in enumerate(G.LABELS)}
-    aug = torch.stack([m_p] + [one if q == "red" else flat for q in G.LABELS])
-    canon = torch.stack([one if q == "red" else far if q == "blue" else flat for q in G.LABELS])
+    k = {q: j for j, q in enumerate(LABELS)}
+    aug = torch.stack([m_p] + [one if q == "red" else flat for q in LABELS])
+    canon = torch.stack([one if q == "red" else far if q == "blue" else flat for q in LABELS])
     f, g = G.question_features("pick up the upper block", m_p, m_u, aug, canon)
     assert f.shape == (15, len(G.PER_QUESTION)) and g.shape == (len(G.PER_COMMAND),)
     red, blue = 1 + k["red"], 1 + k["blue"]
@@ -40,31 +45,33 @@ def test_combined_scores_never_rank_a_repeating_question_first():
 
 
 def test_targets_leave_out_this_on_ambiguous_commands():
-    t = G.targets("pick up the upper block", ["this", "red"], ambiguous=True)
+    t = targets("pick up the upper block", ["this", "red"], ambiguous=True)
     assert t[0] == 0 and t[D.QUESTIONS.index("red")] == 1 and t.sum() == 1
-    assert G.targets("pick up the red block", ["this"], ambiguous=False)[0] == 1
+    assert targets("pick up the red block", ["this"], ambiguous=False)[0] == 1
 
 
 def test_chooser_trains_with_the_common_loop(dataset, tmp_path, monkeypatch):
-    from it2p_lite.train import TrainConfig, train
+    from it2p_lite.training.loop import TrainConfig, train
     monkeypatch.setenv("IT2P_CACHE", str(tmp_path / "cache"))
     cfg = TrainConfig(model="chooser", epochs=2, max_train_images=3, commands_per_image=4,
                       warmup_steps=2, lr=5e-3)
     out = train(cfg, tmp_path / "run", dataset, progress=False, log=lambda s: None)
     assert out["history"][-1]["loss"] < out["history"][0]["loss"]
     assert 0 <= out["test_accuracy"] <= 1
-    assert len(os.listdir(tmp_path / "cache")) == 2  # the maps and the features, cached
+    cached = sorted(n.split("-")[0] for n in os.listdir(tmp_path / "cache") if n.endswith(".pt"))
+    assert cached == ["grounded", "heatmaps"]  # the maps and the features, cached
 
 
 def test_shipped_chooser_asks_about_the_candidates(dataset):
-    from it2p_lite.dialogue import choose
-    from it2p_lite.interact import Robot
     robot = Robot(samples=20)
     robot.look(dataset.image(15))  # "the upper block": a purple one on the left, a yellow one on the right
     m_p, m_u = robot.heatmaps("pick up the upper block")
-    s = robot.grounded_scores("pick up the upper block", m_p, m_u)
+    grounded = GroundedChooser()
+    s = grounded.scores(robot, "pick up the upper block", m_p, m_u)
     assert s.shape == (15,) and torch.isfinite(s).all()
-    for chooser in ("grounded", "combined"):
-        assert choose(robot, chooser, "pick up the upper block", m_p, m_u) in ("purple", "yellow", "left", "right")
+    combined = CombinedChooser(grounded=grounded)
+    for chooser in (grounded, combined):
+        q = one_question(chooser).next_question(robot, "pick up the upper block", m_p, m_u)
+        assert q in ("purple", "yellow", "left", "right")
     cmd = "pick up the purple block"  # unambiguous: point and confirm
-    assert choose(robot, "combined", cmd, *robot.heatmaps(cmd)) == "this"
+    assert one_question(combined).next_question(robot, cmd, *robot.heatmaps(cmd)) == "this"

@@ -1,8 +1,9 @@
 import pytest
 import torch
 
-from it2p_lite.panel import Conversation, ConversationError, Panel
-from test_dialogue import FakeRobot
+from it2p_lite.interaction.panel import Conversation, ConversationError, Panel
+from it2p_lite.interaction.policy import ConfidentStop, Policy
+from test_loop import FakeChooser, FakeRobot
 
 
 class FakeData:
@@ -14,16 +15,14 @@ class FakeData:
         return torch.zeros(8, 8, 3, dtype=torch.uint8).numpy()
 
 
-class TwoBlocks(FakeRobot):
-    """Blocks at (60, 60) and (190, 190) until the command names ``resolve``; F_Q likes
-    ``order`` (``test_dialogue.FakeRobot``)."""
-
-    def __init__(self, order=("purple", "upper", "this"), resolve="purple"):
-        super().__init__(list(order), resolve)
+def dialogue_policy(order=("purple", "upper", "this")):
+    """At most three questions, "This one?" allowed, stop when confident (``test_loop``)."""
+    return Policy(FakeChooser(order), ConfidentStop(), max_questions=3, confirm=True,
+                  skip_known=True)
 
 
-def conversation(**kw):
-    c = Conversation(TwoBlocks(**kw))
+def conversation(order=("purple", "upper", "this"), resolve="purple"):
+    c = Conversation(FakeRobot(resolve), dialogue_policy(order))
     c.look(0, FakeData())
     return c
 
@@ -58,7 +57,7 @@ def test_this_one_yes_picks_and_at_most_three_questions(monkeypatch):
 
 
 def test_bad_actions_get_clear_errors():
-    c = Conversation(TwoBlocks())
+    c = Conversation(FakeRobot("purple"), dialogue_policy())
     with pytest.raises(ConversationError, match="image first"):
         c.command("pick up the block")
     with pytest.raises(ConversationError, match="no image 7"):
@@ -75,7 +74,7 @@ def test_bad_actions_get_clear_errors():
 
 def test_the_widget_panel_is_driven_by_its_buttons():
     pytest.importorskip("ipywidgets")
-    p = Panel(TwoBlocks(), FakeData())
+    p = Panel(FakeRobot("purple"), FakeData(), policy=dialogue_policy())
     assert all(b.disabled for b in p.buttons.values())
     p.command_box.value = "pick up the block"
     p.go_button.click()

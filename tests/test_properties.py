@@ -24,7 +24,7 @@ def test_tokens_are_lower_case_words_and_tokenizing_is_idempotent(text):
 
 @pytest.fixture(scope="module")
 def predictor():
-    from it2p_lite.predict import Predictor
+    from it2p_lite.app.predict import Predictor
     return Predictor(samples=2)
 
 
@@ -45,7 +45,7 @@ def test_predict_gives_a_pixel_and_a_ranking_or_a_clear_error(predictor, dataset
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(TEXT, min_size=1, max_size=4))
 def test_predict_cli_streams_one_line_per_case_or_names_the_bad_one(dataset, tmp_path_factory, capsys, texts):
-    from it2p_lite.cli import main
+    from it2p_lite.app.cli import main
     tmp = tmp_path_factory.mktemp("cases")
     image = str(dataset.root / "train_img" / "0015.jpg")
     cases, out = tmp / "in.jsonl", tmp / "out.jsonl"

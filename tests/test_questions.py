@@ -1,8 +1,9 @@
 import torch
 
 from it2p_lite import data as D
-from it2p_lite.questions import (HORIZONTAL_LABELS, VERTICAL_LABELS, QuestionNet,
-                                 question_examples, rank_questions)
+from it2p_lite.questions import QuestionNet, rank_questions
+from it2p_lite.training.tasks import question_examples
+from it2p_lite.vocabulary import PAPER
 
 
 def test_question_net_shapes_follow_fig4():
@@ -20,11 +21,11 @@ def test_question_net_shapes_follow_fig4():
 
 def test_mirrored_labels_are_consistent_with_mirrored_words():
     from it2p_lite.language import mirror_command
-    from it2p_lite.simulator import QUESTION_WORDS
-    for table, h, v in ((HORIZONTAL_LABELS, True, False), (VERTICAL_LABELS, False, True)):
+    from it2p_lite.vocabulary import QUESTION_WORDS
+    for h, v in ((True, False), (False, True), (True, True)):
         for q in D.QUESTIONS:
             words = " ".join(QUESTION_WORDS[q])
-            mirrored = " ".join(QUESTION_WORDS[table.get(q, q)])
+            mirrored = " ".join(QUESTION_WORDS[PAPER.mirror(q, h, v)])
             assert mirror_command(words, h, v) == mirrored, q
 
 

@@ -1,8 +1,8 @@
-"""The camera model, IK and the pick trajectory (``it2p_lite.robot``)."""
+"""The camera model, IK and the pick trajectory (``it2p_lite.pick.kinematics``)."""
 import numpy as np
 import pytest
 
-from it2p_lite import robot as R
+from it2p_lite.pick import kinematics as R
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +136,7 @@ def test_pick_trajectory_phases_and_block_follows_gripper(cam):
 def test_robot_module_does_not_import_torch():
     import subprocess
     import sys
-    code = "import sys, it2p_lite.robot as r; r.reach([0.6, 0.1, -0.15]); print('torch' in sys.modules)"
+    code = "import sys, it2p_lite.pick.kinematics as r; r.reach([0.6, 0.1, -0.15]); print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 

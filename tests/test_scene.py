@@ -1,4 +1,4 @@
-"""The meshcat server's life and the scene in a real (headless) browser (``it2p_lite.scene``)."""
+"""The meshcat server's life and the scene in a real (headless) browser (``it2p_lite.pick``)."""
 import os
 import signal
 import socket
@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from it2p_lite import robot as R
-from it2p_lite import scene as S
+from it2p_lite.pick import kinematics as R
+from it2p_lite.pick import scene as S
 
 
 @pytest.fixture
@@ -121,7 +121,7 @@ def test_browser_disconnects_do_not_freeze_the_server(srv):
 
 
 def test_server_stops_itself_when_its_parent_is_killed(tmp_path):
-    code = ("import sys, time; from it2p_lite import scene as S; s = S.MeshcatServer(); "
+    code = ("import sys, time; from it2p_lite.pick import server as S; s = S.MeshcatServer(); "
             "print(s.pid, flush=True); time.sleep(60)")
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     pid = int(parent.stdout.readline())

@@ -18,7 +18,7 @@ def test_manifest_records_how_weights_were_made():
 
 
 def test_shipped_t2p_beats_the_paper_on_the_994_commands(dataset):
-    cases = evaluate.test_cases(dataset, "unambiguous")
+    cases = evaluate.case_set(dataset, "unambiguous")
     assert len(cases) == 994
     row = evaluate.score("t2p", "unambiguous",
                          evaluate.t2p_predictions(weights.load_t2p(), dataset, cases, samples=0), cases)
@@ -26,7 +26,7 @@ def test_shipped_t2p_beats_the_paper_on_the_994_commands(dataset):
 
 
 def test_shipped_baseline_is_near_the_paper(dataset):
-    cases = evaluate.test_cases(dataset, "unambiguous")
+    cases = evaluate.case_set(dataset, "unambiguous")
     row = evaluate.score("baseline", "unambiguous",
                          evaluate.baseline_predictions(weights.load_baseline(), dataset, cases), cases)
     assert 50 <= row.accuracy <= 90
@@ -47,3 +47,14 @@ def test_altered_or_truncated_weights_are_refused(tmp_path, monkeypatch):
     (tmp_path / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(weights.WeightsError, match="cannot be read"):
         weights.load_state("t2p", tmp_path)
+
+
+def test_each_caller_gets_its_own_copy_of_a_shipped_network():
+    a, b = weights.load_t2p(), weights.load_t2p()
+    assert a is not b
+    with torch.no_grad():
+        next(a.parameters()).add_(1.0)
+    a.decode = None  # a caller patching its copy changes no one else's
+    c = weights.load_t2p()
+    assert torch.equal(next(b.parameters()), next(c.parameters()))
+    assert not torch.equal(next(a.parameters()), next(c.parameters())) and callable(c.decode)

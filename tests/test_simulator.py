@@ -1,7 +1,7 @@
 import pytest
 
 from it2p_lite import data as D
-from it2p_lite.simulator import answer, extend_command, question_text
+from it2p_lite.interaction.simulator import answer, extend_command, question_text
 
 CASE = D.SimulatorCase(15, "pick up the upper block", 37, 101, "purple", "upperleft upper left")
 VALID = ["left", "right", "purple", "yellow", "upperleft", "lowerright", "this"]

@@ -2,8 +2,8 @@
 import json
 import tracemalloc
 
-from it2p_lite.bench import stream_memory
-from it2p_lite.predict import predict_cases
+from it2p_lite.app.bench import stream_memory
+from it2p_lite.app.predict import predict_cases
 
 
 class CountingPredictor:

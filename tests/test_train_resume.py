@@ -3,7 +3,7 @@ import os
 import pytest
 import torch
 
-from it2p_lite.train import TrainConfig, train
+from it2p_lite.training.loop import TrainConfig, train
 
 from helpers import RunsCommand, assert_cli_error
 
@@ -51,7 +51,7 @@ def _train_args(run_dir):
 @pytest.fixture(scope="module")
 def checkpoint_bytes(dataset, tmp_path_factory):
     """The checkpoint of one tiny run trained through the CLI (trained once per module)."""
-    from it2p_lite.cli import main
+    from it2p_lite.app.cli import main
     run_dir = tmp_path_factory.mktemp("tiny_run")
     assert main(_train_args(run_dir)) == 0
     ck = run_dir / "checkpoint.pt"
@@ -61,7 +61,7 @@ def checkpoint_bytes(dataset, tmp_path_factory):
 
 @pytest.mark.parametrize("damage", ["truncated", "runs-a-command"])
 def test_a_damaged_checkpoint_is_refused_in_one_line_and_runs_nothing(checkpoint_bytes, tmp_path, capsys, damage):
-    from it2p_lite.cli import main
+    from it2p_lite.app.cli import main
     ck = tmp_path / "checkpoint.pt"
     if damage == "truncated":
         ck.write_bytes(checkpoint_bytes[: len(checkpoint_bytes) // 2])

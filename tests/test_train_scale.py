@@ -5,8 +5,8 @@ import math
 import pytest
 import torch
 
-from it2p_lite import train as T
-from it2p_lite.cli import main, parser, train_config
+from it2p_lite.training import loop as T
+from it2p_lite.app.cli import main, parser, train_config
 from it2p_lite.hourglass import PAPER
 
 from helpers import assert_cli_error

@@ -1,6 +1,6 @@
 """``python -m it2p_lite bench --json``: the time of one interaction turn on this machine:
-image and command in, T MC-dropout samples, M_p and M_u, and F_Q's question ranking out
-(median after warm-up); ``turn_with_chooser_ms`` adds the question the robot asks, F_Q x the
+image and command in, T MC-dropout samples, M_p and M_u and their argmax out (median after
+warm-up); ``turn_with_chooser_ms`` adds the question ranking of the robot's policy, F_Q x the
 grounded chooser (F_T's maps of the command with each question's words, one batch).
 ``bench --ik``: Baxter's inverse kinematics over the table. ``bench --stream N``: the memory
 of ``predict`` over an N-line cases file (resident set size as the lines go by)."""
@@ -10,21 +10,22 @@ import json
 import statistics
 import time
 
-from . import data as D
+from .. import data as D
 
 T_SAMPLES = 100  #: uncertainty.T_SAMPLES (not imported here: `bench --ik` needs no torch)
 
 
 def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
               threads: int = 2, image: int = 15, command: str = "pick up the left yellow block"):
-    """Median and spread (ms) of ``repeats`` timed turns, after ``warmup`` untimed ones."""
+    """Median and spread (ms) of ``repeats`` timed turns, after ``warmup`` untimed ones: M_p
+    and M_u with their argmax, and with the policy's question ranking too."""
     import torch
 
     from .predict import Predictor
     torch.set_num_threads(threads)
-    ds_root = D.find_data_root()
-    im = D.read_image(ds_root / "train_img" / f"{image:04d}.jpg")
+    im = D.read_image(D.find_data_root() / "train_img" / f"{image:04d}.jpg")
     pred = Predictor(samples=samples)
+
     def timed(turn):
         times = []
         for k in range(warmup + repeats):
@@ -35,31 +36,27 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
         return times
 
     def turn():
+        m_p, _m_u, _ = pred.heatmaps(im, command)
+        D.heatmap_argmax(m_p)
+
+    def turn_and_choose():
         m_p, m_u, _ = pred.heatmaps(im, command)
         D.heatmap_argmax(m_p)
         pred.rank_questions(m_p, m_u)
 
+    pred.robot.maps_kept = 0  # time the MC sampling every turn, not a kept result
     times = timed(turn)
-    chooser = times
-    if pred.qgn is not None:  # the robot's own question instead: F_Q x the grounded chooser
-        from .interact import Robot
-        robot = Robot(t2p=pred.model, qgn=pred.qgn, samples=samples)
-        robot.look(im)
-
-        def turn_and_choose():
-            m_p, m_u, _ = pred.heatmaps(im, command)
-            D.heatmap_argmax(m_p)
-            robot.combined_scores(command, torch.as_tensor(m_p), torch.as_tensor(m_u))
-        chooser = timed(turn_and_choose)
+    chooser = timed(turn_and_choose) if pred.policy is not None else times
     return {"turn_ms": round(statistics.median(times), 1), "min_ms": round(min(times), 1),
             "turn_with_chooser_ms": round(statistics.median(chooser), 1),
             "max_ms": round(max(times), 1), "samples": samples, "repeats": repeats,
             "threads": threads, "input_size": pred.model.config.input_size,
-            "questions": pred.qgn is not None, "torch": torch.__version__}
+            "policy": pred.policy.name if pred.policy is not None else None,
+            "torch": torch.__version__}
 
 
 def ik_main(args) -> int:
-    from .robot import ik_benchmark
+    from ..pick.kinematics import ik_benchmark
     r = ik_benchmark(10)
     if not args.json:
         print(f"IK on a 10 x 10 grid of the table (x 0.45-0.80, y -0.40-0.40 m), at z = -0.15 "
@@ -91,11 +88,11 @@ def stream_memory(lines: int, samples: int = 1, threads: int = 2) -> dict:
 
     import torch
 
-    from .evaluate import test_cases
+    from ..evaluate import case_set
     from .predict import Predictor, predict_cases
     torch.set_num_threads(threads)
     ds = D.load_dataset()
-    cases = test_cases(ds, "unambiguous")
+    cases = case_set(ds, "unambiguous")
     with tempfile.TemporaryDirectory() as tmp:
         src, out = Path(tmp) / "cases.jsonl", Path(tmp) / "out.jsonl"
         with open(src, "w") as f:

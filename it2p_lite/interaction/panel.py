@@ -6,13 +6,17 @@ Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
 """
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass, field
 
-from . import data as D
-from .simulator import QUESTION_WORDS, question_text
+import torch
+
+from .. import data as D
+from ..vocabulary import PAPER
+from .policy import Policy, shipped_policy
 
 #: The answers a person can click: yes / no, a colour, or a position.
-ANSWERS = ["yes", "no", *D.COLOURS, *D.POSITIONS]
+ANSWERS = ["yes", "no", *PAPER.colours, *PAPER.positions]
 
 
 class ConversationError(ValueError):
@@ -29,14 +33,18 @@ class Turn:
 
 @dataclass
 class Conversation:
-    """Robot + one image + one command, turn by turn (at most ``max_questions``
-    questions; the robot stops asking when ``dialogue.confident`` holds)."""
+    """Robot + one image + one command, turn by turn, under ``policy`` (default
+    ``policy.shipped_policy()``): its chooser picks the questions, its stopping rule and
+    question limit say when the robot picks."""
     robot: object
-    chooser: str = "learned"
-    max_questions: int = 3
+    policy: Policy | None = None
     turns: list[Turn] = field(default_factory=list)
     image: int | None = None
     done: bool = False
+
+    def __post_init__(self):
+        if self.policy is None:
+            self.policy = shipped_policy()
 
     def look(self, image: int, ds: D.Dataset) -> None:
         """Show the robot test image ``image`` (an id of ``ds``)."""
@@ -75,10 +83,10 @@ class Conversation:
                 self.done = True
                 return f"Picking it at ({last.point[0]:.0f}, {last.point[1]:.0f})."
             if text != "no":  # "This one?" - "no, the red one": take the words given
-                return self._turn(" ".join([last.command, *QUESTION_WORDS[text]]))
+                return self._turn(" ".join([last.command, *PAPER.words(text)]))
             self._said.append("this")
             return self._ask(last.command, *self._maps)
-        words = QUESTION_WORDS[q] if text == "yes" else [] if text == "no" else QUESTION_WORDS[text]
+        words = PAPER.words(q) if text == "yes" else [] if text == "no" else PAPER.words(text)
         if not words:
             self._said.append(q)
             return self._ask(last.command, *self._maps)
@@ -86,26 +94,23 @@ class Conversation:
 
     # -------------------------------------------------------------- internals
     def _turn(self, command: str) -> str:
-        from .dialogue import confident
         m_p, m_u = self.robot.heatmaps(command)
         self._maps = (m_p, m_u)
         self.turns.append(Turn(command, self.robot.point(m_p)))
-        if confident(m_p, m_u):
+        if self.policy.stop(self.robot, command, m_p, m_u):
             return self._pick()
         return self._ask(command, m_p, m_u)
 
     def _ask(self, command, m_p, m_u) -> str:
-        from .dialogue import choose, known_kinds
         asked = [t.question for t in self.turns if t.question]
-        if len(asked) >= self.max_questions:
+        if len(asked) >= self.policy.max_questions:
             return self._pick()
         told = [t.question for t in self.turns if t.question and t.answer not in (None, "no")]
-        q = choose(self.robot, self.chooser, command, m_p, m_u, skip=known_kinds(command, told),
-                   exclude=self._said)
+        q = self.policy.next_question(self.robot, command, m_p, m_u, asked=self._said, answered=told)
         if q is None:
             return self._pick()
         self.turns[-1] = Turn(command, self.turns[-1].point, q)
-        return question_text(q)
+        return PAPER.text(q)
 
     def _pick(self) -> str:
         self.done = True
@@ -122,9 +127,9 @@ class Panel:
     """ipywidgets around a ``Conversation``: an image menu, a command box, answer buttons,
     and the maps. Every widget's action is also a method (``go``, ``click``)."""
 
-    def __init__(self, robot, ds: D.Dataset, images=None, chooser: str = "learned"):
+    def __init__(self, robot, ds: D.Dataset, images=None, policy: Policy | None = None):
         import ipywidgets as W
-        self.ds, self.conv = ds, Conversation(robot, chooser)
+        self.ds, self.conv = ds, Conversation(robot, policy)
         images = list(images if images is not None else ds.test_ids)
         self.image_menu = W.Dropdown(options=images, value=images[0], description="image")
         self.command_box = W.Text(value="pick up the upper block", description="command")
@@ -166,10 +171,7 @@ class Panel:
             b.disabled = not on
 
     def _draw(self) -> None:
-        import io
-
         import matplotlib.pyplot as plt
-        import torch
         from IPython.display import Image
         m_p, m_u = (torch.as_tensor(m).float().numpy() for m in self.conv.maps)
         fig, ax = plt.subplots(1, 3, figsize=(9, 3))

@@ -1,9 +1,10 @@
 """``python -m it2p_lite demo``: the whole loop on one test image. F_T's heatmaps for an
-ambiguous command, F_Q's question, the answer (from the simulator, or typed with --ask), the
-new heatmaps, and Baxter picking the chosen block in Meshcat; the dialogue is printed and
-the figures and the scene are written to figures/.
+ambiguous command, the policy's question (``interaction.policy``: F_Q x grounded, asked
+when ask-or-act says the command does not name one block), the answer (from the
+simulator, or typed with --ask), the new heatmaps, and Baxter picking the chosen block in
+Meshcat; the dialogue is printed and the figures and the scene are written to figures/.
 
-Uses every layer: ``interact`` (the networks), ``simulator``, ``robot``, ``scene``.
+Uses every layer: ``interaction`` (the robot, its policy, the simulator) and ``pick``.
 """
 from __future__ import annotations
 
@@ -14,7 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import data as D
+from .. import data as D
+from ..interaction.policy import Policy, shipped_policy
+from ..interaction.robot import Robot
+from ..interaction.simulator import answer, extend_command, question_text
+from ..language import tokenize
+from ..pick import kinematics as R
+from ..pick import scene as S
+from ..vocabulary import PAPER
 
 DEFAULT_IMAGE = 76
 DEFAULT_COMMAND = "pick up the left block"
@@ -24,7 +32,7 @@ DEFAULT_COMMAND = "pick up the left block"
 class DemoResult:
     image: int
     command: str             #: the command after the answer
-    question: str
+    question: str | None     #: the label asked, or None: the robot acted at once
     answer: str
     pixel: tuple             #: the pixel F_T chose (x column, y row)
     point: np.ndarray        #: its table point (m)
@@ -48,18 +56,14 @@ def _case(ds: D.Dataset, image: int, command: str):
 
 def _typed_answer(question: str, typed: str) -> list[str]:
     """The words a typed answer appends: "yes" -> the question's words, else what was typed."""
-    from .language import tokenize
-    from .simulator import QUESTION_WORDS
     words = tokenize(typed)
     if words and words[0] in ("yes", "y", "yeah", "yep"):
-        return list(QUESTION_WORDS[question]) + words[1:]
+        return PAPER.words(question) + words[1:]
     return [w for w in words if w not in ("no", "n", "nope", "it", "is", "the", "one")]
 
 
 def plot_heatmaps(image, before, after, command, new_command, pixel, path) -> Path:
     """The image, then M_p and M_u before and after the answer (2 x 3 panels)."""
-    import matplotlib
-    matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(2, 3, figsize=(10, 6.6))
     for row, (maps, text) in enumerate(((before, command), (after, new_command))):
@@ -95,13 +99,10 @@ def scene_strip(sc, traj, block, png, size=(400, 300)) -> Path:
 
 def run(image: int | None = None, command: str | None = None, ask: bool = False,
         samples: int = 100, figures="figures", browser: bool = True, ds: D.Dataset | None = None,
-        say=print, listen=input, chooser: str = "combined") -> DemoResult:
+        say=print, listen=input, policy: Policy | None = None) -> DemoResult:
     """Play the demo; ``say`` prints a line, ``listen(prompt)`` reads the user's answer;
-    ``chooser``: how the robot picks its question (``dialogue.choose``)."""
-    from . import robot as R
-    from .interact import Robot
-    from .dialogue import choose
-    from .simulator import answer, extend_command, question_text
+    ``policy``: how the robot asks (default ``interaction.policy.shipped_policy()``)."""
+    policy = policy if policy is not None else shipped_policy()
     ds = ds or D.load_dataset()
     image = DEFAULT_IMAGE if image is None else image
     if image not in ds.commands:
@@ -123,10 +124,14 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     say(f"(image {image}: {', '.join(f'{b.colour} at ({b.x:.0f}, {b.y:.0f})' for b in blocks)})")
     say(f"User: {command}")
     m_p, m_u = robot.heatmaps(command)
-    question = choose(robot, chooser, command, m_p, m_u)  # F_Q x grounded, "This one?" included
-    say(f"Robot: {question_text(question)}")
-    new_command, ok = command, True
-    if ask:
+    question = (None if policy.wants_to_stop(robot, command, m_p, m_u)
+                else policy.next_question(robot, command, m_p, m_u))
+    new_command, ok, reply = command, True, ""
+    if question is not None:
+        say(f"Robot: {question_text(question)}")
+    if question is None:
+        pass
+    elif ask:
         reply = listen("User: ").strip()
         if listen is input and not sys.stdin.isatty():
             print(reply)   # piped in: show it, as a terminal would have
@@ -160,7 +165,6 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     written = [plot_heatmaps(im, (m_p, m_u), after, command, new_command, pixel,
                              figures / "demo_heatmaps.png")]
     if browser:
-        from . import scene as S
         try:
             sc = S.Scene(camera=camera)
             sc.draw([(b.colour, (b.x, b.y)) for b in blocks], traj.q[0])

@@ -1,12 +1,17 @@
-"""``python -m it2p_lite COMMAND``: demo, reproduce, train, predict, bench, check-data, fetch-data."""
+"""``python -m it2p_lite COMMAND``: demo, reproduce, train, calibrate, predict, bench,
+check-data, fetch-data. Paths default to the working directory (``figures/``, ``runs/``,
+``data/``), never to where the package is installed."""
 from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from .. import data as D
+from .fetch import UPSTREAM, fetch_data
+
+# The commands' modules are imported when a command runs: check-data, fetch-data and
+# bench --ik load no torch.
 
 
 def positive_int(text: str) -> int:
@@ -21,52 +26,14 @@ def positive_int(text: str) -> int:
 
 
 def _reproduce(args) -> int:
-    import torch
-    from . import data as D
-    from .evaluate import format_table, paper_table, plot_fig7b
-    from .weights import manifest
-    torch.set_num_threads(args.threads)
-    ds = D.load_dataset(args.data)
-    t0 = time.time()
-    rows = paper_table(ds, samples=args.samples)
-    print(f"The paper's table on {len(ds.test_ids)} test images (T={args.samples} MC-dropout "
-          "samples for Text2Pickup; success = argmax within 20 px at 256 px):\n")
-    figures = Path(args.figures)
-    written = [plot_fig7b(rows, figures / "fig7b_t2p_vs_baseline.png")]
-    notes = []
-    if "qgn" in manifest():
-        from .ask_or_act import calibration_set
-        from .evaluate import ask_or_act_row, interactive_rows
-        from .interact import Robot
-        robot = Robot(samples=args.samples or 100)
-        calibration = calibration_set(ds, robot.t2p, robot.chooser)
-        asked = interactive_rows(ds, robot, tau=calibration.threshold(args.level))
-        aoa, res = ask_or_act_row(ds, robot, level=args.level, calibration=calibration)
-        rows = rows + asked + [aoa]
-        written.append(plot_fig7b([r for r in rows if r.cases not in ("unambiguous", "all")],
-                                  figures / "fig8_interactive.png",
-                                  title="Asking questions (cf. Fig. 8)"))
-        notes.append(
-            f"Ask or act: threshold {res.tau:.3f} on 1 - P(\"This one?\") of the grounded chooser, "
-            f"from {res.n_calibration} commands of held-out training images "
-            f"for a {100 * res.level:.0f}% level; asked on {res.asked_ambiguous} of "
-            f"{res.n_ambiguous} ambiguous cases and {res.asked_unambiguous} of "
-            f"{res.n_unambiguous} unambiguous commands ({100 * res.needless_rate:.1f}% needless); "
-            f"{res.acted_wrong} of the {res.n} cases picked without asking missed "
-            f"({100 * res.acted_wrong / res.n:.2f}%, the level allows {100 * (1 - res.level):.0f}%).")
-    print(format_table(rows))
-    for note in notes:
-        print(note)
-    for out in written:
-        print(f"wrote {out.relative_to(REPO) if out.is_relative_to(REPO) else out}")
-    print(f"({time.time() - t0:.0f} s)")
-    return 0
+    from .reproduce import main as reproduce_main
+    return reproduce_main(args)
 
 
 def train_config(args):
     """The ``TrainConfig`` of a ``train`` command line: the model's defaults (the paper's
     training for ``t2p --config paper``), then the flags given."""
-    from .train import PAPER_TRAINING, TrainConfig, fast_mode
+    from ..training.configs import PAPER_TRAINING, TrainConfig, fast_mode
     cfg = TrainConfig(model=args.model, size=args.config, seed=args.seed, device=args.device,
                       threads=args.threads, question_loss=args.question_loss, amp=args.amp)
     if args.config == "paper" and args.model == "t2p":
@@ -88,9 +55,10 @@ def train_config(args):
 
 
 def _train(args) -> int:
-    from .train import ship, train
+    from ..training.loop import ship, train
+    from ..weights import WEIGHTS_DIR
     cfg = train_config(args)
-    run_dir = Path(args.run_dir or REPO / "runs" / args.model)
+    run_dir = Path(args.run_dir or Path("runs") / args.model)
     summary = train(cfg, run_dir, progress=not args.no_progress)
     if summary["rank"] != 0:  # under torchrun, rank 0 reports and ships
         return 0
@@ -102,8 +70,24 @@ def _train(args) -> int:
           f"{summary['wall_s'] / 60:.1f} min ({summary['world']} process(es))")
     if args.ship:
         command = "python -m it2p_lite train " + " ".join(sys.argv[2:])
-        path = ship(summary, args.model, command.strip())
+        folder = WEIGHTS_DIR if args.ship_to == "package" else Path(args.ship_to or run_dir / "weights")
+        path = ship(summary, args.model, command.strip(), folder)
         print(f"shipped {path}")
+        if args.model == "chooser":  # a new chooser needs its own ask-or-act threshold
+            from .calibrate import calibrate
+            entry = calibrate(D.load_dataset(), folder, progress=not args.no_progress)
+            print(f"ask-or-act threshold {entry['tau']:.3f} at level {entry['level']} "
+                  f"from {entry['calibration_commands']} commands")
+    return 0
+
+
+def _calibrate(args) -> int:
+    from ..weights import WEIGHTS_DIR
+    from .calibrate import calibrate
+    folder = WEIGHTS_DIR if args.weights == "package" else Path(args.weights)
+    entry = calibrate(D.load_dataset(args.data), folder, args.level, progress=not args.no_progress)
+    print(f"{folder / 'manifest.json'}: ask-or-act threshold {entry['tau']:.4f} at level "
+          f"{entry['level']} from {entry['calibration_commands']} calibration commands")
     return 0
 
 
@@ -115,7 +99,6 @@ def _predict(args) -> int:
 
 
 def _check_data(args) -> int:
-    from . import data as D
     problems = D.check_data(args.root)
     if problems:
         for p in problems[:20]:
@@ -129,8 +112,8 @@ def _check_data(args) -> int:
 
 
 def _fetch(args) -> int:
-    from .fetch import UPSTREAM, fetch_data
-    n = fetch_data(args.root, base=args.base or UPSTREAM, progress=not args.no_progress)
+    n = fetch_data(args.root, base=args.base or UPSTREAM, progress=not args.no_progress,
+                   offline=True if args.offline else None)
     print(f"{args.root}: {n} files downloaded, all digests match")
     return 0
 
@@ -157,7 +140,7 @@ def parser() -> argparse.ArgumentParser:
                         "the image's first ambiguous simulator case)")
     d.add_argument("--ask", action="store_true", help="type the answer yourself (stdin)")
     d.add_argument("--samples", type=int, default=100, help="MC-dropout samples T (default 100)")
-    d.add_argument("--figures", default=str(REPO / "figures"))
+    d.add_argument("--figures", default="figures")
     d.add_argument("--no-scene", action="store_true", help="skip Meshcat and Chromium")
     d.add_argument("--threads", type=int, default=2)
     d.set_defaults(fn=_demo)
@@ -165,10 +148,12 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="print the paper's table and write Fig. 7b")
     r.add_argument("--samples", type=int, default=100, help="MC-dropout samples T (default 100)")
     r.add_argument("--data", default=None, help="dataset folder (default: IT2P_DATA, data/, ../shared)")
-    r.add_argument("--figures", default=str(REPO / "figures"))
+    r.add_argument("--figures", default="figures")
     r.add_argument("--threads", type=int, default=2)
     r.add_argument("--level", type=float, default=0.98,
                    help="success level of ask-or-act's acts without a question (default 0.98)")
+    r.add_argument("--through-predict", action="store_true",
+                   help="instead: the one-question row played through predict's interface")
     r.set_defaults(fn=_reproduce)
 
     t = sub.add_parser("train", help="train a network and ship its weights")
@@ -194,12 +179,24 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--run-dir", default=None, help="checkpoints (default runs/MODEL); resumes")
     t.add_argument("--no-ship", dest="ship", action="store_false",
-                   help="do not write the weights into the package")
+                   help="do not ship the weights at all")
+    t.add_argument("--ship-to", default=None, metavar="DIR",
+                   help="the folder the weights and their manifest go to (default RUN_DIR/weights; "
+                        "'package': into the installed package, what the course uses)")
     t.add_argument("--no-progress", action="store_true")
     t.add_argument("--question-loss", default="pairs", choices=["pairs", "any-valid"],
                    help="F_Q's loss: one cross-entropy per valid question (the paper's), or "
                         "the log of the total probability of the valid questions")
     t.set_defaults(fn=_train)
+
+    ca = sub.add_parser("calibrate", help="ask-or-act's threshold for the shipped chooser, "
+                                          "written to the weights' manifest")
+    ca.add_argument("--level", type=float, default=0.98)
+    ca.add_argument("--weights", default="package",
+                    help="weights folder whose chooser to calibrate (default: the package's)")
+    ca.add_argument("--data", default=None, help="dataset folder (default: IT2P_DATA, data/, ../shared)")
+    ca.add_argument("--no-progress", action="store_true")
+    ca.set_defaults(fn=_calibrate)
 
     pr = sub.add_parser("predict", help="predict a JSONL file of {image, command} cases")
     pr.add_argument("--cases", required=True)
@@ -223,7 +220,9 @@ def parser() -> argparse.ArgumentParser:
     c.set_defaults(fn=_check_data)
 
     f = sub.add_parser("fetch-data", help="download the dataset from the authors' repository")
-    f.add_argument("--root", default=str(REPO / "data" / "it2p-baxter"))
+    f.add_argument("--root", default=str(Path("data") / "it2p-baxter"))
+    f.add_argument("--offline", action="store_true",
+                   help="refuse every non-local address (also when IT2P_OFFLINE is set)")
     f.add_argument("--base", default=None, help=argparse.SUPPRESS)
     f.add_argument("--no-progress", action="store_true")
     f.set_defaults(fn=_fetch)
@@ -232,15 +231,16 @@ def parser() -> argparse.ArgumentParser:
 
 #: The errors that mean bad input or a bad file, printed as one line: (module, class). They
 #: are looked up in the modules already loaded, so a command that needs no torch loads none.
-USER_ERRORS = (("data", "DataError"), ("fetch", "FetchError"), ("predict", "CasesError"),
-               ("robot", "UnreachableError"), ("train", "TrainingError"),
+USER_ERRORS = (("data", "DataError"), ("app.fetch", "FetchError"), ("app.predict", "CasesError"),
+               ("pick.kinematics", "UnreachableError"), ("training.configs", "TrainingError"),
                ("weights", "WeightsError"))
 
 
 def is_user_error(e: Exception) -> bool:
     if isinstance(e, (ValueError, FileNotFoundError)):
         return True
-    loaded = (sys.modules.get(f"{__package__}.{module}") for module, _ in USER_ERRORS)
+    root = __package__.rsplit(".", 1)[0]
+    loaded = (sys.modules.get(f"{root}.{module}") for module, _ in USER_ERRORS)
     return any(m is not None and isinstance(e, getattr(m, name))
                for m, (_, name) in zip(loaded, USER_ERRORS))
 

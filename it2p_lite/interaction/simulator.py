@@ -8,27 +8,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from . import data as D
-from .language import tokenize
-
-#: The label's words, as appended to the command ("upperright" -> "upper right").
-QUESTION_WORDS = {q: [q] for q in D.QUESTIONS}
-QUESTION_WORDS.update({"upperright": ["upper", "right"], "lowerright": ["lower", "right"],
-                       "lowerleft": ["lower", "left"], "upperleft": ["upper", "left"],
-                       "this": []})
+from .. import data as D
+from ..language import tokenize
+from ..vocabulary import PAPER, Vocabulary
 
 
-def repeats(label: str, command: str) -> bool:
+def repeats(label: str, command: str, vocabulary: Vocabulary = PAPER) -> bool:
     """Would asking ``label`` repeat a word of ``command`` (the simulator refuses those)?"""
-    return bool(set(QUESTION_WORDS[label]) & set(tokenize(command)))
+    return bool(set(vocabulary.words(label)) & set(tokenize(command)))
 
 
-def question_text(label: str) -> str:
+def question_text(label: str, vocabulary: Vocabulary = PAPER) -> str:
     """How the robot asks: ``"upperright"`` -> ``"Upper right one?"``."""
-    if label not in QUESTION_WORDS:
-        raise ValueError(f"unknown question {label!r}; the 15 are {', '.join(D.QUESTIONS)}")
-    words = QUESTION_WORDS[label] or ["this"]
-    return " ".join(words).capitalize() + " one?"
+    return vocabulary.text(label)
 
 
 @dataclass
@@ -49,16 +41,16 @@ class Answer:
 
 
 def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str],
-           pointed: tuple[float, float] | None = None) -> Answer:
+           pointed: tuple[float, float] | None = None, vocabulary: Vocabulary = PAPER) -> Answer:
     """Answer ``question`` for ``case`` given the current ``command`` and the questions
     ``valid`` for the original command (``question_ambiguous``). ``pointed`` is the pixel
     the robot would pick now (needed for "This one?")."""
-    if question not in QUESTION_WORDS:
+    if question not in vocabulary:
         raise ValueError(f"unknown question {question!r}")
     if question not in valid:
         return Answer(question, [], "", False, True, "not a question that resolves this command")
-    qwords = QUESTION_WORDS[question]
-    if repeats(question, command):
+    qwords = vocabulary.words(question)
+    if repeats(question, command, vocabulary):
         return Answer(question, [], "", False, True, "repeats what the command already says")
     if question == "this":
         if pointed is None:
@@ -66,13 +58,13 @@ def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str],
         hit = D.is_success(pointed[0], pointed[1], case.x, case.y)
         return Answer(question, [], "yes" if hit else "no", hit, True,
                       "" if hit else "the robot pointed at another block")
-    if question in D.COLOURS:
+    if vocabulary.kind(question) == "colour":
         said = "yes" if question == case.colour else case.colour
         return Answer(question, [case.colour], said, True)
     positions = case.position.split()
     if question in positions:
         return Answer(question, list(qwords), "yes", True)
-    words = QUESTION_WORDS[positions[0]]
+    words = vocabulary.words(positions[0])
     return Answer(question, list(words), " ".join(words), True)
 
 

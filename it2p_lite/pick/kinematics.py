@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .data import IMAGE_SIZE
+from ..data import IMAGE_SIZE
 
 # ---------------------------------------------------------------- facts about Baxter
 FLOOR_Z = -0.924        #: the floor in the base frame (at the torso, identity rotation), m

@@ -3,7 +3,9 @@ repository (``hiddenmaze/InteractivePickup``, folder ``data/``), checking every 
 against the sha256 digests committed in ``dataset_sha256.txt``.
 
 A file is written to ``NAME.part`` (resumed if a partial one exists), verified, then
-renamed: the final name never holds a half-written or altered file.
+renamed: the final name never holds a half-written or altered file. It touches the network
+only when allowed: ``offline=True`` (or ``IT2P_OFFLINE`` set, which the tests do) refuses any
+address but a local one.
 """
 from __future__ import annotations
 
@@ -11,10 +13,12 @@ import os
 import urllib.request
 from pathlib import Path
 
-from .data import file_sha256
+from tqdm import tqdm
+
+from ..data import file_sha256
 
 UPSTREAM = "https://raw.githubusercontent.com/hiddenmaze/InteractivePickup/master/data/"
-DIGESTS = Path(__file__).resolve().parent / "dataset_sha256.txt"
+DIGESTS = Path(__file__).resolve().parents[1] / "dataset_sha256.txt"
 
 
 class FetchError(RuntimeError):
@@ -31,9 +35,13 @@ def expected_files() -> dict[str, str]:
     return out
 
 
-def _network_allowed(base: str) -> bool:
-    local = base.startswith("file:") or "://127.0.0.1" in base or "://localhost" in base
-    return local or not (os.environ.get("PYTEST_CURRENT_TEST") or os.environ.get("IT2P_OFFLINE"))
+def offline_by_default() -> bool:
+    """True when ``IT2P_OFFLINE`` is set (not empty, not 0): no download from the internet."""
+    return os.environ.get("IT2P_OFFLINE", "") not in ("", "0")
+
+
+def _is_local(base: str) -> bool:
+    return base.startswith("file:") or "://127.0.0.1" in base or "://localhost" in base
 
 
 def fetch_file(url: str, dest: Path, digest: str, timeout: float = 30.0) -> bool:
@@ -66,11 +74,13 @@ def fetch_file(url: str, dest: Path, digest: str, timeout: float = 30.0) -> bool
 
 
 def fetch_data(root: str | os.PathLike, base: str = UPSTREAM, progress: bool = True,
-               only: list[str] | None = None) -> int:
-    """Download every expected file into ``root``; returns how many were fetched."""
-    from tqdm import tqdm
-    if not _network_allowed(base):
-        raise FetchError("fetch-data does not touch the network under tests or with IT2P_OFFLINE set")
+               only: list[str] | None = None, offline: bool | None = None) -> int:
+    """Download every expected file into ``root``; returns how many were fetched.
+    ``offline`` (default: ``offline_by_default()``) allows local sources only."""
+    offline = offline_by_default() if offline is None else offline
+    if offline and not _is_local(base):
+        raise FetchError("fetch-data does not touch the network when offline (IT2P_OFFLINE is "
+                         "set or --offline given)")
     root = Path(root)
     files = expected_files()
     names = only if only is not None else sorted(files)

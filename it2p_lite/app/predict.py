@@ -3,7 +3,8 @@
 
 Each input line ``{"image": PATH, "command": TEXT}`` gives one output line, in order,
 ``{"x": column, "y": row, "questions": [labels, best first]}`` in the input image's own
-pixels (argmax of M_p mapped back). Lines are read and written one at a time, so memory
+pixels (argmax of M_p mapped back); the questions are ranked by the robot's policy
+(``interaction.policy.shipped_policy``), so the first is the one the demo asks. Lines are read and written one at a time, so memory
 stays flat on any file size, and the lines before a bad one are kept.
 """
 from __future__ import annotations
@@ -13,11 +14,11 @@ import os
 
 import torch
 
-from . import data as D
-from . import language as L
-from .hourglass import images_to_tensor
-from .questions import question_values, rank_questions
-from .uncertainty import T_SAMPLES, mc_dropout_heatmaps
+from .. import data as D
+from ..interaction.policy import Policy, shipped_policy
+from ..interaction.robot import Robot
+from ..uncertainty import T_SAMPLES
+from ..vocabulary import PAPER, Vocabulary
 
 
 class CasesError(ValueError):
@@ -25,42 +26,38 @@ class CasesError(ValueError):
 
 
 class Predictor:
-    """F_T with MC dropout, ready for single images: ``Predictor().predict(image, command)``."""
+    """The robot on single images: ``Predictor().predict(image, command)``; ``policy``
+    ranks the questions (default: the shipped policy; None: no questions)."""
 
-    def __init__(self, model=None, samples: int = T_SAMPLES, seed: int = 0, qgn="shipped"):
-        from .weights import load_qgn, load_t2p, manifest
+    def __init__(self, model=None, samples: int = T_SAMPLES, seed: int = 0,
+                 policy: Policy | None | str = "shipped", vocabulary: Vocabulary = PAPER):
         if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
             raise ValueError(f"samples must be a positive integer, got {samples!r}")
-        self.model = model if model is not None else load_t2p()
-        if qgn == "shipped":
-            qgn = load_qgn() if "qgn" in manifest() else None
-        self.qgn = qgn  #: the question network F_Q, or None (then no questions are ranked)
+        self.robot = Robot(model, samples=samples, seed=seed, vocabulary=vocabulary, maps_kept=8)
+        self.model = self.robot.t2p
+        self.policy = shipped_policy() if policy == "shipped" else policy
         self.samples, self.seed = samples, seed
-        self._last = None  # (image, words, lengths) of the last ``heatmaps`` call
+        self._last = None  # the command of the last ``heatmaps`` call
 
     def heatmaps(self, image, command: str):
         """(M_p, M_u) as (64, 64) float32 arrays, and the image's (width, height).
 
         ``image`` is a path or an array (gray, RGB or RGBA; uint8, uint16 or float)."""
         im = D.read_image(image) if isinstance(image, (str, os.PathLike)) else D.to_rgb_uint8(image)
-        words, _unknown = L.embed_command(command)
-        w = torch.from_numpy(words)[None]
-        n = torch.tensor([len(words)])
-        x = images_to_tensor([im], self.model.config.input_size)
-        m_p, m_u = mc_dropout_heatmaps(self.model, x, w, n, self.samples, seed=self.seed)
-        self._last = (im, w, n)
+        self._last = None
+        self.robot.look(im)
+        m_p, m_u = self.robot.heatmaps(command)
+        self._last = command
         return m_p.numpy(), m_u.numpy(), (im.shape[1], im.shape[0])
 
     @torch.no_grad()
     def rank_questions(self, m_p, m_u) -> list[str]:
-        """The 15 question labels ranked by F_Q's V_Q for the last ``heatmaps`` call."""
-        if self.qgn is None:
+        """The question labels ranked by the policy for the last ``heatmaps`` call."""
+        if self.policy is None:
             return []
         if self._last is None:
             raise ValueError("rank_questions ranks the maps of the last heatmaps() call: call it first")
-        im, w, n = self._last
-        image = images_to_tensor([im], self.qgn.heatmap_size)
-        return rank_questions(question_values(self.qgn, image, m_p, m_u, w, n))
+        return self.policy.ranking(self.robot, self._last, torch.as_tensor(m_p), torch.as_tensor(m_u))
 
     def predict(self, image, command: str) -> dict:
         """``{"x", "y", "questions"}`` for one image and command (x, y in its own pixels)."""

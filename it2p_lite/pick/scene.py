@@ -1,28 +1,22 @@
-"""Baxter, the table and the image's blocks in Meshcat: the server's life (started by us,
-bound to 127.0.0.1, stopped at exit and when its parent dies), the drawing, the pick played
-as an animation, and snapshots (a light self-contained HTML, and a PNG from headless Chromium).
+"""Baxter, the table and the image's blocks in Meshcat: the drawing, the pick played as an
+animation, and snapshots (a light self-contained HTML, and a PNG from headless Chromium).
+The meshcat server itself lives in ``server`` (its names are re-exported here).
 
 Introduced in lesson 07 (``notebooks/07_pixel_to_pick.ipynb``).
 """
 from __future__ import annotations
 
-import atexit
-import os
 import shutil
-import socket
 import subprocess
-import sys
 import tempfile
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
 
-from . import robot as R
+from . import kinematics as R
+from .server import (START_TIMEOUT_S, TIMEOUT_S, MeshcatServer, SceneError,  # noqa: F401
+                     connect, server, stop_all)
 
-TIMEOUT_S = 5.0   #: a call to the server that gets no answer in this time raises SceneError
-START_TIMEOUT_S = 20.0
 #: Block colours as the dataset's commands name them (RGB hex).
 COLOURS = {"red": 0xD62020, "yellow": 0xF2D21B, "green": 0x1FA83A, "blue": 0x1F5FD6,
            "purple": 0x8A2BC9}
@@ -31,203 +25,6 @@ TABLE_COLOUR = 0xD9CFBF
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
                   "--no-first-run", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync", "--hide-scrollbars")
-
-
-class SceneError(RuntimeError):
-    """The meshcat server is missing, dead, or did not answer in time."""
-
-
-# ---------------------------------------------------------------- the server
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class MeshcatServer:
-    """A meshcat server in a subprocess we own: web and ZMQ ports on 127.0.0.1 only, output
-    to a log file (no pipe that could fill up), stopped by ``stop()`` (idempotent), at exit,
-    and by itself when the process that started it is gone (e.g. a killed Jupyter kernel)."""
-
-    def __init__(self, start_timeout: float = START_TIMEOUT_S):
-        self.zmq_port, self.web_port = _free_port(), _free_port()
-        self.zmq_url = f"tcp://127.0.0.1:{self.zmq_port}"
-        self.web_url = f"http://127.0.0.1:{self.web_port}/static/"
-        self._log = tempfile.NamedTemporaryFile(prefix="it2p-meshcat-", suffix=".log", delete=False)
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parents[1]),
-                                             env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-        self.proc = subprocess.Popen(
-            [sys.executable, "-u", "-m", "it2p_lite.scene", "--serve", str(self.zmq_port),
-             str(self.web_port), str(os.getpid()), self._log.name],
-            stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT, env=env,
-            start_new_session=True)  # an interrupted notebook cell does not kill it
-        _SERVERS.append(self)
-        deadline = time.monotonic() + start_timeout
-        while not self._listening():
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                why = (f"exited with code {self.proc.returncode}" if self.proc.poll() is not None
-                       else f"did not listen within {start_timeout:.0f} s")
-                log = self.log()
-                self.stop()
-                raise SceneError(f"the meshcat server {why}; its log:\n{log[-2000:]}")
-            time.sleep(0.05)
-
-    def _listening(self) -> bool:
-        try:
-            with socket.create_connection(("127.0.0.1", self.web_port), timeout=0.2):
-                return True
-        except OSError:
-            return False
-
-    @property
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def log(self) -> str:
-        try:
-            return Path(self._log.name).read_text(errors="replace")
-        except OSError:
-            return ""
-
-    def stop(self, timeout: float = 3.0) -> None:
-        """Terminate the server (kill it if it lingers); safe to call twice."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout)
-        self._log.close()
-        try:
-            os.unlink(self._log.name)
-        except OSError:
-            pass
-        if self in _SERVERS:
-            _SERVERS.remove(self)
-
-    def __repr__(self):
-        return f"<MeshcatServer {self.web_url} pid {self.pid} {'alive' if self.alive else 'stopped'}>"
-
-
-_SERVERS: list[MeshcatServer] = []
-_LOCK = threading.Lock()
-
-
-def server() -> MeshcatServer:
-    """The package's meshcat server: the running one, or a new one."""
-    with _LOCK:
-        for s in list(_SERVERS):
-            if s.alive:
-                return s
-            s.stop()
-        return MeshcatServer()
-
-
-def stop_all() -> int:
-    """Stop every server this process started; returns how many were running."""
-    n = 0
-    for s in list(_SERVERS):
-        n += s.alive
-        s.stop()
-    return n
-
-
-atexit.register(stop_all)
-
-
-def _serve(zmq_port: int, web_port: int, parent: int, log: str | None = None) -> None:
-    """The server process: meshcat's ZMQ-websocket bridge, listening on 127.0.0.1 only
-    (meshcat 0.3.2 itself calls ``app.listen(port)``, i.e. every interface). Orphaned, it
-    stops and deletes its ``log``."""
-    import tornado.ioloop
-    import tornado.web
-    from meshcat.servers import zmqserver as zs
-
-    class LoopbackApp(tornado.web.Application):
-        def listen(self, port, address="127.0.0.1", **kw):
-            return super().listen(port, address="127.0.0.1", **kw)
-
-    class Bridge(zs.ZMQWebSocketBridge):
-        def make_app(self):
-            return LoopbackApp([
-                (r"/static/(.*)", zs.StaticFileHandlerNoCache,
-                 {"path": zs.VIEWER_ROOT, "default_filename": zs.VIEWER_HTML}),
-                (r"/", zs.WebSocketHandler, {"bridge": self})])
-
-    bridge = Bridge(zmq_url=f"tcp://127.0.0.1:{zmq_port}", host="127.0.0.1", port=web_port)
-
-    def orphaned():
-        try:
-            os.kill(parent, 0)
-            gone = os.getppid() != parent
-        except OSError:
-            gone = True
-        if gone:
-            if log:
-                try:
-                    os.unlink(log)
-                except OSError:
-                    pass
-            bridge.ioloop.stop()
-
-    tornado.ioloop.PeriodicCallback(orphaned, 500).start()
-    print(f"zmq_url={bridge.zmq_url}\nweb_url={bridge.web_url}", flush=True)
-    bridge.run()
-
-
-# ---------------------------------------------------------------- talking to it
-def _window_class():
-    import zmq
-    from meshcat.visualizer import ViewerWindow
-
-    class Window(ViewerWindow):
-        """meshcat's window with send/receive time-outs: a dead server raises SceneError."""
-
-        def __init__(self, zmq_url, web_url, timeout=TIMEOUT_S):
-            self.server_proc, self.zmq_url, self.web_url = None, zmq_url, web_url
-            self.timeout = timeout
-            self.connect_zmq()
-
-        def connect_zmq(self):
-            self.zmq_socket = self.context.socket(zmq.REQ)
-            ms = int(1000 * self.timeout)
-            for opt, val in ((zmq.RCVTIMEO, ms), (zmq.SNDTIMEO, ms), (zmq.LINGER, 0)):
-                self.zmq_socket.setsockopt(opt, val)
-            self.zmq_socket.connect(self.zmq_url)
-
-        def _call(self, fn, what):
-            try:
-                return fn()
-            except zmq.Again:
-                self.zmq_socket.close()
-                self.connect_zmq()   # a REQ socket that missed its reply cannot be reused
-                raise SceneError(f"the meshcat server at {self.zmq_url} did not answer "
-                                 f"{what} within {self.timeout:.0f} s (is it still running?)") from None
-
-        def send(self, command):
-            return self._call(lambda: ViewerWindow.send(self, command), command.lower()["type"])
-
-        def get_scene(self):
-            return self._call(lambda: ViewerWindow.get_scene(self), "get_scene")
-
-        def close(self):
-            self.zmq_socket.close()
-
-    return Window
-
-
-def connect(srv: MeshcatServer | None = None, timeout: float = TIMEOUT_S):
-    """A meshcat ``Visualizer`` talking to ``srv`` (default: the package's server), with
-    time-outs on every call."""
-    from meshcat import Visualizer
-    srv = srv or server()
-    return Visualizer(window=_window_class()(srv.zmq_url, srv.web_url, timeout))
 
 
 # ---------------------------------------------------------------- drawing
@@ -391,7 +188,7 @@ class Scene:
         self.draw_robot(q)
 
     def play(self, traj, block: int | None = None, fps: int | None = None) -> None:
-        """Play a :class:`robot.PickTrajectory` as a meshcat animation; blocks[``block``] is
+        """Play a :class:`kinematics.PickTrajectory` as a meshcat animation; blocks[``block``] is
         the one picked (it follows the gripper once grasped; None: no block moves)."""
         from meshcat.animation import Animation
         fps = fps or max(1, round(1 / float(np.diff(traj.times).mean())))
@@ -461,7 +258,3 @@ def _chromium_screenshot(html, png, size, timeout: float, profile) -> Path:
     if not png.exists():
         raise SceneError(f"Chromium wrote no screenshot (exit {r.returncode}): {r.stderr[-1000:]}")
     return png
-
-
-if __name__ == "__main__" and sys.argv[1:2] == ["--serve"]:
-    _serve(int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), *sys.argv[5:6])

@@ -1,0 +1,108 @@
+"""``python -m it2p_lite reproduce``: the paper's table from the shipped networks, and ours
+beyond it: the baseline and Text2Pickup (Fig. 7b), each question chooser with the paper's
+answering simulator, dialogues, and calibrated ask-or-act on all 1,259 test cases (Fig. 8).
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import torch
+
+from .. import data as D
+from ..evaluate import Row, format_table, paper_table, plot_fig7b
+from ..interaction.choosers import CombinedChooser, FQChooser, GroundedChooser, load_grounded
+from ..interaction.evaluation import ask_or_act_row, interactive_rows, table_policies
+from ..interaction.policy import ask_or_act, one_question, shipped_policy
+from ..interaction.robot import Robot
+from ..interaction.simulator import answer, extend_command
+from ..training.calibration import calibration_set
+from ..weights import load_baseline, load_qgn, load_t2p, manifest
+from .predict import Predictor
+
+
+def table(ds: D.Dataset, samples: int = 100, level: float = 0.98, figures: Path | None = None,
+          progress: bool = True):
+    """(rows, notes, figures written): every row of the README's table."""
+    t2p = load_t2p()
+    rows: list[Row] = paper_table(ds, t2p, load_baseline(), samples=samples)
+    written = [plot_fig7b(rows, figures / "fig7b_t2p_vs_baseline.png")] if figures else []
+    notes = []
+    if "qgn" in manifest() and "chooser" in manifest():
+        robot = Robot(t2p, samples=samples or 100)
+        fq, grounded = FQChooser(load_qgn()), GroundedChooser(load_grounded())
+        calibration = calibration_set(ds, t2p, grounded.net, progress=progress)
+        tau = calibration.threshold(level)
+        rows += interactive_rows(ds, robot, table_policies(fq, grounded, tau))
+        policy = ask_or_act(CombinedChooser(fq, grounded), grounded, tau)
+        aoa, res = ask_or_act_row(ds, robot, policy, level=level, n_calibration=len(calibration.scores))
+        rows.append(aoa)
+        if figures:
+            written.append(plot_fig7b([r for r in rows if r.cases not in ("unambiguous", "all")],
+                                      figures / "fig8_interactive.png",
+                                      title="Asking questions (cf. Fig. 8)"))
+        notes.append(
+            f"Ask or act: threshold {res.tau:.3f} on 1 - P(\"This one?\") of the grounded chooser, "
+            f"from {res.n_calibration} commands of held-out training images "
+            f"for a {100 * res.level:.0f}% level; asked on {res.asked_ambiguous} of "
+            f"{res.n_ambiguous} ambiguous cases and {res.asked_unambiguous} of "
+            f"{res.n_unambiguous} unambiguous commands ({100 * res.needless_rate:.1f}% needless); "
+            f"{res.acted_wrong} of the {res.n} cases picked without asking missed "
+            f"({100 * res.acted_wrong / res.n:.2f}%, the level allows {100 * (1 - res.level):.0f}%).")
+    return rows, notes, written
+
+
+def main(args) -> int:
+    torch.set_num_threads(args.threads)
+    ds = D.load_dataset(args.data)
+    t0 = time.time()
+    if args.through_predict:
+        for name, policy in (("the shipped policy (F_Q x grounded)", None),
+                             ("F_Q alone", one_question(FQChooser()))):
+            r = through_predict(ds, args.samples, policy)
+            print(f"through predict, {name}: {r['success']} of {r['cases']} ambiguous cases after "
+                  f"one question ({r['percent']:.2f}%); its first question is the demo's on "
+                  f"{r['first_question_is_the_demos']} of {r['cases']}")
+        print(f"({time.time() - t0:.0f} s)")
+        return 0
+    print(f"The paper's table on {len(ds.test_ids)} test images (T={args.samples} MC-dropout "
+          "samples for Text2Pickup; success = argmax within 20 px at 256 px):\n")
+    rows, notes, written = table(ds, args.samples, args.level, Path(args.figures))
+    print(format_table(rows))
+    for note in notes:
+        print(note)
+    for out in written:
+        print(f"wrote {out}")
+    print(f"({time.time() - t0:.0f} s)")
+    return 0
+
+
+def through_predict(ds: D.Dataset, samples: int = 100, policy=None) -> dict:
+    """The paper's one-question protocol played from outside, through ``predict``'s interface
+    only: ask the first of ``Predictor.predict``'s questions (F_Q's alone with
+    ``policy=FQ``), let the answering simulator reply, and predict again on the extended
+    command. Also counts the cases where that question is the one the demo would ask (the
+    shipped policy's ``next_question``)."""
+    shipped = shipped_policy()
+    pred = Predictor(samples=samples, policy=policy if policy is not None else shipped)
+    demo_robot = Robot(pred.model, samples=samples)
+    hits = same_as_demo = 0
+    cases = ds.simulator_cases()
+    for case in cases:
+        path = str(ds.image_path(case.image))
+        first = pred.predict(path, case.text)
+        q = first["questions"][0]
+        demo_robot.look(ds.image(case.image))
+        m_p, m_u = demo_robot.heatmaps(case.text)
+        same_as_demo += q == one_question(shipped.chooser).next_question(demo_robot, case.text, m_p, m_u)
+        valid = ds.questions("ambiguous", case.image).get(case.text, [])
+        ans = answer(case, q, case.text, valid, pointed=(first["x"], first["y"]))
+        if not ans.ok:
+            continue
+        if ans.done:  # "This one?" answered yes
+            hits += 1
+            continue
+        after = pred.predict(path, extend_command(case.text, ans))
+        hits += D.is_success(after["x"], after["y"], case.x, case.y)
+    return {"cases": len(cases), "success": hits, "percent": round(100 * hits / len(cases), 2),
+            "first_question_is_the_demos": same_as_demo}

@@ -1,0 +1,270 @@
+"""Graders for lesson 06 (the interactive loop): used by the notebook as
+``from it2p_lite.graders import lesson06 as checks``.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .. import data as D
+from ..interaction.ask_or_act import conformal_threshold
+from ..interaction.maps import as_mass, near_peak, peak_share
+from ..interaction.simulator import answer
+from ..vocabulary import QUESTION_WORDS
+from .common import passed
+
+
+def _simulator_cases_for_check():
+    """Synthetic (case, question, command, valid) tuples covering every rule of the
+    answering simulator (DATASET.md): refusals, colours, position "yes" and position
+    answers, incl. the dataset's several-label position fields."""
+    rng = np.random.default_rng(60)
+    positions = ["left", "right", "upper", "lower", "middle", "upperleft upper left",
+                 "lowerright lower right", "lowerleft", "middle right", "upper upperright right",
+                 "upperleft left upper", "left middle"]
+    commands = ["pick up the upper block", "pick up the left block", "pick up the green block",
+                "pick up the block on the right", "pick up the lower left block",
+                "pick up the blue block at the top", "Pick up the YELLOW block!",
+                "pick up the block in the middle", "pick up the block"]
+    asks = [q for q in D.QUESTIONS if q != "this"]
+    out = []
+    for k in range(240):
+        case = D.SimulatorCase(k, "", float(rng.integers(20, 230)), float(rng.integers(20, 230)),
+                               str(rng.choice(D.COLOURS)), positions[k % len(positions)])
+        command = commands[int(rng.integers(len(commands)))]
+        valid = [str(q) for q in rng.choice(asks, int(rng.integers(2, 6)), replace=False)]
+        if k % 3:  # most questions valid, so that the answers get tested
+            question = valid[int(rng.integers(len(valid)))]
+        else:
+            question = asks[int(rng.integers(len(asks)))]
+        out.append((case, question, command, valid))
+    # the rules one by one, on image 15's case (purple block on the left)
+    case = D.SimulatorCase(15, "pick up the upper block", 37.0, 101.0, "purple", "left")
+    valid = ["left", "right", "purple", "yellow"]
+    for q in ("yellow", "purple", "left", "right", "red", "upper"):
+        out.append((case, q, "pick up the upper block", valid))
+    out.append((case, "left", "pick up the upper block left", valid))        # the answer repeated
+    case2 = D.SimulatorCase(1, "", 50.0, 50.0, "green", "upperleft upper left")
+    for q in ("upperleft", "upper", "lowerright", "right", "middle"):
+        out.append((case2, q, "pick up the green block", ["upperleft", "upper", "lowerright", "right", "middle"]))
+    return out
+
+
+def check_simulator_answer(fn) -> None:
+    """``fn(case, question, command, valid)`` -> the words the simulated person's answer
+    appends to ``command`` (a list of str), or None when the simulator refuses the
+    question; for colour and position questions (not "This one?"), compared with
+    ``simulator.answer``."""
+    cases = _simulator_cases_for_check()
+    counts = {"refused": 0, "colour": 0, "position": 0}
+    for k, (case, q, command, valid) in enumerate(cases):
+        ans = answer(case, q, command, list(valid))
+        ref = None if ans.refused else list(ans.words)
+        got = fn(case, q, command, list(valid))
+        where = (f"case {k}: {q!r} asked after {command!r} (intended block: {case.colour}, "
+                 f"position field {case.position!r}; valid: {', '.join(valid)})")
+        if got is not None and not isinstance(got, (list, tuple)):
+            hint = " (split it into words: ['upper', 'left'])" if isinstance(got, str) else ""
+            raise AssertionError(f"{where}: fn should return a list of words or None, got {got!r}{hint}")
+        if got is not None:
+            got = list(got)
+        if got == ref:
+            counts["refused" if ref is None else "colour" if q in D.COLOURS else "position"] += 1
+            continue
+        hint = ""
+        if ref is None and got == []:
+            hint = " (a refused question appends nothing: return None, not an empty list)"
+        elif ref is None:
+            if q not in valid:
+                hint = f" ({q!r} is not among the questions valid for this command: the simulator refuses it, return None)"
+            else:
+                hint = (f" ({q!r} would add {' '.join(QUESTION_WORDS[q])!r}, which the command already says: "
+                        "the simulator refuses a question that repeats the command, return None"
+                        + ("; compare the words as L.tokenize gives them, lower-case and without punctuation)"
+                           if not set(QUESTION_WORDS[q]) & set(command.split()) else ")"))
+        elif got is None:
+            hint = " (the question is valid and adds something new: the person answers it)"
+        elif got == []:
+            hint = " (an answer always appends words; return None only for a refused question)"
+        elif q in D.COLOURS:
+            hint = (f" (a colour question is answered with the intended block's colour, "
+                    f"{case.colour!r}, whichever colour was asked)") if got != [case.colour] else ""
+        else:
+            first = case.position.split()[0]
+            if got == case.position.split():
+                hint = (f" (the position field can hold several labels, {case.position!r}: "
+                        f"the answer says the first one, {first!r})")
+            elif got == [q] and len(QUESTION_WORDS[q]) > 1:
+                hint = f" (append the label's words: {q!r} is said {' '.join(QUESTION_WORDS[q])!r})"
+            elif got == [first] and len(QUESTION_WORDS[first]) > 1:
+                hint = f" (append the label's words: {first!r} is said {' '.join(QUESTION_WORDS[first])!r})"
+            elif q in case.position.split():
+                hint = f" ({q!r} is one of the block's position labels: the answer is yes, and the question's words are appended)"
+            elif q not in case.position.split() and got == list(QUESTION_WORDS[q]):
+                hint = (f" ({q!r} is not among the block's position labels {case.position.split()}: "
+                        f"the person says where it is, {' '.join(QUESTION_WORDS[first])!r})")
+        raise AssertionError(f"{where}: got {got!r}, expected {ref!r}{hint}")
+    passed(f"simulator answer agrees with simulator.answer on {len(cases)} questions "
+           f"({counts['refused']} refused, {counts['colour']} colour and {counts['position']} position answers)")
+
+
+def _expected_uncertainty_reference(m_p, answer_maps):
+    m_p, answer_maps = torch.as_tensor(m_p).float(), torch.as_tensor(answer_maps).float()
+    u = (1 - peak_share(answer_maps)).double()
+    raw = (near_peak(answer_maps) * as_mass(m_p[None])[0]).sum(1)
+    p = raw / raw.sum() if float(raw.sum()) > 0 else torch.full_like(raw, 1 / len(raw))
+    return float((p * u).sum()), p, u, raw
+
+
+def check_expected_uncertainty(fn) -> None:
+    """``fn(m_p, answer_maps)`` -> the look-ahead's expected uncertainty of one question
+    (``dialogue.score_maps``): sum over the answers a of p(a) * (1 - peak_share(map_a)),
+    with p(a) the share of the current M_p's mass (``as_mass``) within 20 px of map_a's
+    peak (``near_peak``), normalised over the answers (equal weights if all are 0)."""
+    def blob(*blocks):
+        return torch.from_numpy(sum(w * D.gaussian_heatmap(x, y) for x, y, w in blocks)).float()
+
+    two = blob((60, 60, 1.0), (190, 190, 0.8))
+    near_only = blob((60, 60, 1.0))
+    yy, xx = np.mgrid[0:64, 0:64]
+    near_only[torch.from_numpy(np.hypot(yy - 15, xx - 15) > 12)] = 0.0  # no mass far away
+    g = torch.Generator().manual_seed(61)
+    noisy = two + 0.05 * torch.randn(64, 64, generator=g)                # negative cells too
+    cases = [
+        ("two candidates, one answer each", two, torch.stack([blob((60, 60, 1.0)), blob((190, 190, 1.0))])),
+        ("two candidates, an answer that leaves both", two,
+         torch.stack([blob((60, 60, 1.0)), blob((60, 60, 1.0), (190, 190, 1.0)), blob((120, 200, 1.0))])),
+        ("noisy M_p with negative cells", noisy,
+         torch.stack([blob((60, 60, 1.0)), blob((190, 190, 0.7), (60, 60, 0.3)), blob((200, 40, 1.0))])),
+        ("no M_p mass near any answer's peak", near_only,
+         torch.stack([blob((190, 190, 1.0)), blob((200, 40, 1.0), (40, 200, 0.9))])),
+        ("one answer", two, blob((190, 190, 1.0), (60, 60, 0.5))[None]),
+    ]
+    for k, (name, m_p, maps) in enumerate(cases):
+        ref, p, u, raw_p = _expected_uncertainty_reference(m_p, maps)
+        got = fn(m_p.clone(), maps.clone())
+        where = f"case {k} ({name}; {len(maps)} answers)"
+        try:
+            got = float(got)
+        except (TypeError, ValueError, RuntimeError):
+            raise AssertionError(f"{where}: fn should return one number, got {got!r}") from None
+        if np.isfinite(got) and abs(got - ref) < 1e-4:
+            continue
+        share = peak_share(maps).double()
+        variants = {
+            " (weigh each answer by p(a), M_p's mass near that answer's peak, not equally)": float(u.mean()),
+            " (the uncertainty of a map is 1 - its peak share, not the peak share)": float((p * share).sum()),
+            " (normalise p(a) over the answers so that the weights sum to 1)": float((raw_p * u).sum()),
+        }
+        raw = (torch.as_tensor(maps).float().flatten(1).clamp_min(0).sum(1)).double()
+        variants[" (p(a) comes from the current M_p, not from the answer's own map)"] = float(
+            (raw / raw.sum() * u).sum())
+        if not np.isfinite(got):
+            hint = (" (when M_p has no mass near any answer's peak, give the answers equal weights)"
+                    if k == 3 else " (is a sum over zero weights divided by zero?)")
+        else:
+            hint = next((h for h, v in variants.items() if np.isfinite(v) and abs(got - v) < 1e-4), "")
+            if not hint and k == 3:
+                hint = " (when M_p has no mass near any answer's peak, give the answers equal weights)"
+        raise AssertionError(f"{where}: got {got:.4f}, expected {ref:.4f}{hint}")
+    passed("expected_uncertainty agrees with the look-ahead on 5 questions, incl. negative cells "
+           "and answers far from M_p")
+
+
+def _conformal_cases_for_check():
+    rng = np.random.default_rng(62)
+    cases = [(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([0, 0, 0, 0, 1], bool), 0.8),
+             (np.array([0.3, 0.1, 0.3, 0.6, 0.3]), np.array([0, 0, 1, 1, 0], bool), 0.7),  # a tie breaks the bound
+             (np.array([0.3, 0.3, 0.3, 0.6]), np.array([0, 0, 1, 1], bool), 0.65),  # ... at the lowest score
+             (np.array([0.2, 0.1, 0.4, 0.3]), np.array([1, 0, 0, 0], bool), 0.7),  # unsorted, wrong at 0.2
+             (np.array([0.5, 0.5, 0.5]), np.array([0, 0, 0], bool), 0.7),
+             (np.array([0.2, 0.4]), np.array([0, 0], bool), 0.9)]                    # too few: always ask
+    for n, level in ((20, 0.83), (50, 0.91), (120, 0.97), (37, 0.88), (200, 0.985), (12, 0.74)):
+        scores = np.round(rng.random(n) * 0.6, 2)                                 # ties
+        wrong = rng.random(n) < np.clip(scores * 1.5 - 0.2, 0, 1)
+        cases.append((scores, wrong, level))
+    out = []
+    for scores, wrong, level in cases:  # leave out exact boundaries: 1 - level is not exact in floats
+        n = len(scores)
+        if all(abs((j + 1) / (n + 1) - (1 - level)) > 1e-9 for j in range(n + 1)):
+            out.append((scores, wrong, level))
+    return out
+
+
+def check_conformal_threshold(fn) -> None:
+    """``fn(scores, wrong, level)`` -> tau, the largest calibration score with
+    (n * risk(tau) + 1) / (n + 1) <= 1 - level, risk(tau) = (1/n) * #{wrong with score <= tau};
+    acting on a score acts on all equal ones; -inf when no tau qualifies (compared with
+    ``ask_or_act.conformal_threshold``)."""
+    cases = _conformal_cases_for_check()
+    refs = [conformal_threshold(s, w, level) for s, w, level in cases]
+    gots = []
+    for k, (scores, wrong, level) in enumerate(cases):
+        got = fn(scores.copy(), wrong.copy(), level)
+        try:
+            gots.append(float(got))
+        except (TypeError, ValueError):
+            hint = " (return -np.inf when no threshold qualifies: then the robot always asks)" if got is None else ""
+            raise AssertionError(f"case {k} (n = {len(scores)}, {int(wrong.sum())} wrong, level {level}): "
+                                 f"fn should return one number, got {got!r}{hint}") from None
+    same = [g == r or (np.isfinite(r) and abs(g - r) < 1e-9) for g, r in zip(gots, refs)]
+    if all(same):
+        n_inf = sum(r == -np.inf for r in refs)
+        passed(f"conformal_threshold agrees with ask_or_act.conformal_threshold on {len(cases)} calibration "
+               f"sets, incl. ties and {n_inf} with no safe threshold")
+        return
+    hints = {
+        " (the bound is (n * risk + 1) / (n + 1) <= 1 - level: the +1 is the finite-sample "
+        "correction that makes the guarantee hold)": _threshold_without_correction,
+        " (risk(tau) counts the wrong acts over all n calibration commands, not over the acted ones)":
+            _threshold_risk_of_acted,
+        " (acting on a score acts on every equal score: a tie that breaks the bound rules that "
+        "score out)": _threshold_ignoring_ties,
+        " (the robot acts when its score is <= tau, not < tau)": _threshold_strict,
+    }
+    wrong_cases = [k for k, ok in enumerate(same) if not ok]
+    k = wrong_cases[0]
+    hint = ""
+    for h, variant in hints.items():  # the planted error that explains every wrong answer
+        vals = [variant(*cases[j]) for j in wrong_cases]
+        if all(v == gots[j] for v, j in zip(vals, wrong_cases)):
+            hint = h
+            break
+    if not hint and refs[k] == -np.inf:
+        hint = (" (no threshold keeps the bound here, not even the lowest score: return -np.inf, "
+                "so that the robot always asks)")
+    scores, wrong, level = cases[k]
+    raise AssertionError(f"case {k} (n = {len(scores)}, {int(wrong.sum())} wrong, level {level}): "
+                         f"got {gots[k]!r}, expected {refs[k]!r}{hint}")
+
+
+def _threshold_scan(scores, wrong, level, ok):
+    """Scanning the distinct scores upwards, the last one before ``ok`` first fails."""
+    n, best = len(scores), -np.inf
+    for t in np.unique(scores):
+        if not ok(t, n, 1 - level):
+            break
+        best = float(t)
+    return best
+
+
+def _threshold_without_correction(scores, wrong, level):
+    return _threshold_scan(scores, wrong, level, lambda t, n, a: (wrong & (scores <= t)).sum() / n <= a)
+
+
+def _threshold_risk_of_acted(scores, wrong, level):
+    return _threshold_scan(scores, wrong, level, lambda t, n, a: (
+        n * (wrong & (scores <= t)).sum() / max(1, (scores <= t).sum()) + 1) / (n + 1) <= a + 1e-12)
+
+
+def _threshold_strict(scores, wrong, level):
+    return _threshold_scan(scores, wrong, level,
+                           lambda t, n, a: ((wrong & (scores < t)).sum() + 1) / (n + 1) <= a + 1e-12)
+
+
+def _threshold_ignoring_ties(scores, wrong, level):
+    """The prefix of the sorted scores, cut between equal scores."""
+    n, order = len(scores), np.argsort(scores, kind="stable")
+    ok = (np.cumsum(wrong[order]) + 1) / (n + 1) <= 1 - level + 1e-12
+    last = int(np.flatnonzero(~np.r_[ok, False])[0])
+    return float(scores[order][last - 1]) if last else -np.inf

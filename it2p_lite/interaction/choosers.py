@@ -1,0 +1,100 @@
+"""The robot's question choosers, as objects with one interface:
+``chooser.rank(robot, command, m_p, m_u)`` -> every question label, best first.
+
+- ``FQChooser``: the paper's question network F_Q (Sec. III-B), V_Q from the UCB map of eq. (6).
+- ``GroundedChooser``: our network over F_T's view of each question (``grounded``).
+- ``CombinedChooser``: F_Q and the grounded chooser as a product of experts.
+- ``LookaheadChooser``: no training, F_T's expected uncertainty after each answer (``lookahead``).
+
+The learned ones also give ``scores`` (one logit a question). Each loads its shipped
+network when none is given.
+
+Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+"""
+from __future__ import annotations
+
+import torch
+
+from ..questions import question_values, rank_questions
+from ..uncertainty import BETA
+from ..weights import load_network, load_qgn
+from .grounded import GroundedNet, combined_scores, question_features
+from .lookahead import lookahead
+
+
+def load_grounded(name: str = "chooser", directory=None) -> GroundedNet:
+    """The shipped grounded chooser network, in eval mode (a fresh copy each call)."""
+    return load_network(name, lambda _entry: GroundedNet(), directory)
+
+
+class FQChooser:
+    """The paper's F_Q: V_Q (n_q,) for the command, from the UCB map of eq. (6)."""
+    name = "learned"
+
+    def __init__(self, qgn=None, beta: float = BETA):
+        self.qgn = qgn if qgn is not None else load_qgn()
+        self.beta = beta
+
+    @torch.no_grad()
+    def scores(self, robot, command: str, m_p, m_u) -> torch.Tensor:
+        self.qgn.eval()
+        w, n = robot.words(command)
+        return question_values(self.qgn, robot.image_tensor(self.qgn.heatmap_size), m_p, m_u,
+                               w, n, self.beta)
+
+    def rank(self, robot, command: str, m_p, m_u) -> list[str]:
+        return rank_questions(self.scores(robot, command, m_p, m_u), robot.vocabulary)
+
+
+class GroundedChooser:
+    """The grounded chooser's logits (n_q,): F_T's maps of the command with each question's
+    words (one batch) and of the canonical commands (once per image) turned into features
+    (``grounded.question_features``) and scored by ``GroundedNet``. The last result is
+    kept: ask-or-act's stopping rule and the question it then asks score the same maps."""
+    name = "grounded"
+
+    def __init__(self, net=None):
+        self.net = net if net is not None else load_grounded()
+        self._last = None
+
+    @torch.no_grad()
+    def scores(self, robot, command: str, m_p, m_u) -> torch.Tensor:
+        key = (id(robot), robot.image_id, command)
+        last = self._last
+        if last and last[0] == key and last[1] is m_p and last[2] is m_u:
+            return last[3]
+        f, g = question_features(command, m_p, m_u, robot.augmented_maps(command),
+                                 robot.canonical_maps(), robot.vocabulary)
+        self.net.eval()
+        scores = self.net(f[None], g[None])[0]
+        self._last = (key, m_p, m_u, scores)
+        return scores
+
+    def rank(self, robot, command: str, m_p, m_u) -> list[str]:
+        return rank_questions(self.scores(robot, command, m_p, m_u), robot.vocabulary)
+
+
+class CombinedChooser:
+    """F_Q's V_Q and the grounded chooser's logits as a product of experts (n_q,)."""
+    name = "combined"
+
+    def __init__(self, fq: FQChooser | None = None, grounded: GroundedChooser | None = None):
+        self.fq = fq if fq is not None else FQChooser()
+        self.grounded = grounded if grounded is not None else GroundedChooser()
+
+    @torch.no_grad()
+    def scores(self, robot, command: str, m_p, m_u) -> torch.Tensor:
+        return combined_scores(self.fq.scores(robot, command, m_p, m_u),
+                               self.grounded.scores(robot, command, m_p, m_u), command,
+                               robot.vocabulary)
+
+    def rank(self, robot, command: str, m_p, m_u) -> list[str]:
+        return rank_questions(self.scores(robot, command, m_p, m_u), robot.vocabulary)
+
+
+class LookaheadChooser:
+    """The look-ahead's order (``lookahead.Lookahead.ranked``); it needs no network of its own."""
+    name = "lookahead"
+
+    def rank(self, robot, command: str, m_p, m_u) -> list[str]:
+        return lookahead(robot, command, m_p, m_u).ranked()

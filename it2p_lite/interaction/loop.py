@@ -1,0 +1,56 @@
+"""The interactive loop of IT2P (Sec. III, Fig. 1) on one simulator case, the one loop every
+row of the table plays: predict M_p and M_u, and until the policy stops, ask its question,
+append the (simulated) answer to the command and run F_T again; then pick M_p's argmax.
+
+Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import data as D
+from .policy import Policy
+from .simulator import Answer, answer, extend_command
+
+
+@dataclass
+class Episode:
+    """One simulator case played out: the questions asked, the answers, the result."""
+    case: D.SimulatorCase
+    questions: list[str] = field(default_factory=list)
+    answers: list[Answer] = field(default_factory=list)
+    command: str = ""
+    point: tuple[float, float] = (np.nan, np.nan)
+    success: bool = False
+    refused: bool = False  #: the simulator refused a question (``Answer.refused``)
+
+
+def play(robot, ds: D.Dataset, case: D.SimulatorCase, policy: Policy,
+         valid: list[str] | None = None) -> Episode:
+    """IT2P on one case under ``policy``. "This one?" ends the case ("yes" = success, "no"
+    or refused = failure), as does a refused question. ``valid``: the questions the
+    simulator accepts (default: the case's list in ``question_ambiguous``)."""
+    if valid is None:  # the simulator's secret, never shown to the robot
+        valid = ds.questions("ambiguous", case.image).get(case.text, [])
+    robot.look(ds.image(case.image))
+    ep = Episode(case, command=case.text)
+    m_p, m_u = robot.heatmaps(ep.command)
+    while not policy.wants_to_stop(robot, ep.command, m_p, m_u, ep.questions):
+        q = policy.next_question(robot, ep.command, m_p, m_u, asked=ep.questions)
+        if q is None:
+            break
+        ep.questions.append(q)
+        pointed = robot.point(m_p)
+        ans = answer(case, q, ep.command, valid, pointed=pointed, vocabulary=robot.vocabulary)
+        ep.answers.append(ans)
+        if not ans.ok or ans.done:
+            ep.refused = ans.refused
+            ep.point, ep.success = pointed, ans.ok
+            return ep
+        ep.command = extend_command(ep.command, ans)
+        m_p, m_u = robot.heatmaps(ep.command)
+    ep.point = robot.point(m_p)
+    ep.success = D.is_success(*ep.point, case.x, case.y)
+    return ep

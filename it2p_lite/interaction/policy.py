@@ -1,0 +1,145 @@
+"""The robot's policy, one object that every entry point takes (``predict``, the demo, the
+panel, the table's rows, ask-or-act, ``bench``): which question to ask (a chooser of
+``choosers``), when to stop asking (a stopping rule), at most how many questions, whether
+"This one?" may be asked, and whether to skip questions whose answer is already known.
+When it may not ask (the limit is reached or no question is left) it picks M_p's argmax.
+
+``shipped_policy()`` is the default: F_Q x grounded (``CombinedChooser``), asking at most
+one question, and only when ask-or-act's calibrated rule says the command does not name
+one block (``ask_or_act.CalibratedStop`` with the threshold shipped beside the chooser).
+
+Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ..language import tokenize
+from ..vocabulary import PAPER, Vocabulary
+from ..weights import act_threshold
+from .ask_or_act import CalibratedStop
+from .choosers import CombinedChooser, FQChooser, GroundedChooser
+from .maps import command_kinds, peak_share
+
+# The confident stopping rule, read from ``lookahead.calibrate()`` on 46 training images:
+# M_p's peak holds >= CONFIDENT_SHARE of what an ideal one-block map holds, and max M_u <=
+# MAX_UNCERTAINTY. It passes 96% of unambiguous commands, 84% of answered ones and 4.6% of
+# ambiguous ones.
+CONFIDENT_SHARE = 0.80
+MAX_UNCERTAINTY = 0.12
+MAX_QUESTIONS = 3  #: the multi-turn dialogue's limit
+
+
+def confident(m_p, m_u) -> bool:
+    """M_p's peak holds CONFIDENT_SHARE of an ideal map's share and the MC-dropout
+    uncertainty M_u (eq. 5) stays below MAX_UNCERTAINTY everywhere."""
+    return (float(peak_share(torch.as_tensor(m_p).float())[0]) >= CONFIDENT_SHARE
+            and float(torch.as_tensor(m_u).max()) <= MAX_UNCERTAINTY)
+
+
+class NeverStop:
+    """Ask until the question limit: the paper's one-question protocol."""
+
+    def __call__(self, robot, command, m_p, m_u) -> bool:
+        return False
+
+    def __repr__(self) -> str:
+        return "NeverStop()"
+
+
+class ConfidentStop:
+    """Stop asking once ``confident(M_p, M_u)`` holds."""
+
+    def __call__(self, robot, command, m_p, m_u) -> bool:
+        return confident(m_p, m_u)
+
+    def __repr__(self) -> str:
+        return "ConfidentStop()"
+
+
+def known_kinds(command: str, answered=(), vocabulary: Vocabulary = PAPER) -> set[str]:
+    """Kinds of attribute whose answer the robot already knows: the colour once the command
+    names one (the block has one colour), the position once a position question was
+    answered (the simulator gives the same word again). Asking those is pointless."""
+    known = {"colour"} if command_kinds(command, vocabulary)["colour"] else set()
+    return known | {"position" for q in answered if q in vocabulary.positions}
+
+
+@dataclass
+class Policy:
+    """How the robot acts on a command: ``chooser`` (``choosers``) ranks the questions,
+    ``stop(robot, command, M_p, M_u)`` says when to stop asking, at most ``max_questions``
+    are asked, "This one?" only with ``confirm``, and with ``skip_known`` no question of a
+    kind whose answer is known (``known_kinds``). When it may not ask, it picks M_p's argmax."""
+    chooser: object
+    stop: object = NeverStop()
+    max_questions: int = 1
+    confirm: bool = True
+    skip_known: bool = False
+
+    def __post_init__(self):
+        if not hasattr(self.chooser, "rank"):
+            raise TypeError(f"a policy's chooser must have a rank() method (see choosers), got "
+                            f"{type(self.chooser).__name__}")
+        if not isinstance(self.max_questions, int) or self.max_questions < 0:
+            raise ValueError(f"max_questions must be a whole number >= 0, got {self.max_questions!r}")
+
+    @property
+    def name(self) -> str:
+        return self.chooser.name
+
+    def ranking(self, robot, command: str, m_p, m_u) -> list[str]:
+        """Every question label, best first, by the policy's chooser."""
+        return self.chooser.rank(robot, command, m_p, m_u)
+
+    def wants_to_stop(self, robot, command: str, m_p, m_u, asked=()) -> bool:
+        """Stop asking: the limit is reached, or the stopping rule says the robot is sure."""
+        return len(asked) >= self.max_questions or bool(self.stop(robot, command, m_p, m_u))
+
+    def next_question(self, robot, command: str, m_p, m_u, asked=(), answered=None) -> str | None:
+        """The best question to ask now: never one that repeats a command word, was
+        ``asked`` already, is of a kind whose answer is known (with ``skip_known``; from the
+        questions ``answered``, default ``asked``), nor "This one?" unless ``confirm``; None
+        if none is left."""
+        vocab = robot.vocabulary
+        skip = (known_kinds(command, asked if answered is None else answered, vocab)
+                if self.skip_known else set())
+        words = set(tokenize(command))
+        for q in self.ranking(robot, command, m_p, m_u):
+            if q in asked:
+                continue
+            if q == "this":
+                if self.confirm:
+                    return q
+                continue
+            if not (set(vocab.words(q)) & words) and vocab.kind(q) not in skip:
+                return q
+        return None
+
+
+def one_question(chooser) -> Policy:
+    """The paper's protocol: one question ("This one?" included), whatever the maps say."""
+    return Policy(chooser, NeverStop(), max_questions=1, confirm=True, skip_known=False)
+
+
+def multi_turn(chooser, stop=None, max_questions: int = MAX_QUESTIONS) -> Policy:
+    """A dialogue: ask until ``stop`` (default ``ConfidentStop``) or ``max_questions``,
+    never "This one?", never a kind whose answer is known."""
+    return Policy(chooser, stop if stop is not None else ConfidentStop(), max_questions,
+                  confirm=False, skip_known=True)
+
+
+def ask_or_act(chooser, grounded: GroundedChooser, tau: float) -> Policy:
+    """Calibrated ask-or-act: act at once when ``act_score`` <= ``tau``, else ask one question."""
+    return Policy(chooser, CalibratedStop(grounded, tau), max_questions=1, confirm=True,
+                  skip_known=False)
+
+
+def shipped_policy(fq: FQChooser | None = None, grounded: GroundedChooser | None = None) -> Policy:
+    """The default policy, the best measured (README's table): F_Q x grounded with
+    calibrated ask-or-act at the shipped threshold (level 0.98)."""
+    grounded = grounded if grounded is not None else GroundedChooser()
+    chooser = CombinedChooser(fq if fq is not None else FQChooser(), grounded)
+    return ask_or_act(chooser, grounded, act_threshold()["tau"])

@@ -1,0 +1,57 @@
+"""Ask-or-act's calibration (``interaction.ask_or_act``): the act scores of commands from
+training images that the grounded chooser was not fitted on, and whether acting on each
+would be wrong; ``python -m it2p_lite calibrate`` writes the threshold beside the chooser.
+
+Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .. import data as D
+from ..interaction.ask_or_act import AMBIGUOUS_SHARE, Calibration, act_score
+from .map_cache import feature_cache, heatmap_cache
+
+#: Every CALIBRATION_EVERY-th training image is kept out of the chooser's training: ask-or-act
+#: calibrates its threshold on those, on scores of a model that never saw them.
+CALIBRATION_EVERY = 5
+
+
+def split_train_images(ds: D.Dataset) -> tuple[list[int], list[int]]:
+    """(images the chooser is fitted on, images ask-or-act is calibrated on): all training
+    images, split one in CALIBRATION_EVERY."""
+    ids = list(ds.train_ids)
+    return ([i for k, i in enumerate(ids) if k % CALIBRATION_EVERY],
+            ids[::CALIBRATION_EVERY])
+
+
+@torch.no_grad()
+def calibration_set(ds: D.Dataset, t2p, grounded_net, images=None, seed: int = 0,
+                    progress: bool = True) -> Calibration:
+    """Scores of the calibration images' ``question_certain`` commands and of ambiguous
+    commands drawn in the test mixture's proportion (default images: the chooser's
+    held-out training images), with M_p, M_u (T = 100) and the chooser's features from the
+    disk cache (computed when missing)."""
+    ids = split_train_images(ds)[1] if images is None else list(images)
+    if set(ids) & set(ds.test_ids):
+        raise ValueError("calibration must use training images only")
+    rng = np.random.default_rng(seed)
+    certain = [(i, c) for i in ids for c in ds.questions("certain", i)]
+    ambiguous = [(i, c) for i in ids for c in ds.questions("ambiguous", i)]
+    n_amb = min(len(ambiguous), round(len(certain) * AMBIGUOUS_SHARE / (1 - AMBIGUOUS_SHARE)))
+    ambiguous = [ambiguous[k] for k in sorted(rng.choice(len(ambiguous), n_amb, replace=False))]
+    grounded_net.eval()
+    keys = certain + ambiguous
+    maps = heatmap_cache(t2p, ds, keys, progress=progress)
+    feats = feature_cache(t2p, ds, keys, maps, progress=progress)
+    targets = {(c.image, c.text): (c.x, c.y) for i in ids for c in ds.commands.get(i, [])}
+    scores, wrong = [], []
+    amb = np.r_[np.zeros(len(certain), bool), np.ones(len(ambiguous), bool)]
+    for (i, c), is_amb in zip(keys, amb):
+        f, g = feats[(i, c)]
+        scores.append(act_score(grounded_net(f[None], g[None])[0], c))
+        m_p = maps[(i, c)][0].float()
+        hit = not is_amb and D.is_success(*D.heatmap_argmax(m_p.numpy()), *targets[(i, c)])
+        wrong.append(not hit)
+    return Calibration(np.array(scores), np.array(wrong), amb)

@@ -1,0 +1,107 @@
+"""What decides a training run: ``TrainConfig`` (recorded in checkpoints and the manifest),
+the paper's training of Sec. IV-A, the settings check made before any work, fast mode.
+
+Introduced in lesson 03 (``notebooks/03_text2pickup.ipynb``).
+"""
+from __future__ import annotations
+
+import math
+import os
+import random
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..hourglass import CONFIGS
+
+
+class TrainingError(RuntimeError):
+    """A run directory's checkpoint cannot be resumed (damaged, or another configuration)."""
+
+
+def fast_mode() -> bool:
+    """True when ``IT2P_FAST`` is set (CI and quick runs): loops shrink."""
+    return os.environ.get("IT2P_FAST", "") not in ("", "0")
+
+
+@dataclass
+class TrainConfig:
+    """Everything that decides a training run (recorded in checkpoints and the manifest)."""
+    model: str = "t2p"               #: "t2p", "baseline", "qgn" or "chooser"
+    size: str = "lite"               #: a key of hourglass.CONFIGS
+    epochs: int = 20
+    images_per_batch: int = 4
+    commands_per_image: int = 16
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 100
+    flip: bool = True                #: mirror augmentation with the position words swapped
+    seed: int = 0
+    threads: int = 2
+    device: str = "cpu"
+    max_train_images: int | None = None  #: a subset, for quick runs and tests
+    eval_every: int = 1              #: test accuracy every N epochs and after the last (0: never)
+    question_loss: str = "pairs"     #: F_Q: "pairs" (the paper's) or "any-valid"
+    amp: str = "auto"                #: mixed precision: "auto" (bf16 or fp16 on CUDA, off on CPU), "off", "bf16", "fp16"
+
+    @property
+    def model_config(self):
+        return CONFIGS[self.size]
+
+
+#: Sec. IV-A's training of F_T, for ``--config paper``: Adam, learning rate 1e-5, batches of
+#: eight (image, command) pairs, 300 epochs (here an epoch shows every training image once).
+PAPER_TRAINING = {"epochs": 300, "images_per_batch": 8, "commands_per_image": 1, "lr": 1e-5,
+                  "weight_decay": 0.0, "warmup_steps": 0}
+
+
+def check_config(cfg: TrainConfig):
+    """A one-line error for settings no run can use, or a device this machine or this
+    model cannot train on (before any data is read)."""
+    if cfg.model not in ("t2p", "baseline", "qgn", "chooser"):
+        raise ValueError(f"unknown model {cfg.model!r} (choose t2p, baseline, qgn or chooser)")
+    if cfg.size not in CONFIGS:
+        raise ValueError(f"unknown size {cfg.size!r} (choose {', '.join(CONFIGS)})")
+    for key in ("epochs", "images_per_batch", "commands_per_image", "threads"):
+        if not isinstance(getattr(cfg, key), int) or getattr(cfg, key) < 1:
+            raise ValueError(f"{key} must be a whole number of at least 1, got {getattr(cfg, key)!r}")
+    if not isinstance(cfg.eval_every, int) or cfg.eval_every < 0:
+        raise ValueError(f"eval_every must be 0 (never) or more, got {cfg.eval_every!r}")
+    if not (isinstance(cfg.lr, (int, float)) and math.isfinite(cfg.lr) and cfg.lr > 0):
+        raise ValueError(f"lr must be a positive number, got {cfg.lr!r}")
+    dev = cfg.device
+    if dev != "cpu" and not (dev == "cuda" or (dev.startswith("cuda:") and dev[5:].isdigit())):
+        raise ValueError(f"--device {dev}: expected cpu, cuda or cuda:N")
+    if dev != "cpu" and cfg.model not in ("t2p", "baseline"):
+        raise ValueError(f"--device {dev}: {cfg.model} trains on the CPU (a few minutes); "
+                         "only t2p and baseline train on a GPU")
+    if dev.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device {dev}: no CUDA device is available on this machine "
+                         "(torch.cuda.is_available() is False); use --device cpu")
+    if ":" in dev and int(dev[5:]) >= torch.cuda.device_count():
+        raise ValueError(f"--device {dev}: this machine has {torch.cuda.device_count()} "
+                         "CUDA device(s)")
+    if cfg.amp not in ("auto", "off", "bf16", "fp16"):
+        raise ValueError(f"--amp {cfg.amp}: expected auto, off, bf16 or fp16")
+    if cfg.amp == "fp16" and dev == "cpu":
+        raise ValueError("--amp fp16 needs --device cuda (the CPU's LSTM has no float16 "
+                         "kernel); use --amp bf16 on the CPU")
+
+
+def autocast_dtype(amp: str, device: str):
+    """The dtype mixed precision ``amp`` computes in on ``device`` (None: full float32)."""
+    if amp == "auto":
+        if not device.startswith("cuda"):
+            return None
+        amp = "bf16" if torch.cuda.is_bf16_supported() else "fp16"
+    return {"off": None, "bf16": torch.bfloat16, "fp16": torch.float16}[amp]
+
+
+def set_seed(seed: int, threads: int | None = None):
+    """Fix Python, NumPy and torch seeds (and torch's thread count)."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    if threads:
+        torch.set_num_threads(threads)
