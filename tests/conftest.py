@@ -28,9 +28,9 @@ def dataset():
 
 @pytest.fixture
 def passes(capsys):
-    """passes(grader, fn): the grader accepts fn (prints 'passed: ...')."""
-    def check(grader, fn):
-        grader(fn)
+    """passes(grader, *answers): the grader accepts the answers (prints 'passed: ...')."""
+    def check(grader, *answers):
+        grader(*answers)
         assert capsys.readouterr().out.startswith("passed: ")
     return check
 

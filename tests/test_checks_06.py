@@ -197,3 +197,33 @@ def _ignoring_ties(scores, wrong, level):
 def test_conformal_threshold_fails_on_planted_errors(wrong_fn, message):
     with pytest.raises(AssertionError, match=message):
         lesson06.check_conformal_threshold(wrong_fn)
+
+
+# ---- a new question type
+def _top():
+    from it2p_lite.vocabulary import Question
+    return Question("top", ("top",), "position", vmirror="lower")
+
+
+def _with_top(labels):
+    return labels + ["top"] if "upper" in labels else labels
+
+
+def test_new_question_passes_on_reference(passes):
+    passes(lesson06.check_new_question, _top, _with_top)
+
+
+@pytest.mark.parametrize("question, labels, hint", [
+    (lambda: __import__("it2p_lite.vocabulary", fromlist=["Question"]).Question(
+        "top", ("top",), "position", vmirror="upper"), _with_top, "becomes the lowest"),
+    (lambda: __import__("it2p_lite.vocabulary", fromlist=["Question"]).Question(
+        "top", ("upper",), "position", vmirror="lower"), _with_top, "append the word 'top'"),
+    (lambda: __import__("it2p_lite.vocabulary", fromlist=["Question"]).Question(
+        "top", ("top",), "colour"), _with_top, "where the block is"),
+    (_top, lambda labels: labels + ["top"], "only where 'upper' is valid"),
+    (_top, lambda labels: ["top"] if "upper" in labels else labels, "keep the labels"),
+    (lambda: ("top", ("top",)), _with_top, "vocabulary.Question"),
+])
+def test_new_question_fails_planted_errors(question, labels, hint):
+    with pytest.raises(AssertionError, match=hint):
+        lesson06.check_new_question(question, labels)

@@ -10,7 +10,7 @@ from .. import data as D
 from ..interaction.ask_or_act import conformal_threshold
 from ..interaction.maps import as_mass, near_peak, peak_share
 from ..interaction.simulator import answer
-from ..vocabulary import QUESTION_WORDS
+from ..vocabulary import PAPER, QUESTION_WORDS, Question
 from .common import passed
 
 
@@ -268,3 +268,39 @@ def _threshold_ignoring_ties(scores, wrong, level):
     ok = (np.cumsum(wrong[order]) + 1) / (n + 1) <= 1 - level + 1e-12
     last = int(np.flatnonzero(~np.r_[ok, False])[0])
     return float(scores[order][last - 1]) if last else -np.inf
+
+
+def _label_lists_for_check():
+    """Question lists as the dataset holds them: with and without "upper", "this" alone."""
+    return [["upper", "purple"], ["yellow", "blue"], ["this"], ["upper"], ["left", "upper", "red"],
+            ["lower", "lowerleft"], ["upperleft", "upperright"], [], ["middle", "upper", "green"]]
+
+
+def check_new_question(make_question, with_new_labels) -> None:
+    """``make_question()`` -> the vocabulary entry of "Top one?" (``vocabulary.Question``: label
+    "top", the words a "yes" appends, its kind, its label after a left-right and an up-down
+    flip), and ``with_new_labels(labels)`` -> a command's valid questions with "top" added
+    wherever "upper" is one (the two ask the same thing)."""
+    q = make_question()
+    assert isinstance(q, Question), f"make_question() should return a vocabulary.Question, got {type(q).__name__}"
+    assert q.label == "top", f"the label is {q.label!r}: call it 'top'"
+    assert q.words == ("top",), (
+        f"a 'yes' would append {' '.join(q.words)!r}: it should append the word 'top' (the "
+        "command then says 'the ... block top', as 'Upper one?' appends 'upper')")
+    assert q.kind == "position", f"its kind is {q.kind!r}: 'Top one?' asks where the block is ('position')"
+    assert q.hmirror == "top", (f"after a left-right flip it is {q.hmirror!r}: the top block stays "
+                                "the top one ('top')")
+    hint = " (the top block becomes the lowest one: 'lower')" if q.vmirror in ("top", "upper") else ""
+    assert q.vmirror == "lower", f"after an up-down flip it is {q.vmirror!r}{hint}"
+    PAPER.with_question(q)  # a valid vocabulary entry
+    for labels in _label_lists_for_check():
+        before = list(labels)
+        got = with_new_labels(list(labels))
+        want = labels + ["top"] if "upper" in labels else labels
+        assert isinstance(got, list), f"with_new_labels({before}) should return a list, got {type(got).__name__}"
+        if "upper" not in labels and "top" in got:
+            raise AssertionError(f"with_new_labels({before}) adds 'top' although 'upper' does not settle "
+                                 "that command: add it only where 'upper' is valid")
+        assert sorted(got) == sorted(want), (f"with_new_labels({before}) gives {got}, expected {want}"
+                                             + (" (keep the labels that were there)" if not set(labels) <= set(got) else ""))
+    passed("'Top one?' is a position question with its mirror images, valid wherever 'Upper one?' is")

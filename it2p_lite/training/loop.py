@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from .. import data as D
 from ..hourglass import CONFIGS
+from ..vocabulary import PAPER, Vocabulary
 from ..weights import WEIGHTS_DIR, load_t2p, sha256
 from . import distributed as DP
 from .configs import (PAPER_TRAINING, TrainConfig, TrainingError, autocast_dtype,  # noqa: F401
@@ -68,21 +69,24 @@ def load_checkpoint(path: Path) -> dict:
 
 
 def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = None,
-          progress: bool = True, log=print) -> dict:
+          progress: bool = True, log=print, vocabulary: Vocabulary = PAPER, questions=None) -> dict:
     """Train (or resume) a run in ``run_dir``; returns its summary with per-epoch history.
 
     After every epoch the model, optimiser, schedule, history and random states are saved
     atomically to ``run_dir/checkpoint.pt``; the same call resumes from there. Started by
-    ``torchrun``, each process trains on its share of every epoch (``distributed.py``)."""
+    ``torchrun``, each process trains on its share of every epoch (``distributed.py``).
+    The grounded chooser can learn another ``vocabulary`` from other ``questions`` lists
+    (``tasks.GroundedTask``)."""
     check_config(cfg)
     group = DP.setup(cfg.device)
     try:
-        return _train(cfg, Path(run_dir), ds, progress, log, group)
+        return _train(cfg, Path(run_dir), ds, progress, log, group, vocabulary, questions)
     finally:
         DP.teardown(group)
 
 
-def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
+def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group, vocabulary=PAPER,
+           questions=None) -> dict:
     if not group.is_main:
         progress, log = False, (lambda _msg: None)
     ckpt_path = run_dir / "checkpoint.pt"
@@ -91,10 +95,11 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
         threads = max(1, threads // group.local_world)
     set_seed(cfg.seed, threads)
     ds = ds or D.load_dataset()
-    model = build_model(cfg).to(group.device)
+    model = build_model(cfg, vocabulary).to(group.device)
     # F_Q and the grounded chooser learn from the shipped F_T's maps
     t2p = load_t2p() if cfg.model in ("qgn", "chooser") else None
-    task = build_task(cfg, ds, model, progress=progress, device=group.device, t2p=t2p)
+    task = build_task(cfg, ds, model, progress=progress, device=group.device, t2p=t2p,
+                      vocabulary=vocabulary, questions=questions)
     net = DP.wrap(model, group)  # what the loss calls: the model, or its DDP wrapper
     steps = DP.steps_per_rank(task.steps_per_epoch, group)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -112,7 +117,7 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
     state = {"epoch": 0, "history": [], "wall_s": 0.0}
     if ckpt_path.exists():
         ck = load_checkpoint(ckpt_path)
-        if ck["config"] != asdict(cfg):
+        if ck["config"] != asdict(cfg) or ck.get("questions", list(PAPER.labels)) != list(vocabulary.labels):
             raise TrainingError(f"{ckpt_path} was written by another configuration; "
                                "use another --run-dir or delete it")
         if ck["world"] != group.world:
@@ -166,7 +171,8 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group) -> dict:
         state["history"].append({"epoch": epoch + 1, "loss": epoch_loss,
                                  "test_accuracy": acc, "wall_s": round(state["wall_s"], 1)})
         if group.is_main:
-            atomic_save({"config": asdict(cfg), "model": model.state_dict(),
+            atomic_save({"config": asdict(cfg), "questions": list(vocabulary.labels),
+                         "model": model.state_dict(),
                          "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                          "scaler": scaler.state_dict(), "state": state, "world": group.world,
                          "rng": random_states()}, ckpt_path)

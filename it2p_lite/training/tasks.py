@@ -25,7 +25,7 @@ from ..interaction.grounded import GroundedNet, allowed
 from ..language import CommandBank
 from ..questions import QuestionNet
 from ..uncertainty import ucb_map
-from ..vocabulary import PAPER
+from ..vocabulary import PAPER, Vocabulary
 from .calibration import split_train_images
 from .configs import TrainConfig
 from .map_cache import feature_cache, heatmap_cache
@@ -39,7 +39,7 @@ def heatmap_targets(x, y, size=D.HEATMAP_SIZE) -> torch.Tensor:
     return torch.from_numpy(D.gaussian_heatmap(np.asarray(x), np.asarray(y), size))
 
 
-def build_model(cfg: TrainConfig):
+def build_model(cfg: TrainConfig, vocabulary: Vocabulary = PAPER):
     if cfg.model == "t2p":
         return Text2Pickup(cfg.model_config)
     if cfg.model == "baseline":
@@ -47,7 +47,7 @@ def build_model(cfg: TrainConfig):
     if cfg.model == "qgn":
         return QuestionNet(cfg.model_config.heatmap_size)
     if cfg.model == "chooser":
-        return GroundedNet()
+        return GroundedNet(n_questions=len(vocabulary))
     raise ValueError(f"unknown model {cfg.model!r} (choose t2p, baseline, qgn or chooser)")
 
 
@@ -104,14 +104,18 @@ class PickupTask:
 
 
 def build_task(cfg: TrainConfig, ds: D.Dataset, model, progress: bool = True,
-               device: str = "cpu", t2p=None):
-    """The task that trains ``model``; F_Q's and the chooser's need F_T (``t2p``)."""
+               device: str = "cpu", t2p=None, vocabulary: Vocabulary = PAPER, questions=None):
+    """The task that trains ``model``; F_Q's and the chooser's need F_T (``t2p``); the
+    chooser's can learn another ``vocabulary`` from other ``questions`` lists."""
+    if (vocabulary is not PAPER or questions is not None) and cfg.model != "chooser":
+        raise ValueError("another vocabulary or question lists: only the chooser learns them")
     if cfg.model in ("qgn", "chooser") and t2p is None:
         raise ValueError(f"training {cfg.model} needs F_T's maps: pass t2p")
     if cfg.model == "qgn":
         return QuestionTask(cfg, ds, model, t2p, progress=progress)
     if cfg.model == "chooser":
-        return GroundedTask(cfg, ds, model, t2p, progress=progress)
+        return GroundedTask(cfg, ds, model, t2p, progress=progress, vocabulary=vocabulary,
+                            questions=questions)
     return PickupTask(cfg, ds, model, device)
 
 
@@ -204,53 +208,56 @@ class QuestionTask:
         return hits / max(1, len(self.test_examples))
 
 
-def targets(command: str, labels, ambiguous: bool) -> torch.Tensor:
-    """(15,) 0/1: the questions that would settle the case: the valid labels, except
+def targets(command: str, labels, ambiguous: bool, vocabulary: Vocabulary = PAPER) -> torch.Tensor:
+    """(n_q,) 0/1: the questions that would settle the case: the valid labels, except
     "This one?" on an ambiguous command (pointing may hit the other block)."""
-    t = torch.zeros(len(PAPER))
+    t = torch.zeros(len(vocabulary))
     for q in labels:
         if not (q == "this" and ambiguous):
-            t[PAPER.index(q)] = 1.0
+            t[vocabulary.index(q)] = 1.0
     return t
 
 
-
-def _label_swap(horizontal: bool, vertical: bool) -> torch.Tensor:
+def label_swap(horizontal: bool, vertical: bool, vocabulary: Vocabulary = PAPER) -> torch.Tensor:
     """(n_q,) index of each question's label in the mirrored scene (``vocabulary``)."""
-    return torch.tensor([PAPER.index(PAPER.mirror(q, horizontal, vertical)) for q in PAPER.labels])
-
-
-HORIZONTAL_SWAP, VERTICAL_SWAP = _label_swap(True, False), _label_swap(False, True)
+    return torch.tensor([vocabulary.index(vocabulary.mirror(q, horizontal, vertical))
+                         for q in vocabulary.labels])
 
 
 class GroundedTask:
     """Batches and loss for ``GroundedNet`` in ``loop.train``: -log of the probability
     of the questions that settle the case (module docstring), over the ``question_ambiguous``
     and ``question_certain`` commands of the training images outside the calibration split
-    (``split_train_images``); mirrored at random (position labels swapped)."""
+    (``split_train_images``); mirrored at random (position labels swapped).
 
-    def __init__(self, cfg, ds: D.Dataset, model, t2p, progress: bool = True):
-        self.cfg, self.ds, self.model = cfg, ds, model
+    ``vocabulary`` and ``questions(kind, image) -> {command: labels}`` (default: the dataset's
+    lists, ``ds.questions``) let it learn a vocabulary with more questions (lesson 06)."""
+
+    def __init__(self, cfg, ds: D.Dataset, model, t2p, progress: bool = True,
+                 vocabulary: Vocabulary = PAPER, questions=None):
+        self.cfg, self.ds, self.model, self.vocabulary = cfg, ds, model, vocabulary
+        self.questions = questions if questions is not None else ds.questions
+        self.swaps = label_swap(True, False, vocabulary), label_swap(False, True, vocabulary)
         ids = split_train_images(ds)[0]
         ids = ids[: cfg.max_train_images] if cfg.max_train_images else ids
         test_ids = ds.test_ids[:4] if cfg.max_train_images else ds.test_ids
         self.train_rows, self.test_rows = self._rows(ids), self._rows(test_ids)
         keys = [(i, c) for i, c, _, _ in self.train_rows + self.test_rows]
         maps = heatmap_cache(t2p, ds, keys, progress=progress)
-        self.feats = feature_cache(t2p, ds, keys, maps, progress=progress)
+        self.feats = feature_cache(t2p, ds, keys, maps, vocabulary, progress=progress)
         self.batch = cfg.images_per_batch * cfg.commands_per_image
         self.steps_per_epoch = max(1, len(self.train_rows) // self.batch)
         self.train_tensors, self.test_tensors = self.tensors(self.train_rows), self.tensors(self.test_rows)
 
     def _rows(self, ids):
         return [(i, c, labels, kind == "ambiguous") for i in ids for kind in ("ambiguous", "certain")
-                for c, labels in self.ds.questions(kind, i).items()]
+                for c, labels in self.questions(kind, i).items()]
 
     def tensors(self, rows):
         f = torch.stack([self.feats[(i, c)][0] for i, c, _, _ in rows])
         g = torch.stack([self.feats[(i, c)][1] for i, c, _, _ in rows])
-        t = torch.stack([targets(c, labels, amb) for _, c, labels, amb in rows])
-        mask = torch.stack([allowed(c) for _, c, _, _ in rows])
+        t = torch.stack([targets(c, labels, amb, self.vocabulary) for _, c, labels, amb in rows])
+        mask = torch.stack([allowed(c, self.vocabulary) for _, c, _, _ in rows])
         return f, g, t, mask
 
     def start_epoch(self, rng):
@@ -259,10 +266,10 @@ class GroundedTask:
     def loss(self, step: int, rng) -> torch.Tensor:
         rows = torch.as_tensor(self.order[step * self.batch:(step + 1) * self.batch])
         f, g, t, mask = (x[rows] for x in self.train_tensors)
-        labels = torch.arange(len(PAPER)).repeat(len(rows), 1)
+        labels = torch.arange(len(self.vocabulary)).repeat(len(rows), 1)
         if self.cfg.flip:
             for k in range(len(rows)):  # the mirrored scene: the same maps, other position names
-                for swap, on in ((HORIZONTAL_SWAP, rng.random() < 0.5), (VERTICAL_SWAP, rng.random() < 0.5)):
+                for swap, on in zip(self.swaps, (rng.random() < 0.5, rng.random() < 0.5)):
                     if on:
                         labels[k] = swap[labels[k]]
         logits = self.model(f, g, labels).masked_fill(~mask, float("-inf"))
@@ -278,4 +285,5 @@ class GroundedTask:
         f, g, _, mask = self.test_tensors
         best = self.model(f, g).masked_fill(~mask, float("-inf")).argmax(1).tolist()
         self.model.train()
-        return float(np.mean([PAPER.labels[b] in labels for b, (_, _, labels, _) in zip(best, self.test_rows)]))
+        return float(np.mean([self.vocabulary.labels[b] in labels
+                              for b, (_, _, labels, _) in zip(best, self.test_rows)]))
