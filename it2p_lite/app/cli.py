@@ -118,6 +118,27 @@ def _fetch(args) -> int:
     return 0
 
 
+def _release(args) -> int:
+    from .assignments import release
+    written = release(args.source, args.out, args.lessons)
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
+def _grade(args) -> int:
+    from .assignments import grade
+    grades = grade(args.submitted, args.source, args.csv, args.feedback, args.lessons)
+    totals: dict = {}
+    for g in grades:
+        got, most = totals.get((g.student, g.lesson), (0.0, 0.0))
+        totals[(g.student, g.lesson)] = (got + g.points, most + g.max_points)
+    for (student, lesson), (got, most) in sorted(totals.items()):
+        print(f"{student} {lesson}: {got:g} of {most:g} points")
+    print(f"wrote {args.csv} and the feedback in {args.feedback}/")
+    return 0
+
+
 def _bench(args) -> int:
     from .bench import main as bench_main
     return bench_main(args)
@@ -215,6 +236,22 @@ def parser() -> argparse.ArgumentParser:
                    help="instead: Baxter's IK over a 10 x 10 grid of the table, at it and 10 cm above")
     b.set_defaults(fn=_bench)
 
+    rl = sub.add_parser("release", help="the student version of the lessons (nbgrader): "
+                                        "solutions replaced by stubs, graders locked, no outputs")
+    rl.add_argument("--source", default="notebooks", help="the lessons (default notebooks/)")
+    rl.add_argument("--out", default="release", help="where they go (default release/)")
+    rl.add_argument("--lessons", nargs="*", default=None, metavar="NN", help="only these lessons")
+    rl.set_defaults(fn=_release)
+
+    gr = sub.add_parser("grade", help="autograde a folder of submissions (nbgrader): points per "
+                                      "student and exercise in a CSV, feedback per student")
+    gr.add_argument("submitted", help="a folder holding STUDENT/NN_name.ipynb")
+    gr.add_argument("--source", default="notebooks", help="the lessons (default notebooks/)")
+    gr.add_argument("--csv", default="grades.csv")
+    gr.add_argument("--feedback", default="feedback")
+    gr.add_argument("--lessons", nargs="*", default=None, metavar="NN", help="only these lessons")
+    gr.set_defaults(fn=_grade)
+
     c = sub.add_parser("check-data", help="validate a dataset folder")
     c.add_argument("root", nargs="?", default=None)
     c.set_defaults(fn=_check_data)
@@ -231,7 +268,7 @@ def parser() -> argparse.ArgumentParser:
 
 #: The errors that mean bad input or a bad file, printed as one line: (module, class). They
 #: are looked up in the modules already loaded, so a command that needs no torch loads none.
-USER_ERRORS = (("data", "DataError"), ("app.fetch", "FetchError"), ("app.predict", "CasesError"),
+USER_ERRORS = (("data", "DataError"), ("app.assignments", "AssignmentError"), ("app.fetch", "FetchError"), ("app.predict", "CasesError"),
                ("pick.kinematics", "UnreachableError"), ("training.configs", "TrainingError"),
                ("weights", "WeightsError"))
 

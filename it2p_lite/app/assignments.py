@@ -1,0 +1,149 @@
+"""Assignments a teacher can hand out, with nbgrader (Project Jupyter's tool for assigning and
+grading notebooks). The lessons in ``notebooks/`` are the source: each exercise's reference
+answer sits inside ``### BEGIN SOLUTION`` / ``### END SOLUTION``, and the cell that calls its
+grader is locked and worth points (cell metadata).
+
+- ``release``: the student version of every lesson, ``release/NN_name.ipynb``: the solutions
+  replaced by stubs that raise ``NotImplementedError``, the grader cells locked, no outputs.
+- ``grade``: autograde a folder of submissions (``SUBMITTED/STUDENT/NN_name.ipynb``): one CSV row
+  per student and exercise (points, of how many) and each student's feedback as HTML.
+
+``python -m it2p_lite release`` and ``python -m it2p_lite grade`` run them; nbgrader's own
+commands do the work in a temporary course folder, so nothing is left behind but the output.
+"""
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from nbgrader.api import Gradebook
+
+CELL_TIMEOUT_S = 900  #: per notebook cell, when nbgrader executes a submission
+
+
+class AssignmentError(RuntimeError):
+    """nbgrader could not release or grade a notebook (the message says which and why)."""
+
+
+@dataclass
+class Grade:
+    student: str
+    lesson: str
+    exercise: str
+    points: float
+    max_points: float
+
+
+def lessons(source: str | os.PathLike = "notebooks") -> list[Path]:
+    """The lesson notebooks of ``source``: ``NN_name.ipynb``, in lesson order."""
+    found = sorted(Path(source).glob("[0-9][0-9]_*.ipynb"))
+    if not found:
+        raise AssignmentError(f"{source}: no lesson notebooks (NN_name.ipynb) here")
+    return found
+
+
+def _nbgrader(root: Path, *args: str) -> None:
+    db = f"sqlite:///{root / 'gradebook.db'}"
+    cmd = [sys.executable, "-m", "nbgrader", *args, "--force", f"--CourseDirectory.root={root}",
+           f"--CourseDirectory.db_url={db}", f"--ExecutePreprocessor.timeout={CELL_TIMEOUT_S}"]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=root)
+    if r.returncode != 0:
+        tail = " | ".join(line for line in r.stderr.strip().splitlines()[-4:] if line.strip())
+        raise AssignmentError(f"nbgrader {' '.join(args)} failed: {tail}")
+
+
+def _course(root: Path, notebooks: list[Path]) -> list[str]:
+    """A course folder with each notebook as an assignment of its own name; their ids."""
+    ids = []
+    for nb in notebooks:
+        (root / "source" / nb.stem).mkdir(parents=True)
+        shutil.copy(nb, root / "source" / nb.stem / nb.name)
+        _nbgrader(root, "generate_assignment", nb.stem)
+        ids.append(nb.stem)
+    return ids
+
+
+def _chosen(source, only) -> list[Path]:
+    found = lessons(source)
+    if not only:
+        return found
+    chosen = [nb for nb in found if any(nb.stem == o or nb.stem.startswith(f"{o}_") for o in only)]
+    missing = [o for o in only if not any(nb.stem == o or nb.stem.startswith(f"{o}_") for nb in found)]
+    if missing:
+        raise AssignmentError(f"no lesson {', '.join(missing)} in {source}")
+    return chosen
+
+
+def release(source: str | os.PathLike = "notebooks", out: str | os.PathLike = "release",
+            only=None) -> list[Path]:
+    """Write the student version of the lessons (all, or those ``only`` names: "00", ...)."""
+    out = Path(out)
+    written = []
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        for lesson in _course(root, _chosen(source, only)):
+            out.mkdir(parents=True, exist_ok=True)
+            target = out / f"{lesson}.ipynb"
+            shutil.copy(root / "release" / lesson / f"{lesson}.ipynb", target)
+            written.append(target)
+    return written
+
+
+def _submissions(submitted: Path, ids: list[str]) -> list[tuple[str, str, Path]]:
+    """(student, lesson, notebook) for ``SUBMITTED/STUDENT/LESSON.ipynb`` (or nbgrader's
+    ``SUBMITTED/STUDENT/LESSON/LESSON.ipynb``)."""
+    if not submitted.is_dir():
+        raise AssignmentError(f"{submitted}: no such folder of submissions")
+    found = []
+    for student in sorted(p for p in submitted.iterdir() if p.is_dir()):
+        for lesson in ids:
+            for nb in (student / f"{lesson}.ipynb", student / lesson / f"{lesson}.ipynb"):
+                if nb.is_file():
+                    found.append((student.name, lesson, nb))
+                    break
+    if not found:
+        raise AssignmentError(f"{submitted}: no submissions (expected STUDENT/NN_name.ipynb)")
+    return found
+
+
+def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
+          csv_path: str | os.PathLike = "grades.csv", feedback: str | os.PathLike = "feedback",
+          only=None) -> list[Grade]:
+    """Autograde every submission against the source lessons; write the points to
+    ``csv_path`` (student, lesson, exercise, points, max_points) and each student's
+    feedback to ``feedback/STUDENT/LESSON.html``."""
+    grades = []
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        ids = _course(root, _chosen(source, only))
+        subs = _submissions(Path(submitted), ids)
+        for student, lesson, nb in subs:
+            dest = root / "submitted" / student / lesson
+            dest.mkdir(parents=True, exist_ok=True)
+            shutil.copy(nb, dest / f"{lesson}.ipynb")
+        for lesson in sorted({lesson for _, lesson, _ in subs}):
+            _nbgrader(root, "autograde", lesson)
+            _nbgrader(root, "generate_feedback", lesson)
+        with Gradebook(f"sqlite:///{root / 'gradebook.db'}") as gb:
+            for student, lesson, _ in subs:
+                sub = gb.find_submission(lesson, student)
+                for nb in sub.notebooks:
+                    for g in sorted(nb.grades, key=lambda g: g.name):
+                        grades.append(Grade(student, lesson, g.name, float(g.score), float(g.max_score)))
+        for student, lesson, _ in subs:
+            html = root / "feedback" / student / lesson / f"{lesson}.html"
+            if html.exists():
+                (Path(feedback) / student).mkdir(parents=True, exist_ok=True)
+                shutil.copy(html, Path(feedback) / student / f"{lesson}.html")
+    with open(csv_path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["student", "lesson", "exercise", "points", "max_points"])
+        for g in grades:
+            w.writerow([g.student, g.lesson, g.exercise, f"{g.points:g}", f"{g.max_points:g}"])
+    return grades

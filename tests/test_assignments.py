@@ -1,0 +1,112 @@
+"""Assignments with nbgrader: the source lessons are marked, the release is the student
+version, and grading gives the points expected (``it2p_lite.app.assignments``)."""
+import csv
+import json
+import re
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+from it2p_lite.app import assignments as A
+
+LESSONS = A.lessons("notebooks")
+
+
+def exercises(nb) -> list[tuple[int, int, dict]]:
+    """(solution cell, grader cell, grader's nbgrader metadata) of each exercise."""
+    cells, out = nb["cells"], []
+    for k, c in enumerate(cells):
+        if c["cell_type"] == "code" and "checks.check_" in "".join(c["source"]):
+            prev = max(j for j in range(k) if cells[j]["cell_type"] == "code")
+            out.append((prev, k, c["metadata"].get("nbgrader", {})))
+    return out
+
+
+@pytest.mark.parametrize("path", LESSONS, ids=lambda p: p.stem[:2])
+def test_every_exercise_of_the_source_is_marked_and_carries_points(path):
+    nb = json.loads(path.read_text())
+    found = exercises(nb)
+    assert found, f"{path.name} has no graded exercise"
+    for sol, grader, meta in found:
+        src = "".join(nb["cells"][sol]["source"])
+        assert "### BEGIN SOLUTION" in src and "### END SOLUTION" in src, (path.name, sol)
+        assert nb["cells"][sol]["metadata"]["nbgrader"]["solution"] is True
+        assert meta.get("grade") is True and meta.get("locked") is True and meta.get("points", 0) > 0
+    total = sum(meta["points"] for _, _, meta in found)
+    first = "".join(nb["cells"][0]["source"])
+    assert f"{len(found)} graded exercises, {total} points in all" in first, path.name
+    ids = [m["grade_id"] for _, _, m in found]
+    assert len(set(ids)) == len(ids)
+
+
+def test_the_release_has_stubs_locked_graders_and_no_outputs(tmp_path):
+    written = A.release("notebooks", tmp_path)
+    assert [p.name for p in written] == [p.name for p in LESSONS]
+    for src_path, rel_path in zip(LESSONS, written):
+        src, rel = json.loads(src_path.read_text()), json.loads(rel_path.read_text())
+        text = json.dumps(rel)
+        assert "BEGIN SOLUTION" not in text and "END SOLUTION" not in text
+        regions = sum("".join(c["source"]).count("### BEGIN SOLUTION") for c in src["cells"])
+        stubs = sum("".join(c["source"]).count("raise NotImplementedError()") for c in rel["cells"])
+        assert stubs == regions > 0, rel_path.name
+        assert not any(c.get("outputs") for c in rel["cells"] if c["cell_type"] == "code")
+        for (_, _, meta), (_, grader, rel_meta) in zip(exercises(src), exercises(rel)):
+            assert rel_meta["grade_id"] == meta["grade_id"] and rel_meta["points"] == meta["points"]
+            assert rel["cells"][grader]["metadata"]["editable"] is False  # locked
+
+
+def execute(path, cwd):
+    nb = nbformat.read(path, as_version=4)
+    NotebookClient(nb, timeout=900, allow_errors=True, kernel_name="python3",
+                   resources={"metadata": {"path": str(cwd)}}).execute()
+    return nb
+
+
+@pytest.mark.parametrize("lesson", ["00", "02"])
+def test_a_release_runs_top_to_bottom_with_only_its_graders_failing(tmp_path, lesson):
+    rel, = A.release("notebooks", tmp_path, only=[lesson])
+    nb = execute(rel, tmp_path)
+    failed = {k for k, c in enumerate(nb.cells) if c.cell_type == "code"
+              and any(o.get("output_type") == "error" for o in c.outputs)}
+    graders = {k for k, c in enumerate(nb.cells) if c.metadata.get("nbgrader", {}).get("grade")}
+    assert failed == graders, f"cells failing that are no grader: {sorted(failed - graders)}"
+
+
+def planted(path, tmp_path, student, wrong: dict) -> None:
+    """A submission: the source lesson with the solution lines in ``wrong`` replaced."""
+    nb = json.loads(path.read_text())
+    for cell in nb["cells"]:
+        src = "".join(cell["source"])
+        for right, bad in wrong.items():
+            src = src.replace(right, bad)
+        cell["source"] = src.splitlines(keepends=True)
+    (tmp_path / "submitted" / student).mkdir(parents=True)
+    (tmp_path / "submitted" / student / path.name).write_text(json.dumps(nb))
+
+
+def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_planted_error(tmp_path):
+    lesson = LESSONS[0]  # 00: three exercises, 3 + 2 + 1 points
+    planted(lesson, tmp_path, "alice", {})
+    src = "".join(c for cell in json.loads(lesson.read_text())["cells"] for c in cell["source"])
+    rule = re.search(r"def my_is_success\(px, py, x, y\):\n    ### BEGIN SOLUTION\n(.*?)    ### END SOLUTION",
+                     src, re.S).group(1)
+    planted(lesson, tmp_path, "bob", {rule: "    return abs(px - x) < 20 and abs(py - y) < 20\n"})
+    grades = A.grade(tmp_path / "submitted", "notebooks", tmp_path / "grades.csv",
+                     tmp_path / "feedback", only=["00"])
+    points = {(g.student, g.exercise): (g.points, g.max_points) for g in grades}
+    assert points[("alice", "ex1-gaussian_heatmap")] == (3, 3)
+    assert sum(p for (s, _), (p, _) in points.items() if s == "alice") == 6
+    assert points[("bob", "ex3-is_success")] == (0, 1)
+    assert sum(p for (s, _), (p, _) in points.items() if s == "bob") == 5
+    rows = list(csv.DictReader(open(tmp_path / "grades.csv")))
+    assert len(rows) == 6 and {r["student"] for r in rows} == {"alice", "bob"}
+    for student in ("alice", "bob"):
+        assert (tmp_path / "feedback" / student / f"{lesson.stem}.html").stat().st_size > 1000
+
+
+def test_bad_assignment_input_gets_one_line(tmp_path):
+    with pytest.raises(A.AssignmentError, match="no lesson 42"):
+        A.release("notebooks", tmp_path, only=["42"])
+    with pytest.raises(A.AssignmentError, match="no such folder"):
+        A.grade(tmp_path / "nope", "notebooks", tmp_path / "g.csv", tmp_path / "fb", only=["00"])
