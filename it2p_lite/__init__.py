@@ -25,6 +25,6 @@ LAYERS = (
     "training.configs", "training.distributed", "training.map_cache", "training.calibration",
     "training.tasks", "training.loop",
     "app.fetch", "app.predict", "app.calibrate", "app.reproduce", "app.demo", "app.bench",
-    "app.assignments", "app.cli",
+    "app.assignments", "app.lesson_times", "app.cli",
     "graders.common", *(f"graders.lesson{k:02d}" for k in range(8)),
 )

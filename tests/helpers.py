@@ -48,3 +48,31 @@ def brute_force_threshold(scores, wrong, level):
             break  # the risk only grows with tau
         best = float(tau)
     return best
+
+
+def notebook_answer(lesson: str, name: str):
+    """The reference answer ``name`` as the lesson's notebook defines it (its solution cell,
+    run on its own with the modules the lessons import): what a student would write."""
+    import json
+    import math
+    import re
+    from pathlib import Path
+
+    import numpy as np
+    import torch
+    import torch.nn.functional as F
+    from torch import nn
+
+    from it2p_lite import data as D
+    from it2p_lite import language as L
+    from it2p_lite.interaction import maps
+    from it2p_lite.pick import kinematics as R
+    nb = next(Path(__file__).resolve().parents[1].glob(f"notebooks/{lesson}_*.ipynb"))
+    for cell in json.loads(nb.read_text())["cells"]:
+        src = "".join(cell["source"])
+        if cell["cell_type"] == "code" and f"def {name}(" in src and "### BEGIN SOLUTION" in src:
+            space = {"np": np, "torch": torch, "F": F, "nn": nn, "D": D, "L": L, "R": R,
+                     "maps": maps, "math": math, "re": re}
+            exec(compile(src, f"{nb.name}:{name}", "exec"), space)  # noqa: S102 - our notebook
+            return space[name]
+    raise LookupError(f"no solution cell defines {name} in {nb.name}")

@@ -63,9 +63,9 @@ def execute(path, cwd):
     return nb
 
 
-@pytest.mark.parametrize("lesson", ["00", "02"])
-def test_a_release_runs_top_to_bottom_with_only_its_graders_failing(tmp_path, lesson):
-    rel, = A.release("notebooks", tmp_path, only=[lesson])
+@pytest.mark.parametrize("path", LESSONS, ids=lambda p: p.stem[:2])
+def test_a_release_runs_top_to_bottom_with_only_its_graders_failing(tmp_path, path):
+    rel, = A.release("notebooks", tmp_path, only=[path.stem[:2]])
     nb = execute(rel, tmp_path)
     failed = {k for k, c in enumerate(nb.cells) if c.cell_type == "code"
               and any(o.get("output_type") == "error" for o in c.outputs)}
@@ -73,36 +73,52 @@ def test_a_release_runs_top_to_bottom_with_only_its_graders_failing(tmp_path, le
     assert failed == graders, f"cells failing that are no grader: {sorted(failed - graders)}"
 
 
-def planted(path, tmp_path, student, wrong: dict) -> None:
-    """A submission: the source lesson with the solution lines in ``wrong`` replaced."""
+#: One planted error a lesson: (function, its wrong body, the exercise that loses its points).
+PLANTED = {
+    "00": ("my_is_success", "return abs(px - x) < 20 and abs(py - y) < 20", "ex3-is_success"),
+    "01": ("my_tokenize", "return command.split()", "ex1-tokenize"),
+    "02": ("my_lstm_param_count", "return 4 * hidden * (embed_dim + hidden)", "ex3-lstm_param_count"),
+    "03": ("my_upsample2x", "return x.repeat(1, 1, 2, 2)", "ex1-upsample2x"),
+    "04": ("my_ucb_map", "return beta * m_p + m_u", "ex2-ucb_map"),
+    "05": ("best_valid_question", "return valid[0]", "ex3-best_valid_question"),
+    "06": ("conformal_threshold", "return float(np.max(scores))", "ex3-conformal_threshold"),
+    "07": ("dls_step", "return J.T @ e", "ex2-dls_step"),
+}
+
+
+def submit(path, tmp_path, student, function=None, body=None) -> None:
+    """A submission: the source lesson, with ``function``'s solution replaced by ``body``."""
     nb = json.loads(path.read_text())
     for cell in nb["cells"]:
         src = "".join(cell["source"])
-        for right, bad in wrong.items():
-            src = src.replace(right, bad)
+        if function and f"def {function}(" in src:
+            pattern = rf"(def {function}\(.*?\n)(\s*)### BEGIN SOLUTION\n.*?### END SOLUTION"
+            src, n = re.subn(pattern, lambda m: f"{m.group(1)}{m.group(2)}{body}", src, count=1,
+                             flags=re.S)
+            assert n == 1, function
         cell["source"] = src.splitlines(keepends=True)
     (tmp_path / "submitted" / student).mkdir(parents=True)
     (tmp_path / "submitted" / student / path.name).write_text(json.dumps(nb))
 
 
-def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_planted_error(tmp_path):
-    lesson = LESSONS[0]  # 00: three exercises, 3 + 2 + 1 points
-    planted(lesson, tmp_path, "alice", {})
-    src = "".join(c for cell in json.loads(lesson.read_text())["cells"] for c in cell["source"])
-    rule = re.search(r"def my_is_success\(px, py, x, y\):\n    ### BEGIN SOLUTION\n(.*?)    ### END SOLUTION",
-                     src, re.S).group(1)
-    planted(lesson, tmp_path, "bob", {rule: "    return abs(px - x) < 20 and abs(py - y) < 20\n"})
+@pytest.mark.parametrize("path", LESSONS, ids=lambda p: p.stem[:2])
+def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_planted_error(
+        tmp_path, path):
+    lesson = path.stem[:2]
+    function, body, loses = PLANTED[lesson]
+    submit(path, tmp_path, "alice")
+    submit(path, tmp_path, "bob", function, body)
     grades = A.grade(tmp_path / "submitted", "notebooks", tmp_path / "grades.csv",
-                     tmp_path / "feedback", only=["00"])
+                     tmp_path / "feedback", only=[lesson])
     points = {(g.student, g.exercise): (g.points, g.max_points) for g in grades}
-    assert points[("alice", "ex1-gaussian_heatmap")] == (3, 3)
-    assert sum(p for (s, _), (p, _) in points.items() if s == "alice") == 6
-    assert points[("bob", "ex3-is_success")] == (0, 1)
-    assert sum(p for (s, _), (p, _) in points.items() if s == "bob") == 5
+    most = {e: m for (_, e), (_, m) in points.items()}
+    assert loses in most and all(points[("alice", e)] == (m, m) for e, m in most.items()), points
+    for e, m in most.items():
+        assert points[("bob", e)] == ((0, m) if e == loses else (m, m)), (e, points[("bob", e)])
     rows = list(csv.DictReader(open(tmp_path / "grades.csv")))
-    assert len(rows) == 6 and {r["student"] for r in rows} == {"alice", "bob"}
+    assert len(rows) == 2 * len(most) and {r["student"] for r in rows} == {"alice", "bob"}
     for student in ("alice", "bob"):
-        assert (tmp_path / "feedback" / student / f"{lesson.stem}.html").stat().st_size > 1000
+        assert (tmp_path / "feedback" / student / f"{path.stem}.html").stat().st_size > 1000
 
 
 def test_bad_assignment_input_gets_one_line(tmp_path):

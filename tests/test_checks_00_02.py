@@ -9,26 +9,54 @@ from it2p_lite import language as L
 from it2p_lite.graders import lesson00, lesson01, lesson02
 from it2p_lite.lstm import lstm_cell
 
+from helpers import notebook_answer
+
+
+def gaussian(x, y, size, variance=500.0):
+    """A student's ground-truth heatmap, with the variance as a parameter."""
+    c = (np.arange(size) + 0.5) * 250 / size - 0.5
+    return np.exp(-((c[None, :] - x) ** 2 + (c[:, None] - y) ** 2) / (2 * variance))
+
 
 # ---- lesson 00
 def test_gaussian_heatmap_passes_on_reference(capsys):
-    lesson00.check_gaussian_heatmap(lambda x, y, size: D.gaussian_heatmap(x, y, size=size))
+    lesson00.check_gaussian_heatmap(notebook_answer("00", "my_gaussian_heatmap"))
+    lesson00.check_gaussian_heatmap(gaussian)
     assert capsys.readouterr().out.startswith("passed: ")
 
 
 def test_gaussian_heatmap_fails_with_wrong_variance():
     with pytest.raises(AssertionError, match="variance"):
-        lesson00.check_gaussian_heatmap(
-            lambda x, y, size: D.gaussian_heatmap(x, y, size=size, variance=22.4))
+        lesson00.check_gaussian_heatmap(lambda x, y, size: gaussian(x, y, size, variance=22.4))
 
 
 def test_gaussian_heatmap_fails_with_x_and_y_swapped():
     with pytest.raises(AssertionError, match="mirrored"):
-        lesson00.check_gaussian_heatmap(lambda x, y, size: D.gaussian_heatmap(y, x, size=size))
+        lesson00.check_gaussian_heatmap(lambda x, y, size: gaussian(y, x, size))
+
+
+@pytest.mark.parametrize("shortcut", [
+    D.gaussian_heatmap,                                           # the package's function itself
+    lambda x, y, size: D.gaussian_heatmap(x, y, size=size),       # a lambda around it
+    lambda x, y, size: (lambda f: f(x, y, size))(D.gaussian_heatmap),  # passed along
+])
+def test_gaussian_heatmap_refuses_the_packages_own(shortcut):
+    with pytest.raises(AssertionError, match="package's data.gaussian_heatmap"):
+        lesson00.check_gaussian_heatmap(shortcut)
+
+
+def test_a_shortcut_imported_under_another_name_is_refused(tmp_path, monkeypatch):
+    (tmp_path / "student.py").write_text(
+        "from it2p_lite.data import heatmap_argmax as where\n\n"
+        "def my_heatmap_to_pixel(heatmap):\n    return where(heatmap)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    from student import my_heatmap_to_pixel
+    with pytest.raises(AssertionError, match="package's data.heatmap_argmax"):
+        lesson00.check_heatmap_to_pixel(my_heatmap_to_pixel)
 
 
 def test_heatmap_to_pixel_passes_on_reference(capsys):
-    lesson00.check_heatmap_to_pixel(D.heatmap_argmax)
+    lesson00.check_heatmap_to_pixel(notebook_answer("00", "my_heatmap_to_pixel"))
     assert "passed" in capsys.readouterr().out
 
 
@@ -42,11 +70,11 @@ def test_heatmap_to_pixel_fails_without_half_cell():
 
 def test_heatmap_to_pixel_fails_with_row_and_column_swapped():
     with pytest.raises(AssertionError, match="swapped"):
-        lesson00.check_heatmap_to_pixel(lambda m: D.heatmap_argmax(m)[::-1])
+        lesson00.check_heatmap_to_pixel(lambda m: notebook_answer("00", "my_heatmap_to_pixel")(m)[::-1])
 
 
 def test_is_success_passes_on_reference(capsys):
-    lesson00.check_is_success(D.is_success)
+    lesson00.check_is_success(notebook_answer("00", "my_is_success"))
     assert "passed" in capsys.readouterr().out
 
 
@@ -57,7 +85,7 @@ def test_is_success_fails_with_20px_at_250():
 
 # ---- lesson 01
 def test_tokenize_passes_on_reference(capsys):
-    lesson01.check_tokenize(L.tokenize)
+    lesson01.check_tokenize(notebook_answer("01", "my_tokenize"))
     assert "passed" in capsys.readouterr().out
 
 
@@ -98,7 +126,7 @@ def test_pca_fails_without_centring():
 
 # ---- lesson 02
 def test_lstm_cell_passes_on_reference(capsys):
-    lesson02.check_lstm_cell(lstm_cell)
+    lesson02.check_lstm_cell(notebook_answer("02", "my_lstm_cell"))
     assert "passed" in capsys.readouterr().out
 
 
@@ -114,7 +142,7 @@ def test_lstm_cell_fails_with_input_and_forget_swapped():
 
 def test_lstm_cell_fails_without_output_gate():
     def no_o(x, h, c, w_ih, w_hh, b_ih, b_hh):
-        _, c = lstm_cell(x, h, c, w_ih, w_hh, b_ih, b_hh)
+        _, c = notebook_answer("02", "my_lstm_cell")(x, h, c, w_ih, w_hh, b_ih, b_hh)
         return torch.tanh(c), c
     with pytest.raises(AssertionError, match="h_t is wrong"):
         lesson02.check_lstm_cell(no_o)
@@ -138,3 +166,8 @@ def test_lstm_param_count_passes_on_reference(capsys):
 def test_lstm_param_count_fails_with_one_bias():
     with pytest.raises(AssertionError, match="two bias"):
         lesson02.check_lstm_param_count(lambda e, h: 4 * h * (e + h) + 4 * h)
+
+
+def test_lstm_cell_refuses_the_packages_own():
+    with pytest.raises(AssertionError, match="package's lstm.lstm_cell"):
+        lesson02.check_lstm_cell(lambda *args: lstm_cell(*args))

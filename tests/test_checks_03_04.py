@@ -10,10 +10,12 @@ from it2p_lite.graders import lesson03, lesson04
 from it2p_lite.hourglass import upsample2x
 from it2p_lite.uncertainty import mean_and_std, ucb_map
 
+from helpers import notebook_answer
+
 
 # ---- lesson 03
 def test_upsample2x_passes_on_reference(passes):
-    passes(lesson03.check_upsample2x, upsample2x)
+    passes(lesson03.check_upsample2x, notebook_answer("03", "my_upsample2x"))
 
 
 def test_upsample2x_passes_with_interpolate(passes):
@@ -88,7 +90,7 @@ def test_mirror_example_fails_with_axes_mixed_up():
 
 # ---- lesson 04
 def test_mean_and_std_passes_on_reference(passes):
-    passes(lesson04.check_mean_and_std, mean_and_std)
+    passes(lesson04.check_mean_and_std, notebook_answer("04", "my_mean_and_std"))
 
 
 def test_mean_and_std_passes_with_torch_std(passes):
@@ -124,7 +126,7 @@ def test_mean_and_std_fails_with_variance():
 
 
 def test_ucb_map_passes_on_reference(passes):
-    passes(lesson04.check_ucb_map, ucb_map)
+    passes(lesson04.check_ucb_map, notebook_answer("04", "my_ucb_map"))
 
 
 def test_ucb_map_fails_with_beta_on_m_p():
@@ -138,7 +140,7 @@ def test_ucb_map_fails_with_wrong_default():
 
 
 def _reference_rate(preds, targets):
-    hits = [D.is_success(px, py, x, y) for (px, py), (x, y) in zip(preds, targets)]
+    hits = [np.hypot(px - x, py - y) * 256 / 250 < 20 for (px, py), (x, y) in zip(preds, targets)]
     return 100.0 * sum(hits) / len(hits)
 
 
@@ -157,3 +159,16 @@ def test_success_rate_fails_with_20px_at_250():
 def test_success_rate_fails_with_fraction():
     with pytest.raises(AssertionError, match="fraction"):
         lesson04.check_success_rate(lambda p, t: _reference_rate(p, t) / 100)
+
+
+@pytest.mark.parametrize("check, shortcut, name", [
+    (lesson03.check_upsample2x, upsample2x, "hourglass.upsample2x"),
+    (lesson04.check_mean_and_std, lambda s: mean_and_std(s), "uncertainty.mean_and_std"),
+    (lesson04.check_ucb_map, lambda m_p, m_u, beta=2.0: ucb_map(m_p, m_u, beta), "uncertainty.ucb_map"),
+    (lesson04.check_success_rate,
+     lambda preds, targets: 100.0 * np.mean([D.is_success(*p, *t) for p, t in zip(preds, targets)]),
+     "data.is_success"),
+])
+def test_graders_of_lessons_03_04_refuse_the_packages_own(check, shortcut, name):
+    with pytest.raises(AssertionError, match=f"package's {name}"):
+        check(shortcut)

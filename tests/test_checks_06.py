@@ -27,13 +27,14 @@ def test_simulator_answer_passes_on_reference(passes):
     passes(lesson06.check_simulator_answer, _reference_answer)
 
 
-def test_simulator_answer_passes_on_the_package(passes):
-    from it2p_lite.interaction.simulator import answer
+def test_simulator_answer_refuses_the_packages_own():
+    from it2p_lite.interaction.simulator import answer as reply
 
     def via_package(case, question, command, valid):
-        ans = answer(case, question, command, valid)
+        ans = reply(case, question, command, valid)
         return None if ans.refused else ans.words
-    passes(lesson06.check_simulator_answer, via_package)
+    with pytest.raises(AssertionError, match="package's interaction.simulator.answer"):
+        lesson06.check_simulator_answer(via_package)
 
 
 def _without(rule):
@@ -152,9 +153,10 @@ def test_conformal_threshold_passes_on_reference(passes):
     passes(lesson06.check_conformal_threshold, brute_force_threshold)
 
 
-def test_conformal_threshold_passes_on_the_package(passes):
+def test_conformal_threshold_refuses_the_packages_own():
     from it2p_lite.interaction.ask_or_act import conformal_threshold
-    passes(lesson06.check_conformal_threshold, conformal_threshold)
+    with pytest.raises(AssertionError, match="itself"):
+        lesson06.check_conformal_threshold(conformal_threshold)
 
 
 def _no_correction(scores, wrong, level):

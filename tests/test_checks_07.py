@@ -5,6 +5,8 @@ import pytest
 from it2p_lite.graders import lesson07
 from it2p_lite.pick import kinematics as R
 
+from helpers import notebook_answer
+
 
 # ---- pixel -> table point
 def _pixel_to_table(cam, u, v):
@@ -14,7 +16,11 @@ def _pixel_to_table(cam, u, v):
 
 def test_pixel_to_table_passes_on_reference(passes):
     passes(lesson07.check_pixel_to_table, _pixel_to_table)
-    passes(lesson07.check_pixel_to_table, lambda cam, u, v: cam.pixel_to_table(u, v))
+
+
+def test_pixel_to_table_refuses_the_cameras_own_method():
+    with pytest.raises(AssertionError, match="package's pick.kinematics.Camera.pixel_to_table"):
+        lesson07.check_pixel_to_table(lambda cam, u, v: cam.pixel_to_table(u, v))
 
 
 def test_pixel_to_table_fails_with_swapped_axes():
@@ -37,10 +43,12 @@ def test_pixel_to_table_fails_off_the_table():
 
 # ---- one DLS step
 def test_dls_step_passes_on_reference(passes):
-    passes(lesson07.check_dls_step, R.dls_step)
-    passes(lesson07.check_dls_step,
-           lambda J, e, lam: np.linalg.solve(J.T @ J + lam * np.eye(J.shape[1]), J.T @ e) if lam > 0
-           else R.dls_step(J, e, lam))
+    passes(lesson07.check_dls_step, notebook_answer("07", "dls_step"))
+
+
+def test_dls_step_refuses_the_packages_own():
+    with pytest.raises(AssertionError, match="package's pick.kinematics.dls_step"):
+        lesson07.check_dls_step(R.dls_step)
 
 
 def test_dls_step_fails_as_a_gradient_step():
@@ -87,3 +95,8 @@ def test_block_follows_fails_when_the_block_moves_before_the_grasp():
     with pytest.raises(AssertionError, match="before the grasp"):
         lesson07.check_block_follows(lambda G, k0, b: np.array(
             [G[k] @ np.linalg.solve(G[k0], b) for k in range(len(G))]))
+
+
+def test_dls_step_without_damping_gets_the_pseudo_inverse_hint():
+    with pytest.raises(AssertionError, match="plain pseudo-inverse"):
+        lesson07.check_dls_step(lambda J, e, lam: np.linalg.pinv(J) @ e)

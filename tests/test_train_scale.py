@@ -33,8 +33,8 @@ def test_paper_size_network_takes_a_training_step_in_bf16_on_the_cpu(dataset, tm
     def record_dtype(_module, _inputs, out):
         seen.setdefault("dtype", out.dtype)
 
-    def spy(cfg):
-        model = build(cfg)
+    def spy(cfg, *args):
+        model = build(cfg, *args)
         model.stem.register_forward_hook(record_dtype)
         seen["init"] = {k: v.clone() for k, v in model.state_dict().items()}
         return model

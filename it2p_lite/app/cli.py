@@ -139,6 +139,11 @@ def _grade(args) -> int:
     return 0
 
 
+def _time_lessons(args) -> int:
+    from .lesson_times import main as time_main
+    return time_main(args)
+
+
 def _bench(args) -> int:
     from .bench import main as bench_main
     return bench_main(args)
@@ -251,6 +256,15 @@ def parser() -> argparse.ArgumentParser:
     gr.add_argument("--feedback", default="feedback")
     gr.add_argument("--lessons", nargs="*", default=None, metavar="NN", help="only these lessons")
     gr.set_defaults(fn=_grade)
+
+    tl = sub.add_parser("time-lessons", help="run every lesson as CI does and print how long each takes")
+    tl.add_argument("--source", default="notebooks")
+    tl.add_argument("--lessons", nargs="*", default=None, metavar="NN")
+    tl.add_argument("--full", action="store_true", help="full mode instead of fast mode")
+    tl.add_argument("--shared-cache", dest="empty_cache", action="store_false",
+                    help="one cache for all lessons (default: each from an empty cache)")
+    tl.add_argument("--cache", default=None, help=argparse.SUPPRESS)
+    tl.set_defaults(fn=_time_lessons)
 
     c = sub.add_parser("check-data", help="validate a dataset folder")
     c.add_argument("root", nargs="?", default=None)

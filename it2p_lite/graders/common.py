@@ -1,7 +1,11 @@
 """Shared by the lesson graders: the pass line every check prints, the numeric-array
-coercion that the lesson 00 and 07 graders use, and the pick of the first hint that fits.
+coercion that the lesson 00 and 07 graders use, the pick of the first hint that fits, and
+the guard that refuses a student function calling the package's own answer.
 """
 from __future__ import annotations
+
+import functools
+import sys
 
 import numpy as np
 
@@ -20,3 +24,41 @@ def _as_float_array(a, what):
 def first_hint(*cases: tuple[bool, str]) -> str:
     """The hint of the first (condition, hint) pair whose condition holds, else ""."""
     return next((hint for holds, hint in cases if holds), "")
+
+
+def refuse_shortcuts(fn, *references):
+    """``fn`` wrapped so that a call of one of ``references`` (the package's own answer to
+    the exercise) from inside it, however it is reached (directly, a lambda, an alias under
+    another name, a helper), fails the check with a message saying so."""
+    names = {r.__code__: f"{r.__module__.removeprefix('it2p_lite.')}.{r.__qualname__}"
+             for r in (getattr(r, "__func__", r) for r in references)}
+    if getattr(fn, "__func__", fn) in {getattr(r, "__func__", r) for r in references}:
+        raise AssertionError(f"this is the package's {names[getattr(fn, '__func__', fn).__code__]} "
+                             "itself: the exercise is to write it yourself")
+
+    def shortcut(hits):
+        return AssertionError(f"your function calls the package's {hits[0]}, the answer itself: "
+                              "the exercise is to write it yourself")
+
+    @functools.wraps(fn)
+    def guarded(*args, **kwargs):
+        hits = []
+
+        def watch(frame, event, _arg):
+            if event == "call" and frame.f_code in names:
+                hits.append(names[frame.f_code])
+
+        previous = sys.getprofile()
+        sys.setprofile(watch)
+        try:
+            out = fn(*args, **kwargs)
+        except Exception:
+            if hits:
+                raise shortcut(hits) from None
+            raise
+        finally:
+            sys.setprofile(previous)
+        if hits:
+            raise shortcut(hits)
+        return out
+    return guarded

@@ -6,13 +6,14 @@ from __future__ import annotations
 import numpy as np
 
 from .. import data as D
-from .common import _as_float_array, passed
+from .common import _as_float_array, passed, refuse_shortcuts
 
 
 def check_gaussian_heatmap(fn) -> None:
     """``fn(x, y, size)`` -> the (size, size) ground-truth heatmap M_p^gt of eq. (2): a Gaussian
     of variance 500 px^2 around (x, y) in the 250 px image, peak 1, sampled at the centres
     of a size x size grid (compared with ``data.gaussian_heatmap``)."""
+    fn = refuse_shortcuts(fn, D.gaussian_heatmap)
     cases = [(125.0, 125.0, 64), (0.0, 0.0, 64), (249.0, 10.0, 64), (100.3, 57.0, 64),
              (60.0, 200.0, 32), (-30.0, 300.0, 16)]
     for x, y, size in cases:
@@ -40,6 +41,7 @@ def check_gaussian_heatmap(fn) -> None:
 def check_heatmap_to_pixel(fn) -> None:
     """``fn(heatmap)`` -> (x column, y row) in the 250 px image of the heatmap's highest
     cell (its centre), compared with ``data.heatmap_argmax``."""
+    fn = refuse_shortcuts(fn, D.heatmap_argmax)
     rng = np.random.default_rng(0)
     maps = [D.gaussian_heatmap(200, 30), D.gaussian_heatmap(10, 240), D.gaussian_heatmap(125, 125),
             D.gaussian_heatmap(77, 160, size=32), rng.random((64, 64)), rng.random((16, 16))]
@@ -64,6 +66,7 @@ def check_heatmap_to_pixel(fn) -> None:
 def check_is_success(fn) -> None:
     """``fn(px, py, x, y)`` -> True when the prediction lies within 20 px of the target at
     256 px image size (coordinates are given at 250 px), like ``data.is_success``."""
+    fn = refuse_shortcuts(fn, D.is_success)
     cases = [(100, 100, 100, 100), (0, 0, 19.0, 0), (0, 0, 19.5, 0), (0, 0, 19.56, 0),
              (0, 0, 0, 19.8), (50, 50, 63.7, 63.7), (50, 50, 64.1, 64.1), (10, 200, 240, 30),
              (120.0, 80.0, 120.0, 99.0), (120.0, 80.0, 120.0, 100.0)]

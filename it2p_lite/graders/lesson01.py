@@ -6,11 +6,12 @@ from __future__ import annotations
 import numpy as np
 
 from .. import language as L
-from .common import passed
+from .common import passed, refuse_shortcuts
 
 
 def check_tokenize(fn) -> None:
     """``fn(command)`` -> lower-case alphabetic words, like ``language.tokenize``."""
+    fn = refuse_shortcuts(fn, L.tokenize)
     cases = ["pick up the red block", "Pick up the RED block!", "  pick   up\tthe block \n",
              "pick up the block, on the left.", "the 2nd block from the left", "",
              "don't pick the upper-left one", "PURPLE"]

@@ -7,12 +7,13 @@ import torch
 from torch import nn
 
 from ..lstm import lstm_cell
-from .common import passed
+from .common import passed, refuse_shortcuts
 
 
 def check_lstm_cell(fn) -> None:
     """``fn(x, h, c, w_ih, w_hh, b_ih, b_hh)`` -> (h_t, c_t): one LSTM step with torch's
     gate order (input, forget, cell, output), compared with ``lstm.lstm_cell``."""
+    fn = refuse_shortcuts(fn, lstm_cell)
     g = torch.Generator().manual_seed(0)
     for n_in, hid, batch in [(5, 3, 4), (50, 8, 2), (7, 4, None)]:
         shape = (batch,) if batch else ()

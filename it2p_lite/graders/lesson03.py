@@ -10,13 +10,14 @@ import torch.nn.functional as F
 from .. import data as D
 from .. import language as L
 from ..hourglass import upsample2x
-from .common import first_hint, passed
+from .common import first_hint, passed, refuse_shortcuts
 
 
 def check_upsample2x(fn) -> None:
     """``fn(x)`` -> nearest-neighbour 2x upsampling of a (N, C, H, W) tensor: every cell
     becomes a 2 x 2 block of copies, like ``hourglass.upsample2x`` and
     ``F.interpolate(x, scale_factor=2, mode="nearest")``."""
+    fn = refuse_shortcuts(fn, upsample2x)
     g = torch.Generator().manual_seed(3)
     shapes = [(1, 1, 2, 2), (2, 3, 4, 5), (1, 32, 8, 8), (3, 2, 1, 1), (1, 1, 1, 7), (4, 1, 6, 3)]
     for shape in shapes:

@@ -7,14 +7,15 @@ import numpy as np
 import torch
 
 from .. import data as D
-from ..uncertainty import BETA, ucb_map
-from .common import passed
+from ..uncertainty import BETA, mean_and_std, ucb_map
+from .common import passed, refuse_shortcuts
 
 
 def check_mean_and_std(fn) -> None:
     """``fn(samples)`` -> (M_p, M_u) over the first axis of a (T, H, W) tensor of T sampled
     heatmaps: the mean (eq. 3) and the square root of the predictive variance
     E[M^2] - M_p^2 (eqs. 4-5), i.e. the standard deviation that divides by T, not T - 1."""
+    fn = refuse_shortcuts(fn, mean_and_std)
     g = torch.Generator().manual_seed(5)
     cases = [torch.randn(100, 8, 8, generator=g),
              torch.rand(5, 64, 64, generator=g) * 0.5 - 0.1,
@@ -55,6 +56,7 @@ def check_mean_and_std(fn) -> None:
 def check_ucb_map(fn) -> None:
     """``fn(m_p, m_u, beta=2.0)`` -> M_c = M_p + beta * M_u (eq. 6), like
     ``uncertainty.ucb_map``; called once without beta to test the paper's default."""
+    fn = refuse_shortcuts(fn, ucb_map)
     g = torch.Generator().manual_seed(6)
     m_p, m_u = torch.rand(64, 64, generator=g), torch.rand(64, 64, generator=g) * 0.2
     cases = [(m_p, m_u, 2.0), (m_p, m_u, 0.0), (m_p, m_u, 0.5), (m_p, torch.zeros(64, 64), 3.0),
@@ -83,6 +85,7 @@ def check_success_rate(fn) -> None:
     """``fn(predictions, targets)`` -> the percentage (0-100) of predicted pixels (px, py)
     that lie within 20 px of their target (x, y) at 256 px image size; all coordinates are
     at 250 px, so the radius there is 20 * 250 / 256 = 19.53 px (``data.is_success``)."""
+    fn = refuse_shortcuts(fn, D.is_success)
     rng = np.random.default_rng(7)
     t = rng.uniform(0, 250, size=(200, 2))
     ang = rng.uniform(0, 2 * np.pi, 200)

@@ -8,10 +8,11 @@ import torch
 
 from .. import data as D
 from ..interaction.ask_or_act import conformal_threshold
+from ..interaction.lookahead import score_maps
 from ..interaction.maps import as_mass, near_peak, peak_share
 from ..interaction.simulator import answer
 from ..vocabulary import PAPER, QUESTION_WORDS, Question
-from .common import passed
+from .common import passed, refuse_shortcuts
 
 
 def _simulator_cases_for_check():
@@ -55,6 +56,7 @@ def check_simulator_answer(fn) -> None:
     appends to ``command`` (a list of str), or None when the simulator refuses the
     question; for colour and position questions (not "This one?"), compared with
     ``simulator.answer``."""
+    fn = refuse_shortcuts(fn, answer)
     cases = _simulator_cases_for_check()
     counts = {"refused": 0, "colour": 0, "position": 0}
     for k, (case, q, command, valid) in enumerate(cases):
@@ -121,6 +123,7 @@ def check_expected_uncertainty(fn) -> None:
     (``dialogue.score_maps``): sum over the answers a of p(a) * (1 - peak_share(map_a)),
     with p(a) the share of the current M_p's mass (``as_mass``) within 20 px of map_a's
     peak (``near_peak``), normalised over the answers (equal weights if all are 0)."""
+    fn = refuse_shortcuts(fn, score_maps)
     def blob(*blocks):
         return torch.from_numpy(sum(w * D.gaussian_heatmap(x, y) for x, y, w in blocks)).float()
 
@@ -196,6 +199,7 @@ def check_conformal_threshold(fn) -> None:
     (n * risk(tau) + 1) / (n + 1) <= 1 - level, risk(tau) = (1/n) * #{wrong with score <= tau};
     acting on a score acts on all equal ones; -inf when no tau qualifies (compared with
     ``ask_or_act.conformal_threshold``)."""
+    fn = refuse_shortcuts(fn, conformal_threshold)
     cases = _conformal_cases_for_check()
     refs = [conformal_threshold(s, w, level) for s, w, level in cases]
     gots = []

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..pick import kinematics as R
-from .common import _as_float_array, passed
+from .common import _as_float_array, passed, refuse_shortcuts
 
 
 def _cameras():
@@ -19,6 +19,7 @@ def check_pixel_to_table(fn) -> None:
     (u column, v row) sees: the ray K^-1 [u, v, 1], turned into the base frame by
     ``camera.rotation``, from ``camera.position`` to the plane z = ``camera.table_z``
     (compared with ``robot.Camera.pixel_to_table``)."""
+    fn = refuse_shortcuts(fn, R.Camera.pixel_to_table)
     pixels = [(124.5, 124.5), (-0.5, -0.5), (249.5, -0.5), (30.0, 200.0), (200.0, 41.0)]
     for c, cam in enumerate(_cameras()):
         for u, v in pixels:
@@ -45,9 +46,29 @@ def check_pixel_to_table(fn) -> None:
     passed("pixel_to_table matches robot.Camera on 4 cameras x 5 pixels, incl. the image's corners")
 
 
+def _dls_hint(fn, cases) -> str:
+    """The hint of the wrong formula that ``fn`` follows in every case, else ""."""
+    formulas = (
+        (lambda J, e, lam: J.T @ e, " (that is the gradient step J^T e: the inverse of J J^T + "
+                                    "damping I is missing)"),
+        (lambda J, e, lam: np.linalg.pinv(J) @ e, " (that is the plain pseudo-inverse: add the damping)"),
+        (lambda J, e, lam: J.T @ np.linalg.solve(J @ J.T + lam ** 2 * np.eye(len(e)), e),
+         " (here damping is added as it is, not squared)"))
+    try:
+        outs = [np.asarray(fn(J.copy(), e.copy(), lam), float).reshape(-1) for J, e, lam in cases]
+    except Exception:  # noqa: BLE001 - no hint for an answer that fails elsewhere
+        return ""
+    for formula, hint in formulas:
+        if all(np.isfinite(o).all() and o.shape == (J.shape[1],)
+               and np.allclose(o, formula(J, e, lam), atol=1e-6) for o, (J, e, lam) in zip(outs, cases)):
+            return hint
+    return ""
+
+
 def check_dls_step(fn) -> None:
     """``fn(J, e, damping)`` -> the damped-least-squares step dq = J^T (J J^T + damping I)^-1 e
     (equivalently (J^T J + damping I)^-1 J^T e) for a task Jacobian J (m x n) and error e (m)."""
+    fn = refuse_shortcuts(fn, R.dls_step)
     rng = np.random.default_rng(7)
     J_sing = rng.normal(size=(5, 7))
     J_sing[4] = J_sing[3]                          # two equal rows: J J^T is singular
@@ -67,13 +88,7 @@ def check_dls_step(fn) -> None:
             f"case {k}: dq should have one entry per joint ({J.shape[1]}), got shape {got.shape}"
         if np.allclose(got, ref, atol=1e-8, rtol=1e-6):
             continue
-        hint = ""
-        if np.allclose(got, J.T @ e, atol=1e-8):
-            hint = " (that is the gradient step J^T e: the inverse of J J^T + damping I is missing)"
-        elif lam > 0 and np.allclose(got, J.T @ np.linalg.solve(J @ J.T + lam ** 2 * np.eye(len(e)), e), atol=1e-8):
-            hint = " (here damping is added as it is, not squared)"
-        elif np.isfinite(got).all() and np.allclose(got, np.linalg.pinv(J) @ e, atol=1e-6):
-            hint = " (that is the plain pseudo-inverse: add the damping)"
+        hint = _dls_hint(fn, cases)
         raise AssertionError(f"case {k} (J {J.shape[0]}x{J.shape[1]}, damping {lam}): dq differs "
                              f"from the reference by up to {float(np.abs(got - ref).max()):.3g}{hint}")
     passed("dls_step matches J^T (J J^T + damping I)^-1 e in 5 cases, incl. a singular J")
@@ -84,6 +99,7 @@ def check_block_follows(fn) -> None:
     ``grippers`` (N, 4, 4) are the gripper's poses, ``k0`` the step the fingers close, and
     ``block`` the block's pose then; the block keeps its pose in the gripper's frame:
     B_k = G_k G_k0^-1 block for k >= k0, and ``block`` before."""
+    fn = refuse_shortcuts(fn, R.pick_trajectory)
     tr = R.pick_trajectory(R.Camera().pixel_to_table(70, 180), steps=6)
     G = np.array([R.frame_pose(q, f"{tr.arm}_gripper") for q in tr.q])
     k0 = int(tr.grasped.argmax())
