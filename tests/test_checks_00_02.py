@@ -55,9 +55,8 @@ def test_a_shortcut_imported_under_another_name_is_refused(tmp_path, monkeypatch
         lesson00.check_heatmap_to_pixel(my_heatmap_to_pixel)
 
 
-def test_heatmap_to_pixel_passes_on_reference(capsys):
-    lesson00.check_heatmap_to_pixel(notebook_answer("00", "my_heatmap_to_pixel"))
-    assert "passed" in capsys.readouterr().out
+def test_heatmap_to_pixel_passes_on_reference(passes):
+    passes(lesson00.check_heatmap_to_pixel, notebook_answer("00", "my_heatmap_to_pixel"))
 
 
 def test_heatmap_to_pixel_fails_without_half_cell():
@@ -125,9 +124,8 @@ def test_pca_fails_without_centring():
 
 
 # ---- lesson 02
-def test_lstm_cell_passes_on_reference(capsys):
-    lesson02.check_lstm_cell(notebook_answer("02", "my_lstm_cell"))
-    assert "passed" in capsys.readouterr().out
+def test_lstm_cell_passes_on_reference(passes):
+    passes(lesson02.check_lstm_cell, notebook_answer("02", "my_lstm_cell"))
 
 
 def test_lstm_cell_fails_with_input_and_forget_swapped():
