@@ -85,16 +85,14 @@ def through_predict(ds: D.Dataset, samples: int = 100, policy=None) -> dict:
     shipped policy's ``next_question``)."""
     shipped = shipped_policy()
     pred = Predictor(samples=samples, policy=policy if policy is not None else shipped)
-    demo_robot = Robot(pred.model, samples=samples)
     hits = same_as_demo = 0
     cases = ds.simulator_cases()
     for case in cases:
         path = str(ds.image_path(case.image))
         first = pred.predict(path, case.text)
         q = first["questions"][0]
-        demo_robot.look(ds.image(case.image))
-        m_p, m_u = demo_robot.heatmaps(case.text)
-        same_as_demo += q == one_question(shipped.chooser).next_question(demo_robot, case.text, m_p, m_u)
+        m_p, m_u = pred.robot.heatmaps(case.text)  # kept from predict: the same robot, image, maps
+        same_as_demo += q == one_question(shipped.chooser).next_question(pred.robot, case.text, m_p, m_u)
         valid = ds.questions("ambiguous", case.image).get(case.text, [])
         ans = answer(case, q, case.text, valid, pointed=(first["x"], first["y"]))
         if not ans.ok:

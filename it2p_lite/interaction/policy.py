@@ -16,12 +16,12 @@ from dataclasses import dataclass
 
 import torch
 
-from ..language import tokenize
 from ..vocabulary import PAPER, Vocabulary
 from ..weights import act_threshold
 from .ask_or_act import CalibratedStop
 from .choosers import CombinedChooser, FQChooser, GroundedChooser
 from .maps import command_kinds, peak_share
+from .simulator import repeats
 
 # The confident stopping rule, read from ``lookahead.calibrate()`` on 46 training images:
 # M_p's peak holds >= CONFIDENT_SHARE of what an ideal one-block map holds, and max M_u <=
@@ -106,7 +106,6 @@ class Policy:
         vocab = robot.vocabulary
         skip = (known_kinds(command, asked if answered is None else answered, vocab)
                 if self.skip_known else set())
-        words = set(tokenize(command))
         for q in self.ranking(robot, command, m_p, m_u):
             if q in asked:
                 continue
@@ -114,7 +113,7 @@ class Policy:
                 if self.confirm:
                     return q
                 continue
-            if not (set(vocab.words(q)) & words) and vocab.kind(q) not in skip:
+            if not repeats(q, command, vocab) and vocab.kind(q) not in skip:
                 return q
         return None
 
