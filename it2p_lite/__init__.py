@@ -2,7 +2,7 @@
 
 The package is a house of layers: a module imports only modules listed before it in
 ``LAYERS`` (``tests/test_layers.py`` checks every import, in functions too). Lessons
-00-05 are flat modules; the interactive half (06), the pick (07), training, the programs
+00-05 are flat modules; the interactive half (06-07), the pick (08), training, the programs
 and the graders are subpackages.
 """
 __version__ = "0.1.0"
@@ -17,14 +17,14 @@ LAYERS = (
     "uncertainty", "baseline", "evaluate",  # 04: MC dropout, the baseline, the paper's table
     "questions",                        # 05: F_Q
     "weights",                          # the shipped networks
-    "interaction.simulator", "interaction.maps", "interaction.robot",  # 06
+    "interaction.simulator", "interaction.maps", "interaction.robot",  # 06-07
     "interaction.lookahead", "interaction.grounded", "interaction.choosers",
     "interaction.ask_or_act", "interaction.policy", "interaction.loop",
     "interaction.evaluation", "interaction.panel",
-    "pick.kinematics", "pick.server", "pick.scene",  # 07
+    "pick.kinematics", "pick.server", "pick.scene",  # 08
     "training.configs", "training.distributed", "training.map_cache", "training.calibration",
     "training.tasks", "training.loop",
     "app.fetch", "app.predict", "app.calibrate", "app.reproduce", "app.demo", "app.bench",
     "app.assignments", "app.lesson_times", "app.cli",
-    "graders.common", *(f"graders.lesson{k:02d}" for k in range(8)),
+    "graders.common", *(f"graders.lesson{k:02d}" for k in range(9)),
 )

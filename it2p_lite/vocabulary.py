@@ -5,7 +5,7 @@ Each question has a label ("upperright"), the words its "yes" appends to the com
 ("Upper right one?") and its label in a mirrored image (what a left-right or an up-down
 flip turns it into). Every module reads the questions from a ``Vocabulary``; network sizes
 come from ``len(vocabulary)``. ``Vocabulary.with_question`` makes a larger one, so a new
-question type is one entry here (lesson 06 adds one).
+question type is one entry here (lesson 07 adds one).
 
 Introduced in lesson 05 (``notebooks/05_questions.ipynb``).
 """

@@ -1,5 +1,5 @@
 """The shipped, trained networks: ``load_t2p()``, ``load_baseline()``, ``load_qgn()`` (and
-``load_network(name, build)`` for any other, e.g. the grounded chooser of lesson 06) read
+``load_network(name, build)`` for any other, e.g. the grounded chooser of lesson 07) read
 ``it2p_lite/weights/*.pt`` after checking each file's sha256 against the manifest, with
 ``torch.load(weights_only=True)`` so a file can hold tensors only, never code.
 

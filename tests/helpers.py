@@ -65,14 +65,14 @@ def notebook_answer(lesson: str, name: str):
 
     from it2p_lite import data as D
     from it2p_lite import language as L
-    from it2p_lite.interaction import maps
+    from it2p_lite.interaction import maps, simulator
     from it2p_lite.pick import kinematics as R
     nb = next(Path(__file__).resolve().parents[1].glob(f"notebooks/{lesson}_*.ipynb"))
     for cell in json.loads(nb.read_text())["cells"]:
         src = "".join(cell["source"])
         if cell["cell_type"] == "code" and f"def {name}(" in src and "### BEGIN SOLUTION" in src:
             space = {"np": np, "torch": torch, "F": F, "nn": nn, "D": D, "L": L, "R": R,
-                     "maps": maps, "math": math, "re": re}
+                     "maps": maps, "simulator": simulator, "math": math, "re": re}
             exec(compile(src, f"{nb.name}:{name}", "exec"), space)  # noqa: S102 - our notebook
             return space[name]
     raise LookupError(f"no solution cell defines {name} in {nb.name}")

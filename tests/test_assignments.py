@@ -23,6 +23,12 @@ def exercises(nb) -> list[tuple[int, int, dict]]:
     return out
 
 
+def investigations(nb) -> list[tuple[int, dict]]:
+    """(answer cell, its nbgrader metadata) of each investigation: a written answer, graded by hand."""
+    return [(k, c["metadata"]["nbgrader"]) for k, c in enumerate(nb["cells"])
+            if c["cell_type"] == "markdown" and c["metadata"].get("nbgrader", {}).get("grade")]
+
+
 @pytest.mark.parametrize("path", LESSONS, ids=lambda p: p.stem[:2])
 def test_every_exercise_of_the_source_is_marked_and_carries_points(path):
     nb = json.loads(path.read_text())
@@ -37,6 +43,11 @@ def test_every_exercise_of_the_source_is_marked_and_carries_points(path):
     first = "".join(nb["cells"][0]["source"])
     assert f"{len(found)} graded exercises, {total} points in all" in first, path.name
     ids = [m["grade_id"] for _, _, m in found]
+    for k, meta in investigations(nb):  # the teacher's reference answer, worth points
+        assert meta.get("solution") is True and meta.get("points", 0) > 0, (path.name, k)
+        assert "Reference answer" in "".join(nb["cells"][k]["source"]), (path.name, k)
+        assert f"investigation graded by hand ({meta['points']} points" in first, path.name
+        ids.append(meta["grade_id"])
     assert len(set(ids)) == len(ids)
 
 
@@ -51,6 +62,10 @@ def test_the_release_has_stubs_locked_graders_and_no_outputs(tmp_path):
         stubs = sum("".join(c["source"]).count("raise NotImplementedError()") for c in rel["cells"])
         assert stubs == regions > 0, rel_path.name
         assert not any(c.get("outputs") for c in rel["cells"] if c["cell_type"] == "code")
+        assert "Reference answer" not in text, rel_path.name
+        for (_, meta), (k, rel_meta) in zip(investigations(src), investigations(rel)):
+            assert rel_meta["points"] == meta["points"]
+            assert "".join(rel["cells"][k]["source"]).strip() == "YOUR ANSWER HERE"
         for (_, _, meta), (_, grader, rel_meta) in zip(exercises(src), exercises(rel)):
             assert rel_meta["grade_id"] == meta["grade_id"] and rel_meta["points"] == meta["points"]
             assert rel["cells"][grader]["metadata"]["editable"] is False  # locked
@@ -69,7 +84,8 @@ def test_a_release_runs_top_to_bottom_with_only_its_graders_failing(tmp_path, pa
     nb = execute(rel, tmp_path)
     failed = {k for k, c in enumerate(nb.cells) if c.cell_type == "code"
               and any(o.get("output_type") == "error" for o in c.outputs)}
-    graders = {k for k, c in enumerate(nb.cells) if c.metadata.get("nbgrader", {}).get("grade")}
+    graders = {k for k, c in enumerate(nb.cells) if c.cell_type == "code"
+               and c.metadata.get("nbgrader", {}).get("grade")}
     assert failed == graders, f"cells failing that are no grader: {sorted(failed - graders)}"
 
 
@@ -81,8 +97,10 @@ PLANTED = {
     "03": ("my_upsample2x", "return x.repeat(1, 1, 2, 2)", "ex1-upsample2x"),
     "04": ("my_ucb_map", "return beta * m_p + m_u", "ex2-ucb_map"),
     "05": ("best_valid_question", "return valid[0]", "ex3-best_valid_question"),
-    "06": ("conformal_threshold", "return float(np.max(scores))", "ex3-conformal_threshold"),
-    "07": ("dls_step", "return J.T @ e", "ex2-dls_step"),
+    "06": ("my_play_one_question", "return play(robot, ds, case, policy.one_question(chooser))",
+           "ex2-play_one_question"),
+    "07": ("conformal_threshold", "return float(np.max(scores))", "ex2-conformal_threshold"),
+    "08": ("dls_step", "return J.T @ e", "ex2-dls_step"),
 }
 
 
@@ -110,13 +128,19 @@ def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_pla
     submit(path, tmp_path, "bob", function, body)
     grades = A.grade(tmp_path / "submitted", "notebooks", tmp_path / "grades.csv",
                      tmp_path / "feedback", only=[lesson])
-    points = {(g.student, g.exercise): (g.points, g.max_points) for g in grades}
+    by_hand = {g.exercise for g in grades if g.by_hand}
+    nb = json.loads(path.read_text())
+    assert by_hand == {meta["grade_id"] for _, meta in investigations(nb)}  # left to the teacher
+    points = {(g.student, g.exercise): (g.points, g.max_points) for g in grades if not g.by_hand}
     most = {e: m for (_, e), (_, m) in points.items()}
     assert loses in most and all(points[("alice", e)] == (m, m) for e, m in most.items()), points
     for e, m in most.items():
         assert points[("bob", e)] == ((0, m) if e == loses else (m, m)), (e, points[("bob", e)])
     rows = list(csv.DictReader(open(tmp_path / "grades.csv")))
-    assert len(rows) == 2 * len(most) and {r["student"] for r in rows} == {"alice", "bob"}
+    assert len(rows) == 2 * (len(most) + len(by_hand)) and {r["student"] for r in rows} == {"alice", "bob"}
+    for r in rows:
+        assert (r["graded"], r["points"] == "") == (("by hand", True) if r["exercise"] in by_hand
+                                                    else ("autograded", False)), r
     for student in ("alice", "bob"):
         assert (tmp_path / "feedback" / student / f"{path.stem}.html").stat().st_size > 1000
 

@@ -1,15 +1,15 @@
 """The graders of lesson 06 pass on the reference answers and fail on planted errors."""
-import numpy as np
 import pytest
-import torch
 
 from it2p_lite import data as D
 from it2p_lite.graders import lesson06
-from it2p_lite.interaction.maps import as_mass, near_peak, peak_share
+from it2p_lite.interaction.loop import Episode, play
+from it2p_lite.interaction.policy import one_question
+from it2p_lite.interaction.simulator import answer, extend_command, repeats
 from it2p_lite.language import tokenize
 from it2p_lite.vocabulary import QUESTION_WORDS
 
-from helpers import brute_force_threshold
+from helpers import notebook_answer
 
 
 # ---- the answering simulator
@@ -106,126 +106,73 @@ def test_simulator_answer_fails_with_a_string():
             lambda *a: None if _reference_answer(*a) is None else " ".join(_reference_answer(*a)))
 
 
-# ---- the look-ahead's expected uncertainty
-def _reference_expected(m_p, answer_maps):
-    u = 1 - peak_share(answer_maps)
-    p = (near_peak(answer_maps) * as_mass(m_p[None])[0]).sum(1)
-    p = p / p.sum() if p.sum() > 0 else torch.full_like(p, 1 / len(p))
-    return float((p * u).sum())
+# ---- the paper's protocol on one case
+@pytest.fixture(scope="module")
+def robot_and_fq():
+    from it2p_lite.interaction.choosers import FQChooser
+    from it2p_lite.interaction.robot import Robot
+    return Robot(), FQChooser()
 
 
-def test_expected_uncertainty_passes_on_reference(passes):
-    passes(lesson06.check_expected_uncertainty, _reference_expected)
+def _one_question(*, look=True, skip_repeats=True, valid="list", extend=True, again=True,
+                  stop_at_end=True, success="ok"):
+    """The reference answer, with one of its steps changed by the flag named."""
+    def fn(robot, ds, case, chooser):
+        allowed = (ds.questions("ambiguous", case.image).get(case.text, []) if valid == "list"
+                   else list(D.QUESTIONS))
+        if look:
+            robot.look(ds.image(case.image))
+        m_p, m_u = robot.heatmaps(case.text)
+        ranked = chooser.rank(robot, case.text, m_p, m_u)
+        q = next(q for q in ranked if q == "this" or not skip_repeats or not repeats(q, case.text))
+        pick = robot.point(m_p)
+        ans = answer(case, q, case.text, allowed, pointed=pick)
+        ep = Episode(case, questions=[q], answers=[ans], command=case.text)
+        if stop_at_end and (not ans.ok or ans.done):
+            ep.point, ep.refused = pick, ans.refused
+            ep.success = ans.ok if success == "ok" else D.is_success(*pick, case.x, case.y)
+            return ep
+        ep.command = extend_command(case.text, ans) if extend else case.text
+        ep.point = robot.point(robot.heatmaps(ep.command)[0]) if again else pick
+        ep.success = D.is_success(*ep.point, case.x, case.y)
+        ep.refused = ans.refused
+        return ep
+    return fn
 
 
-def test_expected_uncertainty_matches_the_lookahead(capsys):
-    # the package's own computation, through score_maps on a made-up batch of maps
-    from it2p_lite.interaction.lookahead import LABELS, score_maps
-    heat = torch.from_numpy(np.stack([D.gaussian_heatmap(60 + 9 * k, 60 + 5 * k) for k in range(1 + len(LABELS))]))
-    m_p = torch.from_numpy(D.gaussian_heatmap(60, 60) + 0.8 * D.gaussian_heatmap(190, 190))
-    la = score_maps("pick up the block", heat.float(), m_p.float(), torch.zeros(64, 64))
-    k = {q: j for j, q in enumerate(LABELS)}
-    got = _reference_expected(m_p.float(), heat[[1 + k[a] for a in D.COLOURS]].float())
-    assert abs(got - la.expected["red"]) < 1e-6
+def test_play_one_question_passes_on_reference(passes, dataset, robot_and_fq):
+    robot, fq = robot_and_fq
+    passes(lesson06.check_play_one_question, _one_question(), robot, dataset, fq)
+    passes(lesson06.check_play_one_question, notebook_answer("06", "my_play_one_question"),
+           robot, dataset, fq)
 
 
-@pytest.mark.parametrize("wrong, message", [
-    (lambda m_p, maps: float((1 - peak_share(maps)).mean()), "not equally"),
-    (lambda m_p, maps: 1 - _reference_expected(m_p, maps), "1 - its peak share"),
-    (lambda m_p, maps: float(((near_peak(maps) * as_mass(m_p[None])[0]).sum(1) * (1 - peak_share(maps))).sum()),
-     "normalise p"),
-])
-def test_expected_uncertainty_fails_on_planted_errors(wrong, message):
-    with pytest.raises(AssertionError, match=message):
-        lesson06.check_expected_uncertainty(wrong)
-
-
-def test_expected_uncertainty_fails_without_the_uniform_fallback():
-    def no_fallback(m_p, maps):
-        p = (near_peak(maps) * as_mass(m_p[None])[0]).sum(1)
-        return float((p / p.sum() * (1 - peak_share(maps))).sum())
-    with pytest.raises(AssertionError, match="equal weights"):
-        lesson06.check_expected_uncertainty(no_fallback)
-
-
-# ---- conformal risk control
-def test_conformal_threshold_passes_on_reference(passes):
-    passes(lesson06.check_conformal_threshold, brute_force_threshold)
-
-
-def test_conformal_threshold_refuses_the_packages_own():
-    from it2p_lite.interaction.ask_or_act import conformal_threshold
-    with pytest.raises(AssertionError, match="itself"):
-        lesson06.check_conformal_threshold(conformal_threshold)
-
-
-def _no_correction(scores, wrong, level):
-    n, best = len(scores), -np.inf
-    for tau in np.unique(scores):
-        if np.sum(wrong & (scores <= tau)) / n > 1 - level:
-            break
-        best = float(tau)
-    return best
-
-
-def _risk_of_acted(scores, wrong, level):
-    n, best = len(scores), -np.inf
-    for tau in np.unique(scores):
-        acted = scores <= tau
-        if (n * np.sum(wrong & acted) / acted.sum() + 1) / (n + 1) > 1 - level + 1e-12:
-            break
-        best = float(tau)
-    return best
-
-
-def _ignoring_ties(scores, wrong, level):
-    n, order = len(scores), np.argsort(scores, kind="stable")
-    best = -np.inf
-    for k, j in enumerate(order):
-        if (np.sum(wrong[order[:k + 1]]) + 1) / (n + 1) > 1 - level + 1e-12:
-            break
-        best = float(scores[j])
-    return best
-
-
-@pytest.mark.parametrize("wrong_fn, message", [
-    (_no_correction, "finite-sample correction"),
-    (_risk_of_acted, "over all n"),
-    (_ignoring_ties, "every equal score"),
-    (lambda s, w, level: max(brute_force_threshold(s, w, level), float(np.min(s))), "always asks"),
-    (lambda s, w, level: None if brute_force_threshold(s, w, level) == -np.inf else brute_force_threshold(s, w, level),
-     "return -np.inf"),
-])
-def test_conformal_threshold_fails_on_planted_errors(wrong_fn, message):
-    with pytest.raises(AssertionError, match=message):
-        lesson06.check_conformal_threshold(wrong_fn)
-
-
-# ---- a new question type
-def _top():
-    from it2p_lite.vocabulary import Question
-    return Question("top", ("top",), "position", vmirror="lower")
-
-
-def _with_top(labels):
-    return labels + ["top"] if "upper" in labels else labels
-
-
-def test_new_question_passes_on_reference(passes):
-    passes(lesson06.check_new_question, _top, _with_top)
-
-
-@pytest.mark.parametrize("question, labels, hint", [
-    (lambda: __import__("it2p_lite.vocabulary", fromlist=["Question"]).Question(
-        "top", ("top",), "position", vmirror="upper"), _with_top, "becomes the lowest"),
-    (lambda: __import__("it2p_lite.vocabulary", fromlist=["Question"]).Question(
-        "top", ("upper",), "position", vmirror="lower"), _with_top, "append the word 'top'"),
-    (lambda: __import__("it2p_lite.vocabulary", fromlist=["Question"]).Question(
-        "top", ("top",), "colour"), _with_top, "where the block is"),
-    (_top, lambda labels: labels + ["top"], "only where 'upper' is valid"),
-    (_top, lambda labels: ["top"] if "upper" in labels else labels, "keep the labels"),
-    (lambda: ("top", ("top",)), _with_top, "vocabulary.Question"),
-])
-def test_new_question_fails_planted_errors(question, labels, hint):
+@pytest.mark.parametrize("planted, hint", [
+    (dict(look=False), "robot.look"),
+    (dict(skip_repeats=False), "repeats a word of the command"),
+    (dict(valid="all"), "valid = ds.questions"),
+    (dict(extend=False), "simulator.extend_command"),
+    (dict(again=False), "run F_T again"),
+    (dict(stop_at_end=False), "end the case"),
+    (dict(success="pick"), "the answer's ok"),
+], ids=lambda v: next(iter(v)) if isinstance(v, dict) else "")
+def test_play_one_question_fails_planted_errors_with_their_hint(dataset, robot_and_fq, planted, hint):
+    robot, fq = robot_and_fq
     with pytest.raises(AssertionError, match=hint):
-        lesson06.check_new_question(question, labels)
+        lesson06.check_play_one_question(_one_question(**planted), robot, dataset, fq)
+
+
+def test_play_one_question_refuses_play_itself(dataset, robot_and_fq):
+    robot, fq = robot_and_fq
+    with pytest.raises(AssertionError, match="package's interaction.loop.play"):
+        lesson06.check_play_one_question(
+            lambda robot, ds, case, chooser: play(robot, ds, case, one_question(chooser)), robot, dataset, fq)
+    with pytest.raises(AssertionError, match="Policy.next_question"):
+        lesson06.check_play_one_question(_via_next_question, robot, dataset, fq)
+
+
+def _via_next_question(robot, ds, case, chooser):
+    robot.look(ds.image(case.image))
+    m_p, m_u = robot.heatmaps(case.text)
+    q = one_question(chooser).next_question(robot, case.text, m_p, m_u)
+    return _one_question()(robot, ds, case, type("Fixed", (), {"rank": lambda self, *a: [q]})())

@@ -1,102 +1,135 @@
 """The graders of lesson 07 pass on the reference answers and fail on planted errors."""
 import numpy as np
 import pytest
+import torch
 
+from it2p_lite import data as D
 from it2p_lite.graders import lesson07
-from it2p_lite.pick import kinematics as R
+from it2p_lite.interaction.maps import as_mass, near_peak, peak_share
 
-from helpers import notebook_answer
-
-
-# ---- pixel -> table point
-def _pixel_to_table(cam, u, v):
-    ray = cam.rotation @ np.linalg.solve(cam.K, [u, v, 1.0])
-    return cam.position + (cam.table_z - cam.position[2]) / ray[2] * ray
+from helpers import brute_force_threshold
 
 
-def test_pixel_to_table_passes_on_reference(passes):
-    passes(lesson07.check_pixel_to_table, _pixel_to_table)
+# ---- the look-ahead's expected uncertainty
+def _reference_expected(m_p, answer_maps):
+    u = 1 - peak_share(answer_maps)
+    p = (near_peak(answer_maps) * as_mass(m_p[None])[0]).sum(1)
+    p = p / p.sum() if p.sum() > 0 else torch.full_like(p, 1 / len(p))
+    return float((p * u).sum())
 
 
-def test_pixel_to_table_refuses_the_cameras_own_method():
-    with pytest.raises(AssertionError, match="package's pick.kinematics.Camera.pixel_to_table"):
-        lesson07.check_pixel_to_table(lambda cam, u, v: cam.pixel_to_table(u, v))
+def test_expected_uncertainty_passes_on_reference(passes):
+    passes(lesson07.check_expected_uncertainty, _reference_expected)
 
 
-def test_pixel_to_table_fails_with_swapped_axes():
-    with pytest.raises(AssertionError, match="u is the column"):
-        lesson07.check_pixel_to_table(lambda cam, u, v: _pixel_to_table(cam, v, u))
+def test_expected_uncertainty_matches_the_lookahead(capsys):
+    # the package's own computation, through score_maps on a made-up batch of maps
+    from it2p_lite.interaction.lookahead import LABELS, score_maps
+    heat = torch.from_numpy(np.stack([D.gaussian_heatmap(60 + 9 * k, 60 + 5 * k) for k in range(1 + len(LABELS))]))
+    m_p = torch.from_numpy(D.gaussian_heatmap(60, 60) + 0.8 * D.gaussian_heatmap(190, 190))
+    la = score_maps("pick up the block", heat.float(), m_p.float(), torch.zeros(64, 64))
+    k = {q: j for j, q in enumerate(LABELS)}
+    got = _reference_expected(m_p.float(), heat[[1 + k[a] for a in D.COLOURS]].float())
+    assert abs(got - la.expected["red"]) < 1e-6
 
 
-def test_pixel_to_table_fails_without_the_rotation():
-    def unturned(cam, u, v):
-        ray = np.linalg.solve(cam.K, [u, v, 1.0])
-        return cam.position + (cam.table_z - cam.position[2]) / ray[2] * ray
-    with pytest.raises(AssertionError, match="camera.rotation"):
-        lesson07.check_pixel_to_table(unturned)
+@pytest.mark.parametrize("wrong, message", [
+    (lambda m_p, maps: float((1 - peak_share(maps)).mean()), "not equally"),
+    (lambda m_p, maps: 1 - _reference_expected(m_p, maps), "1 - its peak share"),
+    (lambda m_p, maps: float(((near_peak(maps) * as_mass(m_p[None])[0]).sum(1) * (1 - peak_share(maps))).sum()),
+     "normalise p"),
+])
+def test_expected_uncertainty_fails_on_planted_errors(wrong, message):
+    with pytest.raises(AssertionError, match=message):
+        lesson07.check_expected_uncertainty(wrong)
 
 
-def test_pixel_to_table_fails_off_the_table():
-    with pytest.raises(AssertionError, match="lie on the table"):
-        lesson07.check_pixel_to_table(lambda cam, u, v: cam.position + cam.rotation @ np.linalg.solve(cam.K, [u, v, 1.0]))
+def test_expected_uncertainty_fails_without_the_uniform_fallback():
+    def no_fallback(m_p, maps):
+        p = (near_peak(maps) * as_mass(m_p[None])[0]).sum(1)
+        return float((p / p.sum() * (1 - peak_share(maps))).sum())
+    with pytest.raises(AssertionError, match="equal weights"):
+        lesson07.check_expected_uncertainty(no_fallback)
 
 
-# ---- one DLS step
-def test_dls_step_passes_on_reference(passes):
-    passes(lesson07.check_dls_step, notebook_answer("07", "dls_step"))
+# ---- conformal risk control
+def test_conformal_threshold_passes_on_reference(passes):
+    passes(lesson07.check_conformal_threshold, brute_force_threshold)
 
 
-def test_dls_step_refuses_the_packages_own():
-    with pytest.raises(AssertionError, match="package's pick.kinematics.dls_step"):
-        lesson07.check_dls_step(R.dls_step)
+def test_conformal_threshold_refuses_the_packages_own():
+    from it2p_lite.interaction.ask_or_act import conformal_threshold
+    with pytest.raises(AssertionError, match="itself"):
+        lesson07.check_conformal_threshold(conformal_threshold)
 
 
-def test_dls_step_fails_as_a_gradient_step():
-    with pytest.raises(AssertionError, match="gradient step"):
-        lesson07.check_dls_step(lambda J, e, lam: J.T @ e)
+def _no_correction(scores, wrong, level):
+    n, best = len(scores), -np.inf
+    for tau in np.unique(scores):
+        if np.sum(wrong & (scores <= tau)) / n > 1 - level:
+            break
+        best = float(tau)
+    return best
 
 
-def test_dls_step_fails_with_squared_damping():
-    with pytest.raises(AssertionError, match="not squared"):
-        lesson07.check_dls_step(lambda J, e, lam: J.T @ np.linalg.solve(J @ J.T + lam ** 2 * np.eye(len(e)), e))
+def _risk_of_acted(scores, wrong, level):
+    n, best = len(scores), -np.inf
+    for tau in np.unique(scores):
+        acted = scores <= tau
+        if (n * np.sum(wrong & acted) / acted.sum() + 1) / (n + 1) > 1 - level + 1e-12:
+            break
+        best = float(tau)
+    return best
 
 
-def test_dls_step_fails_without_damping():
-    with pytest.raises(AssertionError, match="damping"):
-        lesson07.check_dls_step(lambda J, e, lam: J.T @ np.linalg.solve(J @ J.T, e))
+def _ignoring_ties(scores, wrong, level):
+    n, order = len(scores), np.argsort(scores, kind="stable")
+    best = -np.inf
+    for k, j in enumerate(order):
+        if (np.sum(wrong[order[:k + 1]]) + 1) / (n + 1) > 1 - level + 1e-12:
+            break
+        best = float(scores[j])
+    return best
 
 
-# ---- the block follows the gripper
-def _follows(G, k0, block):
-    return np.array([block if k < k0 else G[k] @ np.linalg.solve(G[k0], block) for k in range(len(G))])
+@pytest.mark.parametrize("wrong_fn, message", [
+    (_no_correction, "finite-sample correction"),
+    (_risk_of_acted, "over all n"),
+    (_ignoring_ties, "every equal score"),
+    (lambda s, w, level: max(brute_force_threshold(s, w, level), float(np.min(s))), "always asks"),
+    (lambda s, w, level: None if brute_force_threshold(s, w, level) == -np.inf else brute_force_threshold(s, w, level),
+     "return -np.inf"),
+])
+def test_conformal_threshold_fails_on_planted_errors(wrong_fn, message):
+    with pytest.raises(AssertionError, match=message):
+        lesson07.check_conformal_threshold(wrong_fn)
 
 
-def test_block_follows_passes_on_reference(passes):
-    passes(lesson07.check_block_follows, _follows)
+# ---- a new question type
+def _top():
+    from it2p_lite.vocabulary import Question
+    return Question("top", ("top",), "position", vmirror="lower")
 
 
-def test_block_follows_fails_with_the_wrong_order():
-    with pytest.raises(AssertionError, match="order matters"):
-        lesson07.check_block_follows(lambda G, k0, b: np.array(
-            [b if k < k0 else np.linalg.solve(G[k0], b) @ G[k] for k in range(len(G))]))
+def _with_top(labels):
+    return labels + ["top"] if "upper" in labels else labels
 
 
-def test_block_follows_fails_when_the_block_only_translates():
-    def shift(G, k0, b):
-        out = np.repeat(b[None], len(G), 0)
-        for k in range(k0, len(G)):
-            out[k, :3, 3] = b[:3, 3] + G[k, :3, 3] - G[k0, :3, 3]
-        return out
-    with pytest.raises(AssertionError, match="turn"):
-        lesson07.check_block_follows(shift)
+def test_new_question_passes_on_reference(passes):
+    passes(lesson07.check_new_question, _top, _with_top)
 
 
-def test_block_follows_fails_when_the_block_moves_before_the_grasp():
-    with pytest.raises(AssertionError, match="before the grasp"):
-        lesson07.check_block_follows(lambda G, k0, b: np.array(
-            [G[k] @ np.linalg.solve(G[k0], b) for k in range(len(G))]))
-
-
-def test_dls_step_without_damping_gets_the_pseudo_inverse_hint():
-    with pytest.raises(AssertionError, match="plain pseudo-inverse"):
-        lesson07.check_dls_step(lambda J, e, lam: np.linalg.pinv(J) @ e)
+@pytest.mark.parametrize("question, labels, hint", [
+    (lambda: __import__("it2p_lite.vocabulary", fromlist=["Question"]).Question(
+        "top", ("top",), "position", vmirror="upper"), _with_top, "becomes the lowest"),
+    (lambda: __import__("it2p_lite.vocabulary", fromlist=["Question"]).Question(
+        "top", ("upper",), "position", vmirror="lower"), _with_top, "append the word 'top'"),
+    (lambda: __import__("it2p_lite.vocabulary", fromlist=["Question"]).Question(
+        "top", ("top",), "colour"), _with_top, "where the block is"),
+    (_top, lambda labels: labels + ["top"], "only where 'upper' is valid"),
+    (_top, lambda labels: ["top"] if "upper" in labels else labels, "keep the labels"),
+    (lambda: ("top", ("top",)), _with_top, "vocabulary.Question"),
+])
+def test_new_question_fails_planted_errors(question, labels, hint):
+    with pytest.raises(AssertionError, match=hint):
+        lesson07.check_new_question(question, labels)

@@ -6,7 +6,9 @@ grader is locked and worth points (cell metadata).
 - ``release``: the student version of every lesson, ``release/NN_name.ipynb``: the solutions
   replaced by stubs that raise ``NotImplementedError``, the grader cells locked, no outputs.
 - ``grade``: autograde a folder of submissions (``SUBMITTED/STUDENT/NN_name.ipynb``): one CSV row
-  per student and exercise (points, of how many) and each student's feedback as HTML.
+  per student and exercise (points, of how many) and each student's feedback as HTML. An
+  investigation's written answer (a markdown cell worth points) is left to the teacher: its
+  row has no points and says "by hand".
 
 ``python -m it2p_lite release`` and ``python -m it2p_lite grade`` run them; nbgrader's own
 commands do the work in a temporary course folder, so nothing is left behind but the output.
@@ -36,8 +38,12 @@ class Grade:
     student: str
     lesson: str
     exercise: str
-    points: float
+    points: float | None  #: None: an investigation that the teacher grades by hand
     max_points: float
+
+    @property
+    def by_hand(self) -> bool:
+        return self.points is None
 
 
 def lessons(source: str | os.PathLike = "notebooks") -> list[Path]:
@@ -135,7 +141,9 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
                 sub = gb.find_submission(lesson, student)
                 for nb in sub.notebooks:
                     for g in sorted(nb.grades, key=lambda g: g.name):
-                        grades.append(Grade(student, lesson, g.name, float(g.score), float(g.max_score)))
+                        hand = g.auto_score is None and g.manual_score is None  # a written answer
+                        grades.append(Grade(student, lesson, g.name, None if hand else float(g.score),
+                                            float(g.max_score)))
         for student, lesson, _ in subs:
             html = root / "feedback" / student / lesson / f"{lesson}.html"
             if html.exists():
@@ -143,7 +151,8 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
                 shutil.copy(html, Path(feedback) / student / f"{lesson}.html")
     with open(csv_path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["student", "lesson", "exercise", "points", "max_points"])
+        w.writerow(["student", "lesson", "exercise", "points", "max_points", "graded"])
         for g in grades:
-            w.writerow([g.student, g.lesson, g.exercise, f"{g.points:g}", f"{g.max_points:g}"])
+            w.writerow([g.student, g.lesson, g.exercise, "" if g.by_hand else f"{g.points:g}",
+                        f"{g.max_points:g}", "by hand" if g.by_hand else "autograded"])
     return grades

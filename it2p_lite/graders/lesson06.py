@@ -1,17 +1,15 @@
-"""Graders for lesson 06 (the interactive loop): used by the notebook as
+"""Graders for lesson 06 (the interactive loop, the paper's IT2P): used by the notebook as
 ``from it2p_lite.graders import lesson06 as checks``.
 """
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from .. import data as D
-from ..interaction.ask_or_act import conformal_threshold
-from ..interaction.lookahead import score_maps
-from ..interaction.maps import as_mass, near_peak, peak_share
-from ..interaction.simulator import answer
-from ..vocabulary import PAPER, QUESTION_WORDS, Question
+from ..interaction.loop import play
+from ..interaction.policy import Policy, one_question
+from ..interaction.simulator import answer, repeats
+from ..vocabulary import QUESTION_WORDS
 from .common import passed, refuse_shortcuts
 
 
@@ -110,201 +108,102 @@ def check_simulator_answer(fn) -> None:
            f"({counts['refused']} refused, {counts['colour']} colour and {counts['position']} position answers)")
 
 
-def _expected_uncertainty_reference(m_p, answer_maps):
-    m_p, answer_maps = torch.as_tensor(m_p).float(), torch.as_tensor(answer_maps).float()
-    u = (1 - peak_share(answer_maps)).double()
-    raw = (near_peak(answer_maps) * as_mass(m_p[None])[0]).sum(1)
-    p = raw / raw.sum() if float(raw.sum()) > 0 else torch.full_like(raw, 1 / len(raw))
-    return float((p * u).sum()), p, u, raw
+#: Simulator cases (indices into ``ds.simulator_cases()``) that show every way a case ends
+#: under the paper's protocol with the shipped F_Q: a position "yes" (0) and a position
+#: answer (48), a colour "yes" (8) and a colour answer (80), a refused question (64, and 63
+#: where M_p's argmax was on the intended block), "This one?" answered "yes" (10) and "no"
+#: (11), and an answer after which F_T still picks another block (192). Most are cases that
+#: lesson 06 plays before its exercises.
+PLAY_CASES = (0, 48, 8, 80, 64, 63, 10, 11, 192)
 
 
-def check_expected_uncertainty(fn) -> None:
-    """``fn(m_p, answer_maps)`` -> the look-ahead's expected uncertainty of one question
-    (``dialogue.score_maps``): sum over the answers a of p(a) * (1 - peak_share(map_a)),
-    with p(a) the share of the current M_p's mass (``as_mass``) within 20 px of map_a's
-    peak (``near_peak``), normalised over the answers (equal weights if all are 0)."""
-    fn = refuse_shortcuts(fn, score_maps)
-    def blob(*blocks):
-        return torch.from_numpy(sum(w * D.gaussian_heatmap(x, y) for x, y, w in blocks)).float()
+def _episode_fields(ep) -> dict:
+    try:
+        return {"questions": list(ep.questions), "answers": [a.text for a in ep.answers],
+                "command": ep.command, "point": tuple(float(v) for v in ep.point),
+                "success": bool(ep.success), "refused": bool(ep.refused)}
+    except (AttributeError, TypeError, ValueError):
+        raise AssertionError(f"fn should return a loop.Episode (questions, answers, command, point, "
+                             f"success, refused), got {type(ep).__name__}") from None
 
-    two = blob((60, 60, 1.0), (190, 190, 0.8))
-    near_only = blob((60, 60, 1.0))
-    yy, xx = np.mgrid[0:64, 0:64]
-    near_only[torch.from_numpy(np.hypot(yy - 15, xx - 15) > 12)] = 0.0  # no mass far away
-    g = torch.Generator().manual_seed(61)
-    noisy = two + 0.05 * torch.randn(64, 64, generator=g)                # negative cells too
-    cases = [
-        ("two candidates, one answer each", two, torch.stack([blob((60, 60, 1.0)), blob((190, 190, 1.0))])),
-        ("two candidates, an answer that leaves both", two,
-         torch.stack([blob((60, 60, 1.0)), blob((60, 60, 1.0), (190, 190, 1.0)), blob((120, 200, 1.0))])),
-        ("noisy M_p with negative cells", noisy,
-         torch.stack([blob((60, 60, 1.0)), blob((190, 190, 0.7), (60, 60, 0.3)), blob((200, 40, 1.0))])),
-        ("no M_p mass near any answer's peak", near_only,
-         torch.stack([blob((190, 190, 1.0)), blob((200, 40, 1.0), (40, 200, 0.9))])),
-        ("one answer", two, blob((190, 190, 1.0), (60, 60, 0.5))[None]),
-    ]
-    for k, (name, m_p, maps) in enumerate(cases):
-        ref, p, u, raw_p = _expected_uncertainty_reference(m_p, maps)
-        got = fn(m_p.clone(), maps.clone())
-        where = f"case {k} ({name}; {len(maps)} answers)"
-        try:
-            got = float(got)
-        except (TypeError, ValueError, RuntimeError):
-            raise AssertionError(f"{where}: fn should return one number, got {got!r}") from None
-        if np.isfinite(got) and abs(got - ref) < 1e-4:
+
+def _play_hint(got: dict, ref: dict, case, first_pick, looked_elsewhere: bool) -> str:
+    if looked_elsewhere:
+        return (" (the robot still looked at the image of the case before: show it this case's "
+                "image first, robot.look(ds.image(case.image)))")
+    if got["questions"] != ref["questions"]:
+        q = got["questions"][0] if got["questions"] else None
+        if q is not None and q != "this" and repeats(q, case.text):
+            return (f" ({q!r} repeats a word of the command: take the best-ranked question that "
+                    "does not (simulator.repeats); 'This one?' never repeats)")
+        return (" (ask exactly one question: the first of chooser.rank(robot, command, m_p, m_u) "
+                "that does not repeat a command word)")
+    ans_ref, ans_got = ref["answers"], got["answers"]
+    if ans_got != ans_ref:
+        if ans_ref == [""]:
+            return (" (this question is not on the case's list, so the simulator refuses it: pass "
+                    "valid = ds.questions('ambiguous', case.image)[case.text])")
+        if ref["questions"] == ["this"]:
+            return " ('This one?' needs pointed=, the pixel the robot would pick now: M_p's argmax)"
+        return " (the answer is simulator.answer(case, question, command, valid, pointed=...))"
+    ended = ref["refused"] or ref["questions"] == ["this"]
+    if ended and any(got[key] != ref[key] for key in ("command", "point", "success")):
+        return (" (a refused question and 'This one?' end the case: success is the answer's ok, "
+                "so a refusal fails even where M_p's argmax was right; F_T does not run again "
+                "and the pick stays M_p's argmax before the question)")
+    if got["command"] != ref["command"]:
+        return (" (append the answer's words to the command, simulator.extend_command(command, "
+                "answer), and run F_T on that)")
+    if got["point"] != ref["point"]:
+        if got["point"] == first_pick:
+            return (" (the pick is the argmax of M_p for the extended command: run F_T again "
+                    "after the answer)")
+        return " (the pick is robot.point(M_p) of the extended command)"
+    if got["refused"] != ref["refused"]:
+        return " (Episode.refused says whether the simulator refused the question: answer.refused)"
+    if got["success"] != ref["success"]:
+        return " (success: D.is_success of the final pick against the intended block (case.x, case.y))"
+    return ""
+
+
+class _RepeatFirst:
+    """A chooser whose ranking puts ``label`` (a word the command repeats) first."""
+
+    def __init__(self, chooser, label):
+        self.chooser, self.label, self.name = chooser, label, getattr(chooser, "name", "chooser")
+
+    def rank(self, robot, command, m_p, m_u):
+        return [self.label] + [q for q in self.chooser.rank(robot, command, m_p, m_u) if q != self.label]
+
+
+def check_play_one_question(fn, robot, ds, chooser) -> None:
+    """``fn(robot, ds, case, chooser)`` -> the ``loop.Episode`` of the paper's protocol on one
+    simulator case (one question, its answer, the extended command, F_T once more), compared
+    with ``loop.play(robot, ds, case, policy.one_question(chooser))`` on the 9 cases of
+    ``PLAY_CASES``, and on case 0 with a chooser that ranks a repeated word first."""
+    fn = refuse_shortcuts(fn, play, Policy.next_question)
+    cases = ds.simulator_cases()
+    trials = [(k, chooser) for k in PLAY_CASES] + [(0, _RepeatFirst(chooser, "upper"))]
+    refs = [_episode_fields(play(robot, ds, cases[k], one_question(c))) for k, c in trials]
+    firsts = []
+    for k, _ in trials:
+        robot.look(ds.image(cases[k].image))
+        firsts.append(tuple(float(v) for v in robot.point(robot.heatmaps(cases[k].text)[0])))
+    for j, ((k, ranker), ref) in enumerate(zip(trials, refs)):
+        case = cases[k]
+        other = next(cases[i] for i, _ in trials[j + 1:] + trials[:j] if cases[i].image != case.image)
+        robot.look(ds.image(other.image))        # as after another case: fn must look itself
+        got = _episode_fields(fn(robot, ds, case, ranker))
+        if got == ref:
             continue
-        share = peak_share(maps).double()
-        variants = {
-            " (weigh each answer by p(a), M_p's mass near that answer's peak, not equally)": float(u.mean()),
-            " (the uncertainty of a map is 1 - its peak share, not the peak share)": float((p * share).sum()),
-            " (normalise p(a) over the answers so that the weights sum to 1)": float((raw_p * u).sum()),
-        }
-        raw = (torch.as_tensor(maps).float().flatten(1).clamp_min(0).sum(1)).double()
-        variants[" (p(a) comes from the current M_p, not from the answer's own map)"] = float(
-            (raw / raw.sum() * u).sum())
-        if not np.isfinite(got):
-            hint = (" (when M_p has no mass near any answer's peak, give the answers equal weights)"
-                    if k == 3 else " (is a sum over zero weights divided by zero?)")
-        else:
-            hint = next((h for h, v in variants.items() if np.isfinite(v) and abs(got - v) < 1e-4), "")
-            if not hint and k == 3:
-                hint = " (when M_p has no mass near any answer's peak, give the answers equal weights)"
-        raise AssertionError(f"{where}: got {got:.4f}, expected {ref:.4f}{hint}")
-    passed("expected_uncertainty agrees with the look-ahead on 5 questions, incl. negative cells "
-           "and answers far from M_p")
-
-
-def _conformal_cases_for_check():
-    rng = np.random.default_rng(62)
-    cases = [(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([0, 0, 0, 0, 1], bool), 0.8),
-             (np.array([0.3, 0.1, 0.3, 0.6, 0.3]), np.array([0, 0, 1, 1, 0], bool), 0.7),  # a tie breaks the bound
-             (np.array([0.3, 0.3, 0.3, 0.6]), np.array([0, 0, 1, 1], bool), 0.65),  # ... at the lowest score
-             (np.array([0.2, 0.1, 0.4, 0.3]), np.array([1, 0, 0, 0], bool), 0.7),  # unsorted, wrong at 0.2
-             (np.array([0.5, 0.5, 0.5]), np.array([0, 0, 0], bool), 0.7),
-             (np.array([0.2, 0.4]), np.array([0, 0], bool), 0.9)]                    # too few: always ask
-    for n, level in ((20, 0.83), (50, 0.91), (120, 0.97), (37, 0.88), (200, 0.985), (12, 0.74)):
-        scores = np.round(rng.random(n) * 0.6, 2)                                 # ties
-        wrong = rng.random(n) < np.clip(scores * 1.5 - 0.2, 0, 1)
-        cases.append((scores, wrong, level))
-    out = []
-    for scores, wrong, level in cases:  # leave out exact boundaries: 1 - level is not exact in floats
-        n = len(scores)
-        if all(abs((j + 1) / (n + 1) - (1 - level)) > 1e-9 for j in range(n + 1)):
-            out.append((scores, wrong, level))
-    return out
-
-
-def check_conformal_threshold(fn) -> None:
-    """``fn(scores, wrong, level)`` -> tau, the largest calibration score with
-    (n * risk(tau) + 1) / (n + 1) <= 1 - level, risk(tau) = (1/n) * #{wrong with score <= tau};
-    acting on a score acts on all equal ones; -inf when no tau qualifies (compared with
-    ``ask_or_act.conformal_threshold``)."""
-    fn = refuse_shortcuts(fn, conformal_threshold)
-    cases = _conformal_cases_for_check()
-    refs = [conformal_threshold(s, w, level) for s, w, level in cases]
-    gots = []
-    for k, (scores, wrong, level) in enumerate(cases):
-        got = fn(scores.copy(), wrong.copy(), level)
-        try:
-            gots.append(float(got))
-        except (TypeError, ValueError):
-            hint = " (return -np.inf when no threshold qualifies: then the robot always asks)" if got is None else ""
-            raise AssertionError(f"case {k} (n = {len(scores)}, {int(wrong.sum())} wrong, level {level}): "
-                                 f"fn should return one number, got {got!r}{hint}") from None
-    same = [g == r or (np.isfinite(r) and abs(g - r) < 1e-9) for g, r in zip(gots, refs)]
-    if all(same):
-        n_inf = sum(r == -np.inf for r in refs)
-        passed(f"conformal_threshold agrees with ask_or_act.conformal_threshold on {len(cases)} calibration "
-               f"sets, incl. ties and {n_inf} with no safe threshold")
-        return
-    hints = {
-        " (the bound is (n * risk + 1) / (n + 1) <= 1 - level: the +1 is the finite-sample "
-        "correction that makes the guarantee hold)": _threshold_without_correction,
-        " (risk(tau) counts the wrong acts over all n calibration commands, not over the acted ones)":
-            _threshold_risk_of_acted,
-        " (acting on a score acts on every equal score: a tie that breaks the bound rules that "
-        "score out)": _threshold_ignoring_ties,
-        " (the robot acts when its score is <= tau, not < tau)": _threshold_strict,
-    }
-    wrong_cases = [k for k, ok in enumerate(same) if not ok]
-    k = wrong_cases[0]
-    hint = ""
-    for h, variant in hints.items():  # the planted error that explains every wrong answer
-        vals = [variant(*cases[j]) for j in wrong_cases]
-        if all(v == gots[j] for v, j in zip(vals, wrong_cases)):
-            hint = h
-            break
-    if not hint and refs[k] == -np.inf:
-        hint = (" (no threshold keeps the bound here, not even the lowest score: return -np.inf, "
-                "so that the robot always asks)")
-    scores, wrong, level = cases[k]
-    raise AssertionError(f"case {k} (n = {len(scores)}, {int(wrong.sum())} wrong, level {level}): "
-                         f"got {gots[k]!r}, expected {refs[k]!r}{hint}")
-
-
-def _threshold_scan(scores, wrong, level, ok):
-    """Scanning the distinct scores upwards, the last one before ``ok`` first fails."""
-    n, best = len(scores), -np.inf
-    for t in np.unique(scores):
-        if not ok(t, n, 1 - level):
-            break
-        best = float(t)
-    return best
-
-
-def _threshold_without_correction(scores, wrong, level):
-    return _threshold_scan(scores, wrong, level, lambda t, n, a: (wrong & (scores <= t)).sum() / n <= a)
-
-
-def _threshold_risk_of_acted(scores, wrong, level):
-    return _threshold_scan(scores, wrong, level, lambda t, n, a: (
-        n * (wrong & (scores <= t)).sum() / max(1, (scores <= t).sum()) + 1) / (n + 1) <= a + 1e-12)
-
-
-def _threshold_strict(scores, wrong, level):
-    return _threshold_scan(scores, wrong, level,
-                           lambda t, n, a: ((wrong & (scores < t)).sum() + 1) / (n + 1) <= a + 1e-12)
-
-
-def _threshold_ignoring_ties(scores, wrong, level):
-    """The prefix of the sorted scores, cut between equal scores."""
-    n, order = len(scores), np.argsort(scores, kind="stable")
-    ok = (np.cumsum(wrong[order]) + 1) / (n + 1) <= 1 - level + 1e-12
-    last = int(np.flatnonzero(~np.r_[ok, False])[0])
-    return float(scores[order][last - 1]) if last else -np.inf
-
-
-def _label_lists_for_check():
-    """Question lists as the dataset holds them: with and without "upper", "this" alone."""
-    return [["upper", "purple"], ["yellow", "blue"], ["this"], ["upper"], ["left", "upper", "red"],
-            ["lower", "lowerleft"], ["upperleft", "upperright"], [], ["middle", "upper", "green"]]
-
-
-def check_new_question(make_question, with_new_labels) -> None:
-    """``make_question()`` -> the vocabulary entry of "Top one?" (``vocabulary.Question``: label
-    "top", the words a "yes" appends, its kind, its label after a left-right and an up-down
-    flip), and ``with_new_labels(labels)`` -> a command's valid questions with "top" added
-    wherever "upper" is one (the two ask the same thing)."""
-    q = make_question()
-    assert isinstance(q, Question), f"make_question() should return a vocabulary.Question, got {type(q).__name__}"
-    assert q.label == "top", f"the label is {q.label!r}: call it 'top'"
-    assert q.words == ("top",), (
-        f"a 'yes' would append {' '.join(q.words)!r}: it should append the word 'top' (the "
-        "command then says 'the ... block top', as 'Upper one?' appends 'upper')")
-    assert q.kind == "position", f"its kind is {q.kind!r}: 'Top one?' asks where the block is ('position')"
-    assert q.hmirror == "top", (f"after a left-right flip it is {q.hmirror!r}: the top block stays "
-                                "the top one ('top')")
-    hint = " (the top block becomes the lowest one: 'lower')" if q.vmirror in ("top", "upper") else ""
-    assert q.vmirror == "lower", f"after an up-down flip it is {q.vmirror!r}{hint}"
-    PAPER.with_question(q)  # a valid vocabulary entry
-    for labels in _label_lists_for_check():
-        before = list(labels)
-        got = with_new_labels(list(labels))
-        want = labels + ["top"] if "upper" in labels else labels
-        assert isinstance(got, list), f"with_new_labels({before}) should return a list, got {type(got).__name__}"
-        if "upper" not in labels and "top" in got:
-            raise AssertionError(f"with_new_labels({before}) adds 'top' although 'upper' does not settle "
-                                 "that command: add it only where 'upper' is valid")
-        assert sorted(got) == sorted(want), (f"with_new_labels({before}) gives {got}, expected {want}"
-                                             + (" (keep the labels that were there)" if not set(labels) <= set(got) else ""))
-    passed("'Top one?' is a position question with its mirror images, valid wherever 'Upper one?' is")
+        robot.look(ds.image(case.image))
+        again = _episode_fields(fn(robot, ds, case, ranker))
+        hint = _play_hint(got, ref, case, firsts[j], looked_elsewhere=again == ref)
+        shown = {key: v for key, v in got.items() if v != ref[key]}
+        want = {key: ref[key] for key in shown}
+        chooser_said = " with a chooser that ranks 'upper' first" if ranker is not chooser else ""
+        raise AssertionError(f"case {k} (image {case.image}, {case.text!r}, meant: the {case.colour} "
+                             f"block){chooser_said}: got {shown}, expected {want}{hint}")
+    ends = sum(r["refused"] for r in refs), sum(r["questions"] == ["this"] for r in refs)
+    passed(f"your loop plays {len(trials)} cases as play(..., one_question) does: answered, "
+           f"{ends[0]} refused, {ends[1]} ended by 'This one?', and a repeated word skipped")

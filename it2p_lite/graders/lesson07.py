@@ -1,131 +1,214 @@
-"""Graders for lesson 07 (from pixel to pick): used by the notebook as
-``from it2p_lite.graders import lesson07 as checks``.
+"""Graders for lesson 07 (beyond the paper: the look-ahead, ask-or-act, a new question): used
+by the notebook as ``from it2p_lite.graders import lesson07 as checks``.
 """
 from __future__ import annotations
 
 import numpy as np
+import torch
 
-from ..pick import kinematics as R
-from .common import _as_float_array, passed, refuse_shortcuts
-
-
-def _cameras():
-    return [R.Camera(), R.Camera(height=0.9), R.Camera(x_range=(0.5, 0.7), y_range=(-0.1, 0.3)),
-            R.Camera(height=0.4, table_z=-0.2)]
-
-
-def check_pixel_to_table(fn) -> None:
-    """``fn(camera, u, v)`` -> the table point (x, y, z) (a 3-vector, base frame) that pixel
-    (u column, v row) sees: the ray K^-1 [u, v, 1], turned into the base frame by
-    ``camera.rotation``, from ``camera.position`` to the plane z = ``camera.table_z``
-    (compared with ``robot.Camera.pixel_to_table``)."""
-    fn = refuse_shortcuts(fn, R.Camera.pixel_to_table)
-    pixels = [(124.5, 124.5), (-0.5, -0.5), (249.5, -0.5), (30.0, 200.0), (200.0, 41.0)]
-    for c, cam in enumerate(_cameras()):
-        for u, v in pixels:
-            ref = cam.pixel_to_table(u, v)
-            got = _as_float_array(fn(cam, u, v), f"fn(camera {c}, {u}, {v})").reshape(-1)
-            assert got.shape == (3,), f"fn(camera {c}, {u}, {v}) should give 3 numbers, got {got.shape}"
-            err = float(np.abs(got - ref).max())
-            if err < 1e-6:
-                continue
-            swapped = cam.pixel_to_table(v, u)
-            hint = ""
-            if np.allclose(got, swapped, atol=1e-6):
-                hint = " (u is the column, v the row: [u, v, 1])"
-            elif abs(got[2] - cam.table_z) > 1e-6:
-                hint = (f" (the point should lie on the table, z = {cam.table_z}; scale the ray "
-                        "so that it ends there)")
-            else:
-                ray = np.linalg.solve(cam.K, [u, v, 1.0])      # still in camera coordinates
-                unturned = cam.position + (cam.table_z - cam.position[2]) / ray[2] * ray
-                if np.allclose(got, unturned, atol=1e-6):
-                    hint = " (turn the ray into the base frame with camera.rotation first)"
-            raise AssertionError(f"camera {c}, pixel ({u}, {v}): got {np.round(got, 4)}, "
-                                 f"expected {np.round(ref, 4)}{hint}")
-    passed("pixel_to_table matches robot.Camera on 4 cameras x 5 pixels, incl. the image's corners")
+from .. import data as D
+from ..interaction.ask_or_act import conformal_threshold
+from ..interaction.lookahead import score_maps
+from ..interaction.maps import as_mass, near_peak, peak_share
+from ..vocabulary import PAPER, Question
+from .common import passed, refuse_shortcuts
 
 
-def _dls_hint(fn, cases) -> str:
-    """The hint of the wrong formula that ``fn`` follows in every case, else ""."""
-    formulas = (
-        (lambda J, e, lam: J.T @ e, " (that is the gradient step J^T e: the inverse of J J^T + "
-                                    "damping I is missing)"),
-        (lambda J, e, lam: np.linalg.pinv(J) @ e, " (that is the plain pseudo-inverse: add the damping)"),
-        (lambda J, e, lam: J.T @ np.linalg.solve(J @ J.T + lam ** 2 * np.eye(len(e)), e),
-         " (here damping is added as it is, not squared)"))
-    try:
-        outs = [np.asarray(fn(J.copy(), e.copy(), lam), float).reshape(-1) for J, e, lam in cases]
-    except Exception:  # noqa: BLE001 - no hint for an answer that fails elsewhere
-        return ""
-    for formula, hint in formulas:
-        if all(np.isfinite(o).all() and o.shape == (J.shape[1],)
-               and np.allclose(o, formula(J, e, lam), atol=1e-6) for o, (J, e, lam) in zip(outs, cases)):
-            return hint
-    return ""
+def _expected_uncertainty_reference(m_p, answer_maps):
+    m_p, answer_maps = torch.as_tensor(m_p).float(), torch.as_tensor(answer_maps).float()
+    u = (1 - peak_share(answer_maps)).double()
+    raw = (near_peak(answer_maps) * as_mass(m_p[None])[0]).sum(1)
+    p = raw / raw.sum() if float(raw.sum()) > 0 else torch.full_like(raw, 1 / len(raw))
+    return float((p * u).sum()), p, u, raw
 
 
-def check_dls_step(fn) -> None:
-    """``fn(J, e, damping)`` -> the damped-least-squares step dq = J^T (J J^T + damping I)^-1 e
-    (equivalently (J^T J + damping I)^-1 J^T e) for a task Jacobian J (m x n) and error e (m)."""
-    fn = refuse_shortcuts(fn, R.dls_step)
-    rng = np.random.default_rng(7)
-    J_sing = rng.normal(size=(5, 7))
-    J_sing[4] = J_sing[3]                          # two equal rows: J J^T is singular
-    cases = [(rng.normal(size=(5, 7)), rng.normal(size=5), 1e-4),
-             (rng.normal(size=(6, 7)), rng.normal(size=6), 0.1),
-             (rng.normal(size=(3, 3)), rng.normal(size=3), 0.0),
-             (J_sing, rng.normal(size=5), 1e-2),
-             (rng.normal(size=(2, 4)), rng.normal(size=2), 5.0)]
-    for k, (J, e, lam) in enumerate(cases):
-        ref = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(len(e)), e)
+def check_expected_uncertainty(fn) -> None:
+    """``fn(m_p, answer_maps)`` -> the look-ahead's expected uncertainty of one question
+    (``dialogue.score_maps``): sum over the answers a of p(a) * (1 - peak_share(map_a)),
+    with p(a) the share of the current M_p's mass (``as_mass``) within 20 px of map_a's
+    peak (``near_peak``), normalised over the answers (equal weights if all are 0)."""
+    fn = refuse_shortcuts(fn, score_maps)
+    def blob(*blocks):
+        return torch.from_numpy(sum(w * D.gaussian_heatmap(x, y) for x, y, w in blocks)).float()
+
+    two = blob((60, 60, 1.0), (190, 190, 0.8))
+    near_only = blob((60, 60, 1.0))
+    yy, xx = np.mgrid[0:64, 0:64]
+    near_only[torch.from_numpy(np.hypot(yy - 15, xx - 15) > 12)] = 0.0  # no mass far away
+    g = torch.Generator().manual_seed(61)
+    noisy = two + 0.05 * torch.randn(64, 64, generator=g)                # negative cells too
+    cases = [
+        ("two candidates, one answer each", two, torch.stack([blob((60, 60, 1.0)), blob((190, 190, 1.0))])),
+        ("two candidates, an answer that leaves both", two,
+         torch.stack([blob((60, 60, 1.0)), blob((60, 60, 1.0), (190, 190, 1.0)), blob((120, 200, 1.0))])),
+        ("noisy M_p with negative cells", noisy,
+         torch.stack([blob((60, 60, 1.0)), blob((190, 190, 0.7), (60, 60, 0.3)), blob((200, 40, 1.0))])),
+        ("no M_p mass near any answer's peak", near_only,
+         torch.stack([blob((190, 190, 1.0)), blob((200, 40, 1.0), (40, 200, 0.9))])),
+        ("one answer", two, blob((190, 190, 1.0), (60, 60, 0.5))[None]),
+    ]
+    for k, (name, m_p, maps) in enumerate(cases):
+        ref, p, u, raw_p = _expected_uncertainty_reference(m_p, maps)
+        got = fn(m_p.clone(), maps.clone())
+        where = f"case {k} ({name}; {len(maps)} answers)"
         try:
-            got = _as_float_array(fn(J.copy(), e.copy(), lam), f"case {k}").reshape(-1)
-        except np.linalg.LinAlgError:
-            raise AssertionError(f"case {k}: fn raised LinAlgError (singular matrix) with damping "
-                                 f"{lam}: that is what the damping is for - add it before inverting") from None
-        assert got.shape == (J.shape[1],), \
-            f"case {k}: dq should have one entry per joint ({J.shape[1]}), got shape {got.shape}"
-        if np.allclose(got, ref, atol=1e-8, rtol=1e-6):
+            got = float(got)
+        except (TypeError, ValueError, RuntimeError):
+            raise AssertionError(f"{where}: fn should return one number, got {got!r}") from None
+        if np.isfinite(got) and abs(got - ref) < 1e-4:
             continue
-        hint = _dls_hint(fn, cases)
-        raise AssertionError(f"case {k} (J {J.shape[0]}x{J.shape[1]}, damping {lam}): dq differs "
-                             f"from the reference by up to {float(np.abs(got - ref).max()):.3g}{hint}")
-    passed("dls_step matches J^T (J J^T + damping I)^-1 e in 5 cases, incl. a singular J")
+        share = peak_share(maps).double()
+        variants = {
+            " (weigh each answer by p(a), M_p's mass near that answer's peak, not equally)": float(u.mean()),
+            " (the uncertainty of a map is 1 - its peak share, not the peak share)": float((p * share).sum()),
+            " (normalise p(a) over the answers so that the weights sum to 1)": float((raw_p * u).sum()),
+        }
+        raw = (torch.as_tensor(maps).float().flatten(1).clamp_min(0).sum(1)).double()
+        variants[" (p(a) comes from the current M_p, not from the answer's own map)"] = float(
+            (raw / raw.sum() * u).sum())
+        if not np.isfinite(got):
+            hint = (" (when M_p has no mass near any answer's peak, give the answers equal weights)"
+                    if k == 3 else " (is a sum over zero weights divided by zero?)")
+        else:
+            hint = next((h for h, v in variants.items() if np.isfinite(v) and abs(got - v) < 1e-4), "")
+            if not hint and k == 3:
+                hint = " (when M_p has no mass near any answer's peak, give the answers equal weights)"
+        raise AssertionError(f"{where}: got {got:.4f}, expected {ref:.4f}{hint}")
+    passed("expected_uncertainty agrees with the look-ahead on 5 questions, incl. negative cells "
+           "and answers far from M_p")
 
 
-def check_block_follows(fn) -> None:
-    """``fn(grippers, k0, block)`` -> (N, 4, 4): the block's pose at each step once it is held.
-    ``grippers`` (N, 4, 4) are the gripper's poses, ``k0`` the step the fingers close, and
-    ``block`` the block's pose then; the block keeps its pose in the gripper's frame:
-    B_k = G_k G_k0^-1 block for k >= k0, and ``block`` before."""
-    fn = refuse_shortcuts(fn, R.pick_trajectory)
-    tr = R.pick_trajectory(R.Camera().pixel_to_table(70, 180), steps=6)
-    G = np.array([R.frame_pose(q, f"{tr.arm}_gripper") for q in tr.q])
-    k0 = int(tr.grasped.argmax())
-    blocks = [tr.block[k0]]
-    B = np.eye(4)
-    B[:3, 3] = G[k0, :3, 3] + [0.01, -0.005, 0.002]
-    a = 0.3
-    B[:3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
-    blocks.append(B)
-    for b, block in enumerate(blocks):
-        for start in (k0, 0, len(G) - 3):
-            ref = np.array([block if k < start else G[k] @ np.linalg.solve(G[start], block)
-                            for k in range(len(G))])
-            got = _as_float_array(fn(G.copy(), start, block.copy()), f"block {b}, k0 = {start}")
-            where = f"block {b}, fingers closing at step {start}"
-            assert got.shape == ref.shape, f"{where}: expected shape {ref.shape}, got {got.shape}"
-            if np.allclose(got, ref, atol=1e-9):
-                continue
-            bad = [k for k in range(len(G)) if not np.allclose(got[k], ref[k], atol=1e-9)]
-            hint = ""
-            if all(k < start for k in bad):
-                hint = " (before the grasp the block stays where it is)"
-            elif np.allclose(got[-1], np.linalg.solve(G[start], block) @ G[-1], atol=1e-9):
-                hint = " (order matters: G_k (G_k0^-1 B), the gripper's pose on the left)"
-            elif np.allclose(got[-1][:3, 3], block[:3, 3] + G[-1, :3, 3] - G[start, :3, 3], atol=1e-9):
-                hint = (" (the positions move with the gripper but the block must also turn "
-                        "with it: use the whole 4x4 poses)")
-            raise AssertionError(f"{where}: steps {bad[:5]} differ from the reference{hint}")
-    passed("block_follows keeps the block rigidly in the gripper for 2 blocks x 3 grasp steps")
+def _conformal_cases_for_check():
+    rng = np.random.default_rng(62)
+    cases = [(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([0, 0, 0, 0, 1], bool), 0.8),
+             (np.array([0.3, 0.1, 0.3, 0.6, 0.3]), np.array([0, 0, 1, 1, 0], bool), 0.7),  # a tie breaks the bound
+             (np.array([0.3, 0.3, 0.3, 0.6]), np.array([0, 0, 1, 1], bool), 0.65),  # ... at the lowest score
+             (np.array([0.2, 0.1, 0.4, 0.3]), np.array([1, 0, 0, 0], bool), 0.7),  # unsorted, wrong at 0.2
+             (np.array([0.5, 0.5, 0.5]), np.array([0, 0, 0], bool), 0.7),
+             (np.array([0.2, 0.4]), np.array([0, 0], bool), 0.9)]                    # too few: always ask
+    for n, level in ((20, 0.83), (50, 0.91), (120, 0.97), (37, 0.88), (200, 0.985), (12, 0.74)):
+        scores = np.round(rng.random(n) * 0.6, 2)                                 # ties
+        wrong = rng.random(n) < np.clip(scores * 1.5 - 0.2, 0, 1)
+        cases.append((scores, wrong, level))
+    out = []
+    for scores, wrong, level in cases:  # leave out exact boundaries: 1 - level is not exact in floats
+        n = len(scores)
+        if all(abs((j + 1) / (n + 1) - (1 - level)) > 1e-9 for j in range(n + 1)):
+            out.append((scores, wrong, level))
+    return out
+
+
+def check_conformal_threshold(fn) -> None:
+    """``fn(scores, wrong, level)`` -> tau, the largest calibration score with
+    (n * risk(tau) + 1) / (n + 1) <= 1 - level, risk(tau) = (1/n) * #{wrong with score <= tau};
+    acting on a score acts on all equal ones; -inf when no tau qualifies (compared with
+    ``ask_or_act.conformal_threshold``)."""
+    fn = refuse_shortcuts(fn, conformal_threshold)
+    cases = _conformal_cases_for_check()
+    refs = [conformal_threshold(s, w, level) for s, w, level in cases]
+    gots = []
+    for k, (scores, wrong, level) in enumerate(cases):
+        got = fn(scores.copy(), wrong.copy(), level)
+        try:
+            gots.append(float(got))
+        except (TypeError, ValueError):
+            hint = " (return -np.inf when no threshold qualifies: then the robot always asks)" if got is None else ""
+            raise AssertionError(f"case {k} (n = {len(scores)}, {int(wrong.sum())} wrong, level {level}): "
+                                 f"fn should return one number, got {got!r}{hint}") from None
+    same = [g == r or (np.isfinite(r) and abs(g - r) < 1e-9) for g, r in zip(gots, refs)]
+    if all(same):
+        n_inf = sum(r == -np.inf for r in refs)
+        passed(f"conformal_threshold agrees with ask_or_act.conformal_threshold on {len(cases)} calibration "
+               f"sets, incl. ties and {n_inf} with no safe threshold")
+        return
+    hints = {
+        " (the bound is (n * risk + 1) / (n + 1) <= 1 - level: the +1 is the finite-sample "
+        "correction that makes the guarantee hold)": _threshold_without_correction,
+        " (risk(tau) counts the wrong acts over all n calibration commands, not over the acted ones)":
+            _threshold_risk_of_acted,
+        " (acting on a score acts on every equal score: a tie that breaks the bound rules that "
+        "score out)": _threshold_ignoring_ties,
+        " (the robot acts when its score is <= tau, not < tau)": _threshold_strict,
+    }
+    wrong_cases = [k for k, ok in enumerate(same) if not ok]
+    k = wrong_cases[0]
+    hint = ""
+    for h, variant in hints.items():  # the planted error that explains every wrong answer
+        vals = [variant(*cases[j]) for j in wrong_cases]
+        if all(v == gots[j] for v, j in zip(vals, wrong_cases)):
+            hint = h
+            break
+    if not hint and refs[k] == -np.inf:
+        hint = (" (no threshold keeps the bound here, not even the lowest score: return -np.inf, "
+                "so that the robot always asks)")
+    scores, wrong, level = cases[k]
+    raise AssertionError(f"case {k} (n = {len(scores)}, {int(wrong.sum())} wrong, level {level}): "
+                         f"got {gots[k]!r}, expected {refs[k]!r}{hint}")
+
+
+def _threshold_scan(scores, wrong, level, ok):
+    """Scanning the distinct scores upwards, the last one before ``ok`` first fails."""
+    n, best = len(scores), -np.inf
+    for t in np.unique(scores):
+        if not ok(t, n, 1 - level):
+            break
+        best = float(t)
+    return best
+
+
+def _threshold_without_correction(scores, wrong, level):
+    return _threshold_scan(scores, wrong, level, lambda t, n, a: (wrong & (scores <= t)).sum() / n <= a)
+
+
+def _threshold_risk_of_acted(scores, wrong, level):
+    return _threshold_scan(scores, wrong, level, lambda t, n, a: (
+        n * (wrong & (scores <= t)).sum() / max(1, (scores <= t).sum()) + 1) / (n + 1) <= a + 1e-12)
+
+
+def _threshold_strict(scores, wrong, level):
+    return _threshold_scan(scores, wrong, level,
+                           lambda t, n, a: ((wrong & (scores < t)).sum() + 1) / (n + 1) <= a + 1e-12)
+
+
+def _threshold_ignoring_ties(scores, wrong, level):
+    """The prefix of the sorted scores, cut between equal scores."""
+    n, order = len(scores), np.argsort(scores, kind="stable")
+    ok = (np.cumsum(wrong[order]) + 1) / (n + 1) <= 1 - level + 1e-12
+    last = int(np.flatnonzero(~np.r_[ok, False])[0])
+    return float(scores[order][last - 1]) if last else -np.inf
+
+
+def _label_lists_for_check():
+    """Question lists as the dataset holds them: with and without "upper", "this" alone."""
+    return [["upper", "purple"], ["yellow", "blue"], ["this"], ["upper"], ["left", "upper", "red"],
+            ["lower", "lowerleft"], ["upperleft", "upperright"], [], ["middle", "upper", "green"]]
+
+
+def check_new_question(make_question, with_new_labels) -> None:
+    """``make_question()`` -> the vocabulary entry of "Top one?" (``vocabulary.Question``: label
+    "top", the words a "yes" appends, its kind, its label after a left-right and an up-down
+    flip), and ``with_new_labels(labels)`` -> a command's valid questions with "top" added
+    wherever "upper" is one (the two ask the same thing)."""
+    q = make_question()
+    assert isinstance(q, Question), f"make_question() should return a vocabulary.Question, got {type(q).__name__}"
+    assert q.label == "top", f"the label is {q.label!r}: call it 'top'"
+    assert q.words == ("top",), (
+        f"a 'yes' would append {' '.join(q.words)!r}: it should append the word 'top' (the "
+        "command then says 'the ... block top', as 'Upper one?' appends 'upper')")
+    assert q.kind == "position", f"its kind is {q.kind!r}: 'Top one?' asks where the block is ('position')"
+    assert q.hmirror == "top", (f"after a left-right flip it is {q.hmirror!r}: the top block stays "
+                                "the top one ('top')")
+    hint = " (the top block becomes the lowest one: 'lower')" if q.vmirror in ("top", "upper") else ""
+    assert q.vmirror == "lower", f"after an up-down flip it is {q.vmirror!r}{hint}"
+    PAPER.with_question(q)  # a valid vocabulary entry
+    for labels in _label_lists_for_check():
+        before = list(labels)
+        got = with_new_labels(list(labels))
+        want = labels + ["top"] if "upper" in labels else labels
+        assert isinstance(got, list), f"with_new_labels({before}) should return a list, got {type(got).__name__}"
+        if "upper" not in labels and "top" in got:
+            raise AssertionError(f"with_new_labels({before}) adds 'top' although 'upper' does not settle "
+                                 "that command: add it only where 'upper' is valid")
+        assert sorted(got) == sorted(want), (f"with_new_labels({before}) gives {got}, expected {want}"
+                                             + (" (keep the labels that were there)" if not set(labels) <= set(got) else ""))
+    passed("'Top one?' is a position question with its mirror images, valid wherever 'Upper one?' is")

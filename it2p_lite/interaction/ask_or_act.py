@@ -14,7 +14,7 @@ was not fitted on (``training.calibration.split_train_images``): their unambiguo
 ``question_ambiguous`` in the test set's proportion (265 : 994), which count as wrong
 whenever the robot acts: it cannot know which of the fitting blocks was meant.
 
-Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+Introduced in lesson 07 (``notebooks/07_beyond_the_paper.ipynb``).
 """
 from __future__ import annotations
 

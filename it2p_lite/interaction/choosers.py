@@ -9,7 +9,7 @@
 The learned ones also give ``scores`` (one logit a question). Each loads its shipped
 network when none is given.
 
-Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+Introduced in lessons 06 (``FQChooser``) and 07 (the others; ``notebooks/07_beyond_the_paper.ipynb``).
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The interactive rows of the table (Fig. 8 and past it): policies played on the test cases
 with the answering simulator, and calibrated ask-or-act on all 1,259 test cases.
 
-Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+Introduced in lesson 06 (``notebooks/06_interactive_loop.ipynb``).
 """
 from __future__ import annotations
 

@@ -22,7 +22,7 @@ valid labels; "This one?" only for unambiguous commands), over the questions tha
 repeat the command. On held-out training images (every 5th) this gave 89.1% valid best
 questions against 88.9% for a per-question binary cross-entropy (3 seeds each).
 
-Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+Introduced in lesson 07 (``notebooks/07_beyond_the_paper.ipynb``).
 """
 from __future__ import annotations
 

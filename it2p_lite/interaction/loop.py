@@ -2,7 +2,7 @@
 row of the table plays: predict M_p and M_u, and until the policy stops, ask its question,
 append the (simulated) answer to the command and run F_T again; then pick M_p's argmax.
 
-Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+Introduced in lesson 06 (``notebooks/06_interactive_loop.ipynb``).
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import data as D
 from .policy import Policy
-from .simulator import Answer, answer, extend_command
+from .simulator import Answer, answer, extend_command, question_text
 
 
 @dataclass
@@ -54,3 +54,19 @@ def play(robot, ds: D.Dataset, case: D.SimulatorCase, policy: Policy,
     ep.point = robot.point(m_p)
     ep.success = D.is_success(*ep.point, case.x, case.y)
     return ep
+
+
+def transcript(ep: Episode) -> str:
+    """One played case as a dialogue: the command and the block meant, a line a question,
+    and how it ended (the pick after the last answer, or the end the simulator called)."""
+    case = ep.case
+    lines = [f"image {case.image}, {case.text!r} (meant: the {case.colour} block, {case.position})"]
+    for q, a in zip(ep.questions, ep.answers):
+        said = a.text if a.text else f"(refuses: {a.reason})"
+        lines.append(f"   Robot: {question_text(q):18s} Human: {said}")
+    if ep.answers and (ep.answers[-1].done or not ep.answers[-1].ok):
+        lines.append(f"   -> the case ends: {'success' if ep.success else 'failure'}")
+    else:
+        verdict = "the intended block" if ep.success else "another block"
+        lines.append(f"   -> F_T on {ep.command!r}: picks ({ep.point[0]:.0f}, {ep.point[1]:.0f}), {verdict}")
+    return "\n".join(lines)

@@ -2,7 +2,7 @@
 map sits at its peak (one block or several?), where its candidates lie, and F_T's maps of
 the command extended by each question's words, all in one batch.
 
-Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+Introduced in lesson 07 (``notebooks/07_beyond_the_paper.ipynb``).
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 the robot's questions by clicking. ``Conversation`` holds the logic and works from plain
 Python calls (tests drive it that way); ``Panel`` puts ipywidgets buttons around it.
 
-Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+Introduced in lesson 07 (``notebooks/07_beyond_the_paper.ipynb``).
 """
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ When it may not ask (the limit is reached or no question is left) it picks M_p's
 one question, and only when ask-or-act's calibrated rule says the command does not name
 one block (``ask_or_act.CalibratedStop`` with the threshold shipped beside the chooser).
 
-Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+Introduced in lesson 06 (``notebooks/06_interactive_loop.ipynb``).
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 its bottom-up features computed once per image, and the maps of the last commands kept.
 The choosers (``choosers``) and the policy (``policy``) read the scene through it.
 
-Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+Introduced in lesson 06 (``notebooks/06_interactive_loop.ipynb``).
 """
 from __future__ import annotations
 

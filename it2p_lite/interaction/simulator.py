@@ -2,7 +2,7 @@
 human for the 265 ambiguous test cases: it answers the robot's question about the block
 it meant, and its answer's words are appended to the command.
 
-Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+Introduced in lesson 06 (``notebooks/06_interactive_loop.ipynb``).
 """
 from __future__ import annotations
 

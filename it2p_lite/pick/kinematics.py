@@ -2,7 +2,7 @@
 image onto a table in front of the robot, damped-least-squares inverse kinematics on the
 arm's 7 joints (pinocchio), and the pick as a joint trajectory. Knows nothing of networks.
 
-Introduced in lesson 07 (``notebooks/07_pixel_to_pick.ipynb``).
+Introduced in lesson 08 (``notebooks/08_pixel_to_pick.ipynb``).
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 animation, and snapshots (a light self-contained HTML, and a PNG from headless Chromium).
 The meshcat server itself lives in ``server`` (its names are re-exported here).
 
-Introduced in lesson 07 (``notebooks/07_pixel_to_pick.ipynb``).
+Introduced in lesson 08 (``notebooks/08_pixel_to_pick.ipynb``).
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The meshcat server's life: started by us in a subprocess, bound to 127.0.0.1, stopped at
 exit and when its parent dies; and a ``Visualizer`` that talks to it with time-outs.
 
-Introduced in lesson 07 (``notebooks/07_pixel_to_pick.ipynb``); the drawing is in ``scene``.
+Introduced in lesson 08 (``notebooks/08_pixel_to_pick.ipynb``); the drawing is in ``scene``.
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 training images that the grounded chooser was not fitted on, and whether acting on each
 would be wrong; ``python -m it2p_lite calibrate`` writes the threshold beside the chooser.
 
-Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
+Introduced in lesson 07 (``notebooks/07_beyond_the_paper.ipynb``).
 """
 from __future__ import annotations
 

@@ -231,7 +231,7 @@ class GroundedTask:
     (``split_train_images``); mirrored at random (position labels swapped).
 
     ``vocabulary`` and ``questions(kind, image) -> {command: labels}`` (default: the dataset's
-    lists, ``ds.questions``) let it learn a vocabulary with more questions (lesson 06)."""
+    lists, ``ds.questions``) let it learn a vocabulary with more questions (lesson 07)."""
 
     def __init__(self, cfg, ds: D.Dataset, model, t2p, progress: bool = True,
                  vocabulary: Vocabulary = PAPER, questions=None):
