@@ -10,6 +10,7 @@ __version__ = "0.1.0"
 #: Every module of the package, lowest first: a module may import only those before it.
 LAYERS = (
     "vocabulary",                       # 05: the questions, defined once
+    "safe_pickle",                      # 00: the reader of the question files' pickles
     "data", "cache",                    # 00: the dataset; the disk cache
     "language",                         # 01: tokens -> GloVe vectors
     "lstm",                             # 02

@@ -8,13 +8,15 @@ from __future__ import annotations
 import hashlib
 import io
 import os
-import pickle
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import safe_pickle
+from .safe_pickle import PickleRefused
 from .vocabulary import PAPER
 
 IMAGE_SIZE = 250  #: side of the dataset's square camera images (px)
@@ -80,65 +82,84 @@ def file_sha256(path: str | os.PathLike) -> str:
 
 
 # ---------------------------------------------------------------- safe question files
-class _QuestionUnpickler(pickle.Unpickler):
-    """Accepts only what numpy needs to rebuild a 0-d object array holding plain
-    dicts, lists and strings; any other global (os.system, eval, ...) is refused."""
+class _ObjectDtype:
+    """numpy's ``dtype('O')`` as a question file's pickle describes it."""
 
-    _ALLOWED = {
-        ("numpy.core.multiarray", "_reconstruct"),
-        ("numpy._core.multiarray", "_reconstruct"),
-        ("numpy", "ndarray"),
-        ("numpy", "dtype"),
-    }
-
-    def find_class(self, module, name):
-        if (module, name) in self._ALLOWED:
-            import importlib
-            if module.startswith("numpy.core"):
-                module = module.replace("numpy.core", "numpy._core", 1)
-            return getattr(importlib.import_module(module), name)
-        raise pickle.UnpicklingError(f"forbidden global {module}.{name}")
+    def __setstate__(self, state):
+        if not (isinstance(state, tuple) and state[:2] == (3, "|")):
+            raise PickleRefused(f"not the state of an object dtype: {str(state)[:60]}")
 
 
+class _ObjectArray:
+    """A 0-d object array as a question file's pickle describes it: ``item`` is its one
+    object. No numpy array is built from the file."""
+
+    def __setstate__(self, state):
+        if not (isinstance(state, tuple) and len(state) == 5 and state[1] == ()
+                and isinstance(state[2], _ObjectDtype) and isinstance(state[4], list)
+                and len(state[4]) == 1):
+            raise PickleRefused("not the state of a 0-d object array")
+        self.item = state[4][0]
+
+
+def _new_array(subtype, shape, dtype):
+    if subtype is not _ObjectArray or shape != (0,) or dtype not in ("b", b"b"):
+        raise PickleRefused("an array other than numpy's pickled 0-d object array")
+    return _ObjectArray()
+
+
+def _new_dtype(name, align=False, copy=True):
+    if name != "O8":
+        raise PickleRefused(f"dtype {str(name)[:20]!r}, not an object dtype")
+    return _ObjectDtype()
+
+
+#: The only globals a question file's pickle may name, and what stands in for them.
+_QUESTION_GLOBALS = {
+    ("numpy.core.multiarray", "_reconstruct"): _new_array,
+    ("numpy._core.multiarray", "_reconstruct"): _new_array,
+    ("numpy", "ndarray"): _ObjectArray,
+    ("numpy", "dtype"): _new_dtype,
+}
 MAX_NPZ_ENTRY = 16 * 1024 * 1024  # the largest upstream entry is a few kB
+MAX_QUESTION_OBJECTS = 20_000  # the largest upstream pickle holds a few hundred
+MAX_QUESTION_DEPTH = 8  # array, its state, its list, the dict, a list of labels, a label
 
 
-def _check_structure(obj, path):
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            if not isinstance(k, str):
-                raise DataError(f"{path}: key {k!r} is not a string")
-            _check_structure(v, path)
-    elif isinstance(obj, list):
-        for v in obj:
-            _check_structure(v, path)
-    elif not isinstance(obj, str):
-        raise DataError(f"{path}: unexpected {type(obj).__name__} in the question dict")
+def _question_entry(zf: zipfile.ZipFile, path: Path) -> bytes:
+    """The bytes of the file's one entry ``arr_0.npy``, inflated at most to the cap."""
+    names = zf.namelist()
+    if names != ["arr_0.npy"]:
+        raise DataError(f"{path}: expected one entry arr_0.npy, found {names[:5]}"
+                        + (f" and {len(names) - 5} more" if len(names) > 5 else ""))
+    info = zf.getinfo("arr_0.npy")
+    if info.flag_bits & 0x1:
+        raise DataError(f"{path}: entry arr_0.npy is encrypted")
+    if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+        raise DataError(f"{path}: entry arr_0.npy uses compression method "
+                        f"{info.compress_type} (only stored or deflated entries are read)")
+    if info.file_size > MAX_NPZ_ENTRY:
+        raise DataError(f"{path}: entry of {info.file_size} bytes is too large")
+    chunks, size = [], 0  # inflate a megabyte at a time, never past the cap
+    with zf.open(info) as f:
+        while chunk := f.read(1 << 20):
+            size += len(chunk)
+            if size > MAX_NPZ_ENTRY:
+                raise DataError(f"{path}: entry inflates past {MAX_NPZ_ENTRY} bytes")
+            chunks.append(chunk)
+    return b"".join(chunks)
 
 
 def load_question_file(path: str | os.PathLike) -> dict[str, list[str]]:
     """Read a ``question_*/NNNN.npz`` file safely: ``{command: [question labels]}``.
 
-    The file is a zip with one ``.npy`` entry whose payload is a pickle; it is read with a
-    restricted unpickler, so a tampered file raises :class:`DataError` and runs nothing."""
+    The file is a zip with one ``.npy`` entry whose payload is a pickle; it is read by
+    :mod:`safe_pickle`, which builds plain data only, within caps on its size and depth,
+    so a tampered file raises :class:`DataError` naming it, runs nothing and never hangs."""
     path = Path(path)
     try:
         with zipfile.ZipFile(path) as zf:
-            names = zf.namelist()
-            if names != ["arr_0.npy"]:
-                raise DataError(f"{path}: expected one entry arr_0.npy, found {names}")
-            info = zf.getinfo("arr_0.npy")
-            if info.file_size > MAX_NPZ_ENTRY:
-                raise DataError(f"{path}: entry of {info.file_size} bytes is too large")
-            chunks, size = [], 0  # inflate a megabyte at a time, never past the cap
-            with zf.open(info) as f:
-                while chunk := f.read(1 << 20):
-                    size += len(chunk)
-                    if size > MAX_NPZ_ENTRY:
-                        raise DataError(f"{path}: entry inflates past {MAX_NPZ_ENTRY} bytes")
-                    chunks.append(chunk)
-            raw = b"".join(chunks)
-        buf = io.BytesIO(raw)
+            buf = io.BytesIO(_question_entry(zf, path))
         version = np.lib.format.read_magic(buf)
         if version == (1, 0):
             shape, _, dtype = np.lib.format.read_array_header_1_0(buf)
@@ -148,24 +169,28 @@ def load_question_file(path: str | os.PathLike) -> dict[str, list[str]]:
             raise DataError(f"{path}: unsupported .npy version {version}")
         if dtype != np.dtype(object) or shape != ():
             raise DataError(f"{path}: expected a 0-d object array, got {dtype} {shape}")
-        arr = _QuestionUnpickler(buf).load()
+        arr = safe_pickle.load(buf.read(), _QUESTION_GLOBALS, MAX_QUESTION_OBJECTS,
+                               MAX_QUESTION_DEPTH)
     except DataError:
         raise
-    except (pickle.UnpicklingError, zipfile.BadZipFile, ValueError, EOFError, OSError,
-            AttributeError, TypeError, IndexError, KeyError) as e:
+    except (PickleRefused, zipfile.BadZipFile, zlib.error, ValueError, EOFError, OSError,
+            NotImplementedError, RuntimeError) as e:
         raise DataError(f"{path}: refused ({e})") from None
-    if not isinstance(arr, np.ndarray) or arr.shape != () or arr.dtype != object:
+    if not isinstance(arr, _ObjectArray) or not hasattr(arr, "item"):
         raise DataError(f"{path}: payload is not a 0-d object array")
-    d = arr.item()
+    d = arr.item
     if not isinstance(d, dict):
         raise DataError(f"{path}: payload is a {type(d).__name__}, not a dict")
-    _check_structure(d, path)
     out = {}
     for cmd, labels in d.items():
+        if not isinstance(cmd, str):
+            raise DataError(f"{path}: key {str(cmd)[:40]!r} is not a string")
+        if not isinstance(labels, list) or not all(isinstance(q, str) for q in labels):
+            raise DataError(f"{path}: the labels of {cmd.strip()!r} are not a list of strings")
         fixed = [LABEL_FIXES.get(q, q) for q in labels]
         bad = [q for q in fixed if q not in QUESTIONS]
         if bad:
-            raise DataError(f"{path}: unknown question label(s) {bad}")
+            raise DataError(f"{path}: unknown question label(s) {bad[:5]}")
         out[cmd.strip()] = fixed
     return out
 

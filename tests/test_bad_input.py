@@ -2,7 +2,12 @@
 and CLI argument, through the API and the CLI. Each row gets a correct result (an image of
 another size, layout or dtype predicts what the 250 px RGB original predicts, in its own
 pixels) or a one-line error that names what is wrong and where, never a traceback."""
+import io
 import json
+import signal
+import time
+import zipfile
+from contextlib import contextmanager
 from types import SimpleNamespace
 
 import cv2
@@ -37,7 +42,7 @@ def c(dataset, tmp_path_factory):
     predictor = Predictor(samples=2)
     command = dataset.commands[15][0].text
     return SimpleNamespace(predictor=predictor, predict=predictor.predict, image=image,
-                           path15=str(path15), command=command, tmp=tmp,
+                           path15=str(path15), command=command, tmp=tmp, root=dataset.root,
                            file=lambda name: str(tmp / name),
                            ref=predictor.predict(image, command))
 
@@ -274,3 +279,120 @@ def test_cli_subprocess_truncated_image_prints_one_line_and_no_traceback(c):
     assert r.returncode == 2
     assert_cli_error(r.stderr, "IN_sub.jsonl:2", "truncated.jpg", "truncated JPEG")
     assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]
+
+
+# ------------------------------------------------------------------ question files: one line, never a hang
+@contextmanager
+def _within(seconds):
+    """Fail (TimeoutError) instead of hanging when the block runs past ``seconds``."""
+    def expire(*_):
+        raise TimeoutError(f"still running after {seconds} s")
+    old = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _real_question_pickle(c):
+    """question_ambiguous/0000.npz's pickle, cut around its dict: (before, after)."""
+    raw = zipfile.ZipFile(c.root / "question_ambiguous" / "0000.npz").read("arr_0.npy")
+    buf = io.BytesIO(raw)
+    np.lib.format.read_magic(buf)
+    np.lib.format.read_array_header_1_0(buf)
+    body = buf.read()
+    return raw[:len(raw) - len(body)], body[:body.index(b"}")], body[body.rindex(b"at"):]
+
+
+def _question_npz(c, name, dict_pickle):
+    """A question file whose array holds the dict ``dict_pickle`` (pickle opcodes)."""
+    header, before, after = _real_question_pickle(c)
+    with zipfile.ZipFile(c.tmp / name, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("arr_0.npy", header + before + dict_pickle + after)
+    return c.tmp / name
+
+
+def _put(k):
+    return b"r" + k.to_bytes(4, "little")  # LONG_BINPUT k
+
+
+def _get(k):
+    return b"j" + k.to_bytes(4, "little")  # LONG_BINGET k
+
+
+def _laughs(levels, width):
+    """{"c": L}, L_0 = "red", L_k = [L_{k-1}] * width: memo references ``levels`` deep."""
+    out = b"}U\x03red" + _put(1000) + b"0"
+    for k in range(levels):
+        out += b"](" + _get(1000 + k) * width + b"e" + _put(1001 + k) + b"0"
+    return out + b"U\x01c" + _get(1000 + levels) + b"s"
+
+
+def _nested(n):
+    """{"c": [[[...]]]}: ``n`` lists, each in the one before."""
+    return b"}U\x01c" + b"]" * n + b"a" * (n - 1) + b"s"
+
+
+def _zip_field(c, name, local, central, value):
+    """Image 0's question file with a 2-byte field of its entry's zip headers set to ``value``."""
+    raw = bytearray((c.root / "question_ambiguous" / "0000.npz").read_bytes())
+    for at in (raw.find(b"PK\x03\x04") + local, raw.find(b"PK\x01\x02") + central):
+        raw[at: at + 2] = value.to_bytes(2, "little")
+    (c.tmp / name).write_bytes(bytes(raw))
+    return c.tmp / name
+
+
+def _bad_deflate(c, name):
+    """Image 0's question file, deflated, whose deflate data starts with a reserved block type."""
+    entry = zipfile.ZipFile(c.root / "question_ambiguous" / "0000.npz").read("arr_0.npy")
+    with zipfile.ZipFile(c.tmp / name, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("arr_0.npy", entry)
+    raw = bytearray((c.tmp / name).read_bytes())
+    raw[30 + len("arr_0.npy")] = 0x07  # the first block: final, type 3
+    (c.tmp / name).write_bytes(bytes(raw))
+    return c.tmp / name
+
+
+QUESTION_FILES = [
+    # id, the bad file, what the one-line DataError names after the file's path
+    row("billion laughs: memo references 64 levels deep", lambda c: _question_npz(c, "laughs.npz", _laughs(64, 2)),
+        "refused (nests deeper than 8 levels)"),
+    row("billion laughs, shallow: 30 x 30 x 30 shared references",
+        lambda c: _question_npz(c, "wide.npz", _laughs(3, 30)), "refused (holds more than 20000 objects)"),
+    row("100,000 nested lists (a few hundred bytes)", lambda c: _question_npz(c, "nested.npz", _nested(100_000)),
+        "refused (has more than 80000 opcodes)"),
+    row("1,000 nested lists", lambda c: _question_npz(c, "nested1000.npz", _nested(1000)),
+        "refused (nests deeper than 8 levels)"),
+    row("entry with the encrypted flag", lambda c: _zip_field(c, "encrypted.npz", 6, 8, 1),
+        "entry arr_0.npy is encrypted"),
+    row("entry with compression method 99", lambda c: _zip_field(c, "method99.npz", 8, 10, 99),
+        "entry arr_0.npy uses compression method 99 (only stored or deflated entries are read)"),
+    row("entry with a reserved deflate block type", lambda c: _bad_deflate(c, "deflate.npz"),
+        "refused (Error -3 while decompressing data: invalid block type)"),
+]
+
+
+@pytest.mark.parametrize("make, message", QUESTION_FILES)
+def test_bad_question_file_gives_one_line_error_naming_it_at_once(c, make, message):
+    path = make(c)
+    assert path.stat().st_size < 1000 or "nested" in path.name
+    with _within(5), pytest.raises(D.DataError) as e:
+        D.load_question_file(path)
+    assert_one_line_error(str(e.value), f"{path}: {message}")
+
+
+def test_check_data_on_a_billion_laughs_question_file_says_so_at_once(c, dataset):
+    """A real process: check-data names the file in one line and exits 1, in seconds."""
+    root = c.tmp / "laughs-data"
+    for folder in D.LAYOUT:
+        (root / folder).mkdir(parents=True)
+        for f in (dataset.root / folder).iterdir():
+            (root / folder / f.name).symlink_to(f)
+    bad = root / "question_ambiguous" / "0000.npz"
+    bad.unlink()
+    bad.write_bytes(_question_npz(c, "laughs.npz", _laughs(64, 2)).read_bytes())
+    r = run_cli("check-data", str(root), timeout=120)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert f"error: {bad}: refused (nests deeper than 8 levels)\n" in r.stderr
