@@ -11,6 +11,7 @@ __version__ = "0.1.0"
 LAYERS = (
     "vocabulary",                       # 05: the questions, defined once
     "safe_pickle",                      # 00: the reader of the question files' pickles
+    "image_files",                      # 00: decoding image files as a viewer shows them
     "data", "cache",                    # 00: the dataset; the disk cache
     "language",                         # 01: tokens -> GloVe vectors
     "lstm",                             # 02

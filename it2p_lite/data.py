@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import safe_pickle
+from . import image_files, safe_pickle
 from .safe_pickle import PickleRefused
 from .vocabulary import PAPER
 
@@ -290,23 +290,12 @@ class Dataset:
         return load_question_file(p) if p.exists() else {}
 
 
-def _cut_short(data: bytes) -> str | None:
-    """Why the bytes of a JPEG or PNG file end early (a partial download), or None. A cut
-    JPEG has no end-of-image marker FF D9 after its last scan; a cut PNG no IEND chunk."""
-    if data[:2] == b"\xff\xd8":
-        end = data.rstrip(b"\0")
-        if not end.endswith(b"\xff\xd9") and end.rfind(b"\xff\xd9") < end.rfind(b"\xff\xda"):
-            return "truncated JPEG (no end-of-image marker)"
-    elif data[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND" not in data[-4096:]:
-        return "truncated PNG (no IEND chunk)"
-    return None
-
-
 def read_image(path: str | os.PathLike) -> np.ndarray:
-    """Read an image file of any size and channel layout as uint8 RGB (H, W, 3).
+    """Read an image file of any size and channel layout as uint8 RGB (H, W, 3), the way up
+    a viewer shows it (:mod:`image_files`: EXIF orientation applied).
 
-    A missing, empty, truncated or undecodable file raises :class:`DataError` naming it."""
-    import cv2
+    A missing, empty, truncated, corrupt or undecodable file, or one that declares more
+    than ``image_files.MAX_PIXELS`` pixels, raises :class:`DataError` naming it."""
     path = Path(path)
     if path.is_dir():
         raise DataError(f"{path}: is a folder, not an image file")
@@ -316,17 +305,10 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         data = path.read_bytes()
     except OSError as e:
         raise DataError(f"{path}: cannot read the image ({e.strerror})") from None
-    if not data:
-        raise DataError(f"{path}: empty file (0 bytes), not a readable image")
-    why = _cut_short(data)
-    if why:
-        raise DataError(f"{path}: {why}, not a readable image")
     try:
-        im = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    except cv2.error:
-        im = None
-    if im is None or im.size == 0:
-        raise DataError(f"{path}: not a readable image")
+        im = image_files.decode(data)
+    except image_files.ImageFileError as e:
+        raise DataError(f"{path}: {e}") from None
     return to_rgb_uint8(im, bgr=True, where=str(path))
 
 

@@ -7,7 +7,9 @@ import json
 import signal
 import time
 import zipfile
+import zlib
 from contextlib import contextmanager
+from pathlib import Path
 from types import SimpleNamespace
 
 import cv2
@@ -153,7 +155,36 @@ API_RESULTS = [
     row("CPU torch tensor", lambda c: torch.from_numpy(c.image), (250, 250), 0),
     row("non-square 500 x 300", lambda c: cv2.resize(c.image, (500, 300)), (500, 300), 5),
     row("4000 x 3000 JPEG", lambda c: _big_jpeg(c), (4000, 3000), 5),
+    row("JPEG stored turned left, EXIF orientation 6", lambda c: _exif_jpeg(c, 6), (250, 250), 5),
+    row("JPEG stored upside down, EXIF orientation 3", lambda c: _exif_jpeg(c, 3), (250, 250), 5),
+    row("JPEG stored turned right, EXIF orientation 8", lambda c: _exif_jpeg(c, 8), (250, 250), 5),
 ]
+
+#: How to store an image so that a viewer applying EXIF orientation k shows it upright.
+STORED_FOR_ORIENTATION = {
+    1: lambda im: im, 2: lambda im: im[:, ::-1], 3: lambda im: im[::-1, ::-1],
+    4: lambda im: im[::-1], 5: lambda im: im.transpose(1, 0, 2),
+    6: lambda im: np.rot90(im, 1), 7: lambda im: im[::-1, ::-1].transpose(1, 0, 2),
+    8: lambda im: np.rot90(im, -1),
+}
+
+
+def _exif(orientation):
+    """An APP1 segment holding an EXIF IFD with one tag: Orientation = ``orientation``."""
+    tiff = (b"MM\x00*\x00\x00\x00\x08" + b"\x00\x01"
+            + b"\x01\x12\x00\x03\x00\x00\x00\x01" + orientation.to_bytes(2, "big") + b"\x00\x00"
+            + b"\x00\x00\x00\x00")
+    body = b"Exif\x00\x00" + tiff
+    return b"\xff\xe1" + (len(body) + 2).to_bytes(2, "big") + body
+
+
+def _exif_jpeg(c, orientation):
+    """Image 15 stored turned (quality 100) with the EXIF tag that turns it back upright."""
+    stored = np.ascontiguousarray(STORED_FOR_ORIENTATION[orientation](c.image[:, :, ::-1]))
+    jpg = cv2.imencode(".jpg", stored, [cv2.IMWRITE_JPEG_QUALITY, 100])[1].tobytes()
+    path = c.tmp / f"exif{orientation}.jpg"
+    path.write_bytes(jpg[:2] + _exif(orientation) + jpg[2:])
+    return str(path)
 
 
 def _big_jpeg(c):
@@ -396,3 +427,93 @@ def test_check_data_on_a_billion_laughs_question_file_says_so_at_once(c, dataset
     r = run_cli("check-data", str(root), timeout=120)
     assert r.returncode == 1 and "Traceback" not in r.stderr
     assert f"error: {bad}: refused (nests deeper than 8 levels)\n" in r.stderr
+
+
+# ------------------------------------------------------------------ image files: as a viewer shows them, or refused
+@pytest.mark.parametrize("orientation", range(2, 9))
+def test_read_image_applies_the_exif_orientation(c, orientation):
+    im = D.read_image(_exif_jpeg(c, orientation))
+    assert im.shape == c.image.shape
+    assert np.abs(im.astype(int) - c.image).mean() < 1  # image 15 upright (quality 100)
+
+
+def test_a_turned_photo_gives_the_block_a_viewer_sees(c, dataset):
+    """The filer's case: "pick up the block at the bottom" on image 15 stored turned left
+    with EXIF orientation 6 picks the bottom (blue) block, as on the original."""
+    assert c.command == "pick up the block at the bottom"
+    out = c.predict(_exif_jpeg(c, 6), c.command)
+    blue = next(b for b in dataset.blocks(15) if b.colour == "blue")
+    assert D.is_success(out["x"], out["y"], blue.x, blue.y)
+
+
+def _scan_flipped(c):
+    """Image 15 with 40 bytes in the middle of its scan data inverted, its end marker kept."""
+    raw = bytearray(Path(c.path15).read_bytes())
+    for k in range(2000, 2040):
+        raw[k] ^= 0x5A
+    assert raw.endswith(b"\xff\xd9") and raw.index(b"\xff\xda") < 2000
+    (c.tmp / "bitrot.jpg").write_bytes(bytes(raw))
+    return c.tmp / "bitrot.jpg"
+
+
+def _png_declaring(c, width, height):
+    """A PNG whose header declares width x height RGB pixels (and one tiny IDAT)."""
+    def chunk(kind, body):
+        return (len(body).to_bytes(4, "big") + kind + body
+                + zlib.crc32(kind + body).to_bytes(4, "big"))
+    ihdr = width.to_bytes(4, "big") + height.to_bytes(4, "big") + bytes([8, 2, 0, 0, 0])
+    data = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
+            + chunk(b"IDAT", zlib.compress(bytes(1 + 3 * width))) + chunk(b"IEND", b""))
+    path = c.tmp / f"declares{width}x{height}.png"
+    path.write_bytes(data)
+    return path
+
+
+def _jpeg_declaring(c, width, height):
+    """Image 15 whose frame header declares width x height pixels."""
+    raw = bytearray(Path(c.path15).read_bytes())
+    sof = raw.index(b"\xff\xc0")
+    raw[sof + 5: sof + 9] = height.to_bytes(2, "big") + width.to_bytes(2, "big")
+    path = c.tmp / f"declares{width}x{height}.jpg"
+    path.write_bytes(bytes(raw))
+    return path
+
+
+IMAGE_FILES = [
+    # id, the bad file, what the one-line DataError says after its path
+    row("bit rot in the JPEG scan, end marker intact", _scan_flipped,
+        "corrupt JPEG data (its blocks' data ends early, at byte 5955 in scan 1), not a readable image"),
+    row("PNG declaring 30000 x 30000", lambda c: _png_declaring(c, 30000, 30000),
+        "PNG of 30000 x 30000 = 900,000,000 pixels, more than the 50,000,000 an image may have; "
+        "not decoded"),
+    row("JPEG declaring 40000 x 40000", lambda c: _jpeg_declaring(c, 40000, 40000),
+        "JPEG of 40000 x 40000 = 1,600,000,000 pixels, more than the 50,000,000"),
+    row("GIF (a format not read)", lambda c: _write(c, "one.gif", b"GIF89a" + bytes(20)),
+        "not a readable image (not a JPEG, PNG, BMP or WebP file)"),
+]
+
+
+def _write(c, name, data):
+    (c.tmp / name).write_bytes(data)
+    return c.tmp / name
+
+
+@pytest.mark.parametrize("make, message", IMAGE_FILES)
+def test_bad_image_file_is_refused_in_one_line_before_decoding(c, make, message):
+    path = make(c)
+    t0 = time.monotonic()
+    with pytest.raises(D.DataError) as e:
+        c.predict(str(path), c.command)
+    assert time.monotonic() - t0 < 5
+    assert_one_line_error(str(e.value), f"{path}: {message}")
+
+
+def test_cli_subprocess_corrupt_jpeg_prints_one_line_and_no_libjpeg_warning(c):
+    """A real process: the corrupt file's line is named, the earlier line kept, and nothing
+    but the one error line reaches stderr (libjpeg never sees the file)."""
+    cases, out = c.tmp / "IN_rot.jsonl", c.tmp / "OUT_rot.jsonl"
+    cases.write_text(_case(c) + "\n" + _case(c, str(_scan_flipped(c))) + "\n")
+    r = run_cli("predict", "--cases", str(cases), "--out", str(out), "--samples", "2")
+    assert r.returncode == 2
+    assert_cli_error(r.stderr, "IN_rot.jsonl:2", "bitrot.jpg: corrupt JPEG data")
+    assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]

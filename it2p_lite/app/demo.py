@@ -91,7 +91,7 @@ def scene_strip(sc, traj, block, png, size=(400, 300)) -> Path:
     shots = []
     for k in frames:
         sc.set_configuration(traj.q[k], {} if block is None else {block: traj.block[k]})
-        shots.append(cv2.imread(str(sc.snapshot(Path(png).with_suffix(f".{k}.png"), size=size))))
+        shots.append(D.read_image(sc.snapshot(Path(png).with_suffix(f".{k}.png"), size=size))[:, :, ::-1])
         Path(png).with_suffix(f".{k}.png").unlink()
     cv2.imwrite(str(png), np.hstack(shots))
     return Path(png)
