@@ -46,6 +46,7 @@ LAYOUT = {
 LINE_COUNTS = {"train_script": 20349, "test_simulator": 265}
 PAIR_COUNTS = {"question_ambiguous": 7119, "question_certain": 1394}
 
+DIGESTS = Path(__file__).resolve().parent / "dataset_sha256.txt"  #: sha256 of each file
 _SHARED_DEFAULT = Path(__file__).resolve().parents[1].parent / "shared" / "it2p-baxter"
 _REPO_DEFAULT = Path(__file__).resolve().parents[1] / "data" / "it2p-baxter"
 
@@ -356,22 +357,44 @@ def _read_lines(path: Path) -> list[str]:
     return [ln.strip() for ln in text.splitlines() if ln.strip()]
 
 
+def _check_point(x: float, y: float, where: str) -> None:
+    if not (np.isfinite(x) and np.isfinite(y)):
+        raise DataError(f"{where}: coordinates ({x:g}, {y:g}) are not finite numbers")
+    if not (0 <= x < IMAGE_SIZE and 0 <= y < IMAGE_SIZE):
+        raise DataError(f"{where}: coordinates ({x:g}, {y:g}) lie outside the "
+                        f"{IMAGE_SIZE} x {IMAGE_SIZE} image")
+
+
 def parse_script_line(line: str, where: str) -> tuple[float, float, str]:
+    """(x, y, command) of a ``train_script`` line "X Y command" (a point inside the image)."""
     parts = line.split(" ", 2)
     try:
-        return float(parts[0]), float(parts[1]), parts[2]
+        x, y, text = float(parts[0]), float(parts[1]), parts[2]
     except (ValueError, IndexError):
         raise DataError(f"{where}: expected 'X Y command', got {line!r}") from None
+    _check_point(x, y, where)
+    return x, y, text
 
 
 def parse_simulator_line(line: str, where: str) -> tuple[float, float, str, str, str]:
+    """(x, y, command, colour, position words) of a ``test_simulator`` line; the point lies
+    inside the image, the colour is one of ``COLOURS``, each position word one of ``POSITIONS``."""
     parts = line.split(",")
     if len(parts) != 5:
         raise DataError(f"{where}: expected 'X,Y,command,colour,position', got {line!r}")
     try:
-        return float(parts[0]), float(parts[1]), parts[2].strip(), parts[3].strip(), parts[4].strip()
+        x, y = float(parts[0]), float(parts[1])
     except ValueError:
         raise DataError(f"{where}: bad coordinates in {line!r}") from None
+    _check_point(x, y, where)
+    colour, position = parts[3].strip(), parts[4].strip()
+    if colour not in COLOURS:
+        raise DataError(f"{where}: unknown colour {colour!r} (expected one of {', '.join(COLOURS)})")
+    unknown = [w for w in position.split() if w not in POSITIONS]
+    if unknown or not position:
+        raise DataError(f"{where}: unknown position {position!r} (expected words among "
+                        f"{', '.join(POSITIONS)})")
+    return x, y, parts[2].strip(), colour, position
 
 
 def load_dataset(root: str | os.PathLike | None = None) -> Dataset:
@@ -438,12 +461,29 @@ def is_success(px, py, x, y) -> bool:
 
 
 # ---------------------------------------------------------------- folder check
-def check_data(root: str | os.PathLike | None = None) -> list[str]:
-    """Validate a dataset folder against DATASET.md; returns a list of problems (empty = ok)."""
+def dataset_digests() -> dict[str, str]:
+    """{path in the dataset folder: sha256} of every upstream file the course uses (the list
+    committed in ``dataset_sha256.txt``)."""
+    out = {}
+    for line in DIGESTS.read_text().splitlines():
+        if line.strip():
+            digest, rel = line.split(maxsplit=1)
+            out[rel] = digest
+    return out
+
+
+def check_data(root: str | os.PathLike | None = None, digests: bool = True) -> list[str]:
+    """Validate a dataset folder against DATASET.md; returns a list of problems (empty = ok).
+
+    Every file is read as the course reads it (points inside the image, known colours and
+    positions, safe question files, decodable images); with ``digests`` (the default) each
+    file's sha256 must also be the committed one, so a swapped or edited file is named (an
+    image whose digest matches is not decoded again: the upstream images decode)."""
     try:
         root = find_data_root(root)
     except DataError as e:
         return [str(e)]
+    expected = dataset_digests() if digests else {}
     problems = []
     for folder, (suffix, count) in LAYOUT.items():
         d = root / folder
@@ -453,13 +493,22 @@ def check_data(root: str | os.PathLike | None = None) -> list[str]:
         files = sorted(d.glob("*" + suffix))
         if len(files) != count:
             problems.append(f"{d}: {len(files)} {suffix} files, expected {count}")
+        if digests:
+            missing = sorted({r for r in expected if r.startswith(folder + "/")}
+                             - {f"{folder}/{p.name}" for p in files})
+            if missing:
+                problems.append(f"{d}: missing {', '.join(Path(r).name for r in missing[:5])}"
+                                + (f" and {len(missing) - 5} more" if len(missing) > 5 else ""))
         lines = pairs = 0
         for p in files:
+            wrong = _digest_problems(p, expected.get(f"{folder}/{p.name}")) if digests else []
+            problems += wrong
             try:
                 if suffix == ".jpg":
-                    im = read_image(p)
-                    if im.shape != (IMAGE_SIZE, IMAGE_SIZE, 3):
-                        problems.append(f"{p}: shape {im.shape}, expected 250x250x3")
+                    if wrong or not digests:  # an upstream image is known to decode
+                        im = read_image(p)
+                        if im.shape != (IMAGE_SIZE, IMAGE_SIZE, 3):
+                            problems.append(f"{p}: shape {im.shape}, expected 250x250x3")
                 elif suffix == ".npz":
                     pairs += sum(len(v) for v in load_question_file(p).values())
                 elif folder == "train_script":
@@ -481,3 +530,16 @@ def check_data(root: str | os.PathLike | None = None) -> list[str]:
         if folder in PAIR_COUNTS and pairs != PAIR_COUNTS[folder] and len(files) == count:
             problems.append(f"{d}: {pairs} (command, question) pairs, expected {PAIR_COUNTS[folder]}")
     return problems
+
+
+def _digest_problems(path: Path, expected: str | None) -> list[str]:
+    if expected is None:
+        return [f"{path}: not a file of the dataset (not in the committed sha256 list)"]
+    try:
+        got = file_sha256(path)
+    except OSError as e:
+        return [f"{path}: cannot be read ({e.strerror})"]
+    if got != expected:
+        return [f"{path}: sha256 {got[:12]}... differs from the committed {expected[:12]}... "
+                "(not the dataset's file; check-data --no-digests checks the content only)"]
+    return []

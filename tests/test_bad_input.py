@@ -517,3 +517,71 @@ def test_cli_subprocess_corrupt_jpeg_prints_one_line_and_no_libjpeg_warning(c):
     assert r.returncode == 2
     assert_cli_error(r.stderr, "IN_rot.jsonl:2", "bitrot.jpg: corrupt JPEG data")
     assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]
+
+
+# ------------------------------------------------------------------ check-data reads the content, and the digests
+def _dataset_copy(c, name):
+    """A dataset folder of links to the real files (a file to change is replaced, not edited)."""
+    root = c.tmp / name
+    for folder in D.LAYOUT:
+        (root / folder).mkdir(parents=True)
+        for f in (c.root / folder).iterdir():
+            (root / folder / f.name).symlink_to(f)
+    return root
+
+
+def _replace(root, rel, data: bytes):
+    (root / rel).unlink()
+    (root / rel).write_bytes(data)
+
+
+def _first_line_fields(c, root, rel, sep, **fields):
+    """``rel`` with some fields of its first line replaced ({index: text})."""
+    lines = (c.root / rel).read_text().splitlines()
+    parts = lines[0].split(sep, 2 if sep == " " else 4)
+    for k, text in fields.items():
+        parts[int(k[1:])] = text
+    _replace(root, rel, (sep.join(parts) + "\n" + "\n".join(lines[1:]) + "\n").encode())
+
+
+CHECK_DATA = [
+    # id, the change, what check-data names (one line), whether the content check alone finds it
+    row("image 15 replaced by image 19",
+        lambda c, root: _replace(root, "train_img/0015.jpg", (c.root / "train_img/0019.jpg").read_bytes()),
+        "train_img/0015.jpg: sha256 ", "differs from the committed", False),
+    row("a command at (nan, inf)", lambda c, root: _first_line_fields(c, root, "train_script/0015.txt", " ", f0="nan", f1="inf"),
+        "train_script/0015.txt:1: coordinates (nan, inf) are not finite numbers", "", True),
+    row("a command at (99999, -5)",
+        lambda c, root: _first_line_fields(c, root, "train_script/0015.txt", " ", f0="99999", f1="-5"),
+        "train_script/0015.txt:1: coordinates (99999, -5) lie outside the 250 x 250 image", "", True),
+    row("a simulator case of colour magenta",
+        lambda c, root: _first_line_fields(c, root, "test_simulator/0015.txt", ",", f3="magenta"),
+        "test_simulator/0015.txt:1: unknown colour 'magenta' (expected one of red, yellow, green, "
+        "blue, purple)", "", True),
+    row("a simulator case at position 'nowhere'",
+        lambda c, root: _first_line_fields(c, root, "test_simulator/0015.txt", ",", f4="nowhere"),
+        "test_simulator/0015.txt:1: unknown position 'nowhere'", "", True),
+]
+
+
+@pytest.mark.parametrize("change, message, more, by_content", CHECK_DATA)
+def test_check_data_names_a_changed_file(c, capsys, change, message, more, by_content):
+    root = _dataset_copy(c, f"changed{len(list(c.tmp.glob('changed*')))}")
+    change(c, root)
+    assert cli.main(["check-data", str(root)]) == 1
+    err = capsys.readouterr().err.splitlines()
+    named = [line for line in err if message in line]
+    assert len(named) == 1 and more in named[0] and named[0].startswith(f"error: {root}/")
+    assert all(line.startswith("error: ") for line in err)
+    found = [p for p in D.check_data(root, digests=False) if message in p]
+    assert len(found) == (1 if by_content else 0)
+    if by_content:  # what the demo and every lesson load: refused, not listed
+        with pytest.raises(D.DataError) as e:
+            D.load_dataset(root)
+        assert_one_line_error(str(e.value), message)
+
+
+def test_check_data_of_the_real_dataset_checks_every_digest(c, capsys):
+    assert cli.main(["check-data", str(c.root)]) == 0
+    assert capsys.readouterr().out.strip().endswith("23 test_simulator, every sha256 as committed)")
+    assert len(D.dataset_digests()) == sum(n for _suffix, n in D.LAYOUT.values())

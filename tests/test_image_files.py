@@ -32,7 +32,7 @@ def test_every_kind_of_jpeg_decodes_as_cv2_does(dataset, prog, rst, samp, gray):
 
 _LIBJPEG = r"""
 import os, sys, cv2, numpy as np
-for n, path in enumerate(sys.argv[1:]):
+for path in sys.argv[1:]:
     os.write(2, b"@@\n")
     if cv2.imdecode(np.fromfile(path, np.uint8), cv2.IMREAD_COLOR) is None:
         os.write(2, b"failed\n")

@@ -99,7 +99,7 @@ def _predict(args) -> int:
 
 
 def _check_data(args) -> int:
-    problems = D.check_data(args.root)
+    problems = D.check_data(args.root, digests=args.digests)
     if problems:
         for p in problems[:20]:
             print(f"error: {p}", file=sys.stderr)
@@ -107,7 +107,8 @@ def _check_data(args) -> int:
             print(f"error: ... and {len(problems) - 20} more", file=sys.stderr)
         return 1
     root = D.find_data_root(args.root)
-    print(f"{root}: ok ({', '.join(f'{n} {k}' for k, (_s, n) in D.LAYOUT.items())})")
+    digests = ", every sha256 as committed" if args.digests else ", sha256 not checked"
+    print(f"{root}: ok ({', '.join(f'{n} {k}' for k, (_s, n) in D.LAYOUT.items())}{digests})")
     return 0
 
 
@@ -268,6 +269,9 @@ def parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("check-data", help="validate a dataset folder")
     c.add_argument("root", nargs="?", default=None)
+    c.add_argument("--no-digests", dest="digests", action="store_false",
+                   help="skip the sha256 check against the committed list (a dataset you "
+                        "changed on purpose): the content is still checked")
     c.set_defaults(fn=_check_data)
 
     f = sub.add_parser("fetch-data", help="download the dataset from the authors' repository")

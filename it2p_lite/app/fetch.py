@@ -15,10 +15,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from .. import data as D
 from ..data import file_sha256
 
 UPSTREAM = "https://raw.githubusercontent.com/hiddenmaze/InteractivePickup/master/data/"
-DIGESTS = Path(__file__).resolve().parents[1] / "dataset_sha256.txt"
+DIGESTS = D.DIGESTS
 
 
 class FetchError(RuntimeError):
@@ -27,12 +28,7 @@ class FetchError(RuntimeError):
 
 def expected_files() -> dict[str, str]:
     """{relative path: sha256} of every upstream data file the course uses."""
-    out = {}
-    for line in DIGESTS.read_text().splitlines():
-        if line.strip():
-            digest, rel = line.split(maxsplit=1)
-            out[rel] = digest
-    return out
+    return D.dataset_digests()
 
 
 def offline_by_default() -> bool:
