@@ -3,11 +3,18 @@
 ``it2p_lite/weights/*.pt`` after checking each file's sha256 against the manifest, with
 ``torch.load(weights_only=True)`` so a file can hold tensors only, never code.
 
+The manifest is checked too: each entry's ``model_config`` (the network's sizes and
+dropout) must have exactly ``ModelConfig``'s keys and values of their kinds, and its
+``model_config_sha256``, so a hand-edited size or dropout is refused, not used.
+
 Every call returns a new network: a caller that changes its copy (trains it, swaps a layer)
 changes no one else's. The verified tensors are read from disk once per file version."""
 from __future__ import annotations
 
+import hashlib
 import json
+import math
+from dataclasses import fields
 from pathlib import Path
 
 import torch
@@ -26,11 +33,95 @@ class WeightsError(RuntimeError):
 
 
 def manifest(directory: Path | None = None) -> dict:
-    """The manifest of shipped weights: name -> file, sha256, command, seed, accuracy, ..."""
+    """The manifest of shipped weights: name -> file, sha256, command, seed, accuracy, ...,
+    each entry checked (:func:`check_entry`)."""
     path = Path(directory or WEIGHTS_DIR) / "manifest.json"
     if not path.exists():
         raise WeightsError(f"{path} is missing: train with `python -m it2p_lite train t2p`")
-    return json.loads(path.read_text())
+    try:
+        entries = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as e:
+        raise WeightsError(f"{path}: cannot be read ({e})") from None
+    except json.JSONDecodeError as e:
+        raise WeightsError(f"{path}: not valid JSON ({e.msg}: line {e.lineno} column "
+                           f"{e.colno}); truncated or edited by hand?") from None
+    if not isinstance(entries, dict):
+        raise WeightsError(f"{path}: expected an object of named weights, got a "
+                           f"{type(entries).__name__}")
+    for name, entry in entries.items():
+        check_entry(entry, f"{path}: {name}")
+    return entries
+
+
+MODEL_CONFIG_KEYS = tuple(f.name for f in fields(ModelConfig))
+
+
+def model_config_digest(model_config: dict) -> str:
+    """The sha256 a manifest records for a ``model_config`` (its canonical JSON)."""
+    text = json.dumps(model_config, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v) -> bool:
+    return (_is_int(v) or isinstance(v, float)) and math.isfinite(v)
+
+
+def check_entry(entry, where: str) -> None:
+    """Raise :class:`WeightsError` (``where``: "MANIFEST: NAME") unless a manifest entry
+    names its file and sha256, and its model_config holds ModelConfig's keys with values
+    of their kinds and matches its model_config_sha256."""
+    if not isinstance(entry, dict):
+        raise WeightsError(f"{where}: expected an object, got a {type(entry).__name__}")
+    file, digest = entry.get("file"), entry.get("sha256")
+    if not isinstance(file, str) or not file or Path(file).name != file:
+        raise WeightsError(f"{where}.file must be a file name in the manifest's folder, got {file!r}")
+    if not isinstance(digest, str) or len(digest) != 64 or digest.strip("0123456789abcdef"):
+        raise WeightsError(f"{where}.sha256 must be 64 hex digits, got {str(digest)[:70]!r}")
+    if "act_threshold" in entry:
+        _check_act_threshold(entry["act_threshold"], f"{where}.act_threshold")
+    if "model_config" not in entry:
+        return
+    config = entry["model_config"]
+    if not isinstance(config, dict):
+        raise WeightsError(f"{where}.model_config must be an object, got {type(config).__name__}")
+    unknown = [k for k in config if k not in MODEL_CONFIG_KEYS]
+    if unknown:
+        raise WeightsError(f"{where}.model_config: unknown key {unknown[0]!r} (known: "
+                           f"{', '.join(MODEL_CONFIG_KEYS)})")
+    missing = [k for k in MODEL_CONFIG_KEYS if k not in config]
+    if missing:
+        raise WeightsError(f"{where}.model_config lacks {', '.join(missing)}")
+    for key, value in config.items():
+        if key == "dropout":
+            if not (_is_number(value) and 0 <= value < 1):
+                raise WeightsError(f"{where}.model_config.dropout must be a number in [0, 1), "
+                                   f"got {value!r}")
+        elif key == "film":
+            if not isinstance(value, bool):
+                raise WeightsError(f"{where}.model_config.film must be true or false, got {value!r}")
+        elif not (_is_int(value) and value >= 1):
+            raise WeightsError(f"{where}.model_config.{key} must be a whole number of at least "
+                               f"1, got {value!r}")
+    recorded = entry.get("model_config_sha256")
+    if recorded is None:
+        raise WeightsError(f"{where}: no model_config_sha256 beside its model_config (a "
+                           "manifest from before it was recorded: ship the weights again)")
+    if recorded != model_config_digest(config):
+        raise WeightsError(f"{where}.model_config is not the one its weights were shipped "
+                           "with (its sha256 differs from model_config_sha256): edited by hand?")
+
+
+def _check_act_threshold(t, where: str) -> None:
+    if not isinstance(t, dict):
+        raise WeightsError(f"{where} must be an object, got {type(t).__name__}")
+    if not (_is_number(t.get("level")) and 0 < t["level"] < 1):
+        raise WeightsError(f"{where}.level must be a number in (0, 1), got {t.get('level')!r}")
+    if not _is_number(t.get("tau")):
+        raise WeightsError(f"{where}.tau must be a finite number, got {t.get('tau')!r}")
 
 
 _VERIFIED: dict = {}  # (path, size, mtime) -> checkpoint, read and checked once
@@ -67,7 +158,12 @@ def load_network(name: str, build, directory: Path | None = None):
     (copied: the returned network shares no tensor with any other), in eval mode."""
     entry, ck = load_state(name, directory)
     model = build(entry)
-    model.load_state_dict(ck["state_dict"])
+    try:
+        model.load_state_dict(ck["state_dict"])
+    except (KeyError, TypeError, RuntimeError) as e:
+        where = Path(directory or WEIGHTS_DIR) / entry["file"]
+        raise WeightsError(f"{where}: does not fit the network {name!r} of the manifest "
+                           f"({str(e).splitlines()[0][:160]})") from None
     return model.eval()
 
 

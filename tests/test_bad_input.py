@@ -585,3 +585,58 @@ def test_check_data_of_the_real_dataset_checks_every_digest(c, capsys):
     assert cli.main(["check-data", str(c.root)]) == 0
     assert capsys.readouterr().out.strip().endswith("23 test_simulator, every sha256 as committed)")
     assert len(D.dataset_digests()) == sum(n for _suffix, n in D.LAYOUT.values())
+
+
+# ------------------------------------------------------------------ the weights' manifest: checked, one line naming it
+def _weights_dir(c, name, edit=None, text=None):
+    """A weights folder: the shipped t2p.pt (linked) and its manifest, edited."""
+    from it2p_lite import weights
+    d = c.tmp / name
+    d.mkdir()
+    (d / "t2p.pt").symlink_to(weights.WEIGHTS_DIR / "t2p.pt")
+    manifest = json.loads((weights.WEIGHTS_DIR / "manifest.json").read_text())
+    if edit:
+        edit(manifest["t2p"])
+    (d / "manifest.json").write_text(text(json.dumps(manifest, indent=1)) if text else json.dumps(manifest))
+    return d
+
+
+def _set_model_config(key, value):
+    return lambda entry: entry["model_config"].__setitem__(key, value)
+
+
+WEIGHT_MANIFESTS = [
+    # id, the weights folder, what the one-line WeightsError says after the manifest's path
+    row("model_config.channels 48", lambda c: _weights_dir(c, "w48", _set_model_config("channels", 48)),
+        ("t2p.model_config is not the one its weights were shipped with (its sha256 differs from "
+         "model_config_sha256): edited by hand?",)),
+    row("model_config.dropout 0.9", lambda c: _weights_dir(c, "w09", _set_model_config("dropout", 0.9)),
+        ("t2p.model_config is not the one its weights were shipped with",)),
+    row("an unknown key in model_config", lambda c: _weights_dir(c, "wkey", _set_model_config("width", 3)),
+        ("t2p.model_config: unknown key 'width' (known: input_size, heatmap_size, channels, depth, "
+         "lstm_hidden, dropout, film)",)),
+    row('model_config.dropout "high"', lambda c: _weights_dir(c, "whigh", _set_model_config("dropout", "high")),
+        ("t2p.model_config.dropout must be a number in [0, 1), got 'high'",)),
+    row("model_config.channels 32.5", lambda c: _weights_dir(c, "w325", _set_model_config("channels", 32.5)),
+        ("t2p.model_config.channels must be a whole number of at least 1, got 32.5",)),
+    row("model_config without its digest",
+        lambda c: _weights_dir(c, "wnodigest", lambda e: e.pop("model_config_sha256")),
+        ("t2p: no model_config_sha256 beside its model_config",)),
+    row("the manifest cut in half", lambda c: _weights_dir(c, "whalf", text=lambda t: t[: len(t) // 2]),
+        ("not valid JSON (", "); truncated or edited by hand?")),
+]
+
+
+@pytest.mark.parametrize("make, message", WEIGHT_MANIFESTS)
+def test_bad_weights_manifest_gives_one_line_error_naming_it_and_the_key(c, make, message):
+    from it2p_lite import weights
+    d = make(c)
+    with pytest.raises(weights.WeightsError) as e:
+        weights.load_t2p(directory=d)
+    assert_one_line_error(str(e.value), f"{d / 'manifest.json'}: {message[0]}", *message[1:])
+
+
+def test_the_shipped_manifest_records_each_model_config_digest():
+    from it2p_lite import weights
+    for name, entry in weights.manifest().items():
+        assert entry["model_config_sha256"] == weights.model_config_digest(entry["model_config"])

@@ -58,3 +58,15 @@ def test_each_caller_gets_its_own_copy_of_a_shipped_network():
     c = weights.load_t2p()
     assert torch.equal(next(b.parameters()), next(c.parameters()))
     assert not torch.equal(next(a.parameters()), next(c.parameters())) and callable(c.decode)
+
+
+def test_ship_records_the_model_config_digest_the_loader_checks(tmp_path):
+    from it2p_lite.hourglass import LITE, Text2Pickup
+    from it2p_lite.training.loop import ship
+    torch.manual_seed(0)
+    summary = {"model": Text2Pickup(LITE), "config": {"size": "lite", "seed": 0}, "epoch": 1,
+               "wall_s": 1.0, "test_accuracy": None, "history": []}
+    ship(summary, "t2p", "python -m it2p_lite train t2p", tmp_path)
+    entry = weights.manifest(tmp_path)["t2p"]
+    assert entry["model_config_sha256"] == weights.model_config_digest(LITE.to_dict())
+    assert weights.load_t2p(directory=tmp_path).config == LITE

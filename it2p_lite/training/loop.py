@@ -23,7 +23,7 @@ from tqdm import tqdm
 from .. import data as D
 from ..hourglass import CONFIGS
 from ..vocabulary import PAPER, Vocabulary
-from ..weights import WEIGHTS_DIR, load_t2p, sha256
+from ..weights import WEIGHTS_DIR, load_t2p, model_config_digest, sha256
 from . import distributed as DP
 from .configs import (PAPER_TRAINING, TrainConfig, TrainingError, autocast_dtype,  # noqa: F401
                       check_config, fast_mode, set_seed)
@@ -201,6 +201,7 @@ def ship(summary: dict, name: str, command: str, directory: str | os.PathLike) -
         "command": command, "seed": summary["config"]["seed"],
         "config": summary["config"],
         "model_config": CONFIGS[summary["config"]["size"]].to_dict(),
+        "model_config_sha256": model_config_digest(CONFIGS[summary["config"]["size"]].to_dict()),
         "epochs": summary["epoch"], "wall_minutes": round(summary["wall_s"] / 60, 2),
         "machine": f"{os.cpu_count()} CPU cores, torch {torch.__version__}",
         "test_accuracy": summary["test_accuracy"],
