@@ -8,13 +8,15 @@ from __future__ import annotations
 import hashlib
 import io
 import os
-import pickle
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import image_files, safe_pickle
+from .safe_pickle import PickleRefused
 from .vocabulary import PAPER
 
 IMAGE_SIZE = 250  #: side of the dataset's square camera images (px)
@@ -44,6 +46,7 @@ LAYOUT = {
 LINE_COUNTS = {"train_script": 20349, "test_simulator": 265}
 PAIR_COUNTS = {"question_ambiguous": 7119, "question_certain": 1394}
 
+DIGESTS = Path(__file__).resolve().parent / "dataset_sha256.txt"  #: sha256 of each file
 _SHARED_DEFAULT = Path(__file__).resolve().parents[1].parent / "shared" / "it2p-baxter"
 _REPO_DEFAULT = Path(__file__).resolve().parents[1] / "data" / "it2p-baxter"
 
@@ -80,65 +83,84 @@ def file_sha256(path: str | os.PathLike) -> str:
 
 
 # ---------------------------------------------------------------- safe question files
-class _QuestionUnpickler(pickle.Unpickler):
-    """Accepts only what numpy needs to rebuild a 0-d object array holding plain
-    dicts, lists and strings; any other global (os.system, eval, ...) is refused."""
+class _ObjectDtype:
+    """numpy's ``dtype('O')`` as a question file's pickle describes it."""
 
-    _ALLOWED = {
-        ("numpy.core.multiarray", "_reconstruct"),
-        ("numpy._core.multiarray", "_reconstruct"),
-        ("numpy", "ndarray"),
-        ("numpy", "dtype"),
-    }
-
-    def find_class(self, module, name):
-        if (module, name) in self._ALLOWED:
-            import importlib
-            if module.startswith("numpy.core"):
-                module = module.replace("numpy.core", "numpy._core", 1)
-            return getattr(importlib.import_module(module), name)
-        raise pickle.UnpicklingError(f"forbidden global {module}.{name}")
+    def __setstate__(self, state):
+        if not (isinstance(state, tuple) and state[:2] == (3, "|")):
+            raise PickleRefused(f"not the state of an object dtype: {str(state)[:60]}")
 
 
+class _ObjectArray:
+    """A 0-d object array as a question file's pickle describes it: ``item`` is its one
+    object. No numpy array is built from the file."""
+
+    def __setstate__(self, state):
+        if not (isinstance(state, tuple) and len(state) == 5 and state[1] == ()
+                and isinstance(state[2], _ObjectDtype) and isinstance(state[4], list)
+                and len(state[4]) == 1):
+            raise PickleRefused("not the state of a 0-d object array")
+        self.item = state[4][0]
+
+
+def _new_array(subtype, shape, dtype):
+    if subtype is not _ObjectArray or shape != (0,) or dtype not in ("b", b"b"):
+        raise PickleRefused("an array other than numpy's pickled 0-d object array")
+    return _ObjectArray()
+
+
+def _new_dtype(name, align=False, copy=True):
+    if name != "O8":
+        raise PickleRefused(f"dtype {str(name)[:20]!r}, not an object dtype")
+    return _ObjectDtype()
+
+
+#: The only globals a question file's pickle may name, and what stands in for them.
+_QUESTION_GLOBALS = {
+    ("numpy.core.multiarray", "_reconstruct"): _new_array,
+    ("numpy._core.multiarray", "_reconstruct"): _new_array,
+    ("numpy", "ndarray"): _ObjectArray,
+    ("numpy", "dtype"): _new_dtype,
+}
 MAX_NPZ_ENTRY = 16 * 1024 * 1024  # the largest upstream entry is a few kB
+MAX_QUESTION_OBJECTS = 20_000  # the largest upstream pickle holds a few hundred
+MAX_QUESTION_DEPTH = 8  # array, its state, its list, the dict, a list of labels, a label
 
 
-def _check_structure(obj, path):
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            if not isinstance(k, str):
-                raise DataError(f"{path}: key {k!r} is not a string")
-            _check_structure(v, path)
-    elif isinstance(obj, list):
-        for v in obj:
-            _check_structure(v, path)
-    elif not isinstance(obj, str):
-        raise DataError(f"{path}: unexpected {type(obj).__name__} in the question dict")
+def _question_entry(zf: zipfile.ZipFile, path: Path) -> bytes:
+    """The bytes of the file's one entry ``arr_0.npy``, inflated at most to the cap."""
+    names = zf.namelist()
+    if names != ["arr_0.npy"]:
+        raise DataError(f"{path}: expected one entry arr_0.npy, found {names[:5]}"
+                        + (f" and {len(names) - 5} more" if len(names) > 5 else ""))
+    info = zf.getinfo("arr_0.npy")
+    if info.flag_bits & 0x1:
+        raise DataError(f"{path}: entry arr_0.npy is encrypted")
+    if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+        raise DataError(f"{path}: entry arr_0.npy uses compression method "
+                        f"{info.compress_type} (only stored or deflated entries are read)")
+    if info.file_size > MAX_NPZ_ENTRY:
+        raise DataError(f"{path}: entry of {info.file_size} bytes is too large")
+    chunks, size = [], 0  # inflate a megabyte at a time, never past the cap
+    with zf.open(info) as f:
+        while chunk := f.read(1 << 20):
+            size += len(chunk)
+            if size > MAX_NPZ_ENTRY:
+                raise DataError(f"{path}: entry inflates past {MAX_NPZ_ENTRY} bytes")
+            chunks.append(chunk)
+    return b"".join(chunks)
 
 
 def load_question_file(path: str | os.PathLike) -> dict[str, list[str]]:
     """Read a ``question_*/NNNN.npz`` file safely: ``{command: [question labels]}``.
 
-    The file is a zip with one ``.npy`` entry whose payload is a pickle; it is read with a
-    restricted unpickler, so a tampered file raises :class:`DataError` and runs nothing."""
+    The file is a zip with one ``.npy`` entry whose payload is a pickle; it is read by
+    :mod:`safe_pickle`, which builds plain data only, within caps on its size and depth,
+    so a tampered file raises :class:`DataError` naming it, runs nothing and never hangs."""
     path = Path(path)
     try:
         with zipfile.ZipFile(path) as zf:
-            names = zf.namelist()
-            if names != ["arr_0.npy"]:
-                raise DataError(f"{path}: expected one entry arr_0.npy, found {names}")
-            info = zf.getinfo("arr_0.npy")
-            if info.file_size > MAX_NPZ_ENTRY:
-                raise DataError(f"{path}: entry of {info.file_size} bytes is too large")
-            chunks, size = [], 0  # inflate a megabyte at a time, never past the cap
-            with zf.open(info) as f:
-                while chunk := f.read(1 << 20):
-                    size += len(chunk)
-                    if size > MAX_NPZ_ENTRY:
-                        raise DataError(f"{path}: entry inflates past {MAX_NPZ_ENTRY} bytes")
-                    chunks.append(chunk)
-            raw = b"".join(chunks)
-        buf = io.BytesIO(raw)
+            buf = io.BytesIO(_question_entry(zf, path))
         version = np.lib.format.read_magic(buf)
         if version == (1, 0):
             shape, _, dtype = np.lib.format.read_array_header_1_0(buf)
@@ -148,24 +170,28 @@ def load_question_file(path: str | os.PathLike) -> dict[str, list[str]]:
             raise DataError(f"{path}: unsupported .npy version {version}")
         if dtype != np.dtype(object) or shape != ():
             raise DataError(f"{path}: expected a 0-d object array, got {dtype} {shape}")
-        arr = _QuestionUnpickler(buf).load()
+        arr = safe_pickle.load(buf.read(), _QUESTION_GLOBALS, MAX_QUESTION_OBJECTS,
+                               MAX_QUESTION_DEPTH)
     except DataError:
         raise
-    except (pickle.UnpicklingError, zipfile.BadZipFile, ValueError, EOFError, OSError,
-            AttributeError, TypeError, IndexError, KeyError) as e:
+    except (PickleRefused, zipfile.BadZipFile, zlib.error, ValueError, EOFError, OSError,
+            NotImplementedError, RuntimeError) as e:
         raise DataError(f"{path}: refused ({e})") from None
-    if not isinstance(arr, np.ndarray) or arr.shape != () or arr.dtype != object:
+    if not isinstance(arr, _ObjectArray) or not hasattr(arr, "item"):
         raise DataError(f"{path}: payload is not a 0-d object array")
-    d = arr.item()
+    d = arr.item
     if not isinstance(d, dict):
         raise DataError(f"{path}: payload is a {type(d).__name__}, not a dict")
-    _check_structure(d, path)
     out = {}
     for cmd, labels in d.items():
+        if not isinstance(cmd, str):
+            raise DataError(f"{path}: key {str(cmd)[:40]!r} is not a string")
+        if not isinstance(labels, list) or not all(isinstance(q, str) for q in labels):
+            raise DataError(f"{path}: the labels of {cmd.strip()!r} are not a list of strings")
         fixed = [LABEL_FIXES.get(q, q) for q in labels]
         bad = [q for q in fixed if q not in QUESTIONS]
         if bad:
-            raise DataError(f"{path}: unknown question label(s) {bad}")
+            raise DataError(f"{path}: unknown question label(s) {bad[:5]}")
         out[cmd.strip()] = fixed
     return out
 
@@ -265,23 +291,12 @@ class Dataset:
         return load_question_file(p) if p.exists() else {}
 
 
-def _cut_short(data: bytes) -> str | None:
-    """Why the bytes of a JPEG or PNG file end early (a partial download), or None. A cut
-    JPEG has no end-of-image marker FF D9 after its last scan; a cut PNG no IEND chunk."""
-    if data[:2] == b"\xff\xd8":
-        end = data.rstrip(b"\0")
-        if not end.endswith(b"\xff\xd9") and end.rfind(b"\xff\xd9") < end.rfind(b"\xff\xda"):
-            return "truncated JPEG (no end-of-image marker)"
-    elif data[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND" not in data[-4096:]:
-        return "truncated PNG (no IEND chunk)"
-    return None
-
-
 def read_image(path: str | os.PathLike) -> np.ndarray:
-    """Read an image file of any size and channel layout as uint8 RGB (H, W, 3).
+    """Read an image file of any size and channel layout as uint8 RGB (H, W, 3), the way up
+    a viewer shows it (:mod:`image_files`: EXIF orientation applied).
 
-    A missing, empty, truncated or undecodable file raises :class:`DataError` naming it."""
-    import cv2
+    A missing, empty, truncated, corrupt or undecodable file, or one that declares more
+    than ``image_files.MAX_PIXELS`` pixels, raises :class:`DataError` naming it."""
     path = Path(path)
     if path.is_dir():
         raise DataError(f"{path}: is a folder, not an image file")
@@ -291,17 +306,10 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         data = path.read_bytes()
     except OSError as e:
         raise DataError(f"{path}: cannot read the image ({e.strerror})") from None
-    if not data:
-        raise DataError(f"{path}: empty file (0 bytes), not a readable image")
-    why = _cut_short(data)
-    if why:
-        raise DataError(f"{path}: {why}, not a readable image")
     try:
-        im = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    except cv2.error:
-        im = None
-    if im is None or im.size == 0:
-        raise DataError(f"{path}: not a readable image")
+        im = image_files.decode(data)
+    except image_files.ImageFileError as e:
+        raise DataError(f"{path}: {e}") from None
     return to_rgb_uint8(im, bgr=True, where=str(path))
 
 
@@ -349,22 +357,44 @@ def _read_lines(path: Path) -> list[str]:
     return [ln.strip() for ln in text.splitlines() if ln.strip()]
 
 
+def _check_point(x: float, y: float, where: str) -> None:
+    if not (np.isfinite(x) and np.isfinite(y)):
+        raise DataError(f"{where}: coordinates ({x:g}, {y:g}) are not finite numbers")
+    if not (0 <= x < IMAGE_SIZE and 0 <= y < IMAGE_SIZE):
+        raise DataError(f"{where}: coordinates ({x:g}, {y:g}) lie outside the "
+                        f"{IMAGE_SIZE} x {IMAGE_SIZE} image")
+
+
 def parse_script_line(line: str, where: str) -> tuple[float, float, str]:
+    """(x, y, command) of a ``train_script`` line "X Y command" (a point inside the image)."""
     parts = line.split(" ", 2)
     try:
-        return float(parts[0]), float(parts[1]), parts[2]
+        x, y, text = float(parts[0]), float(parts[1]), parts[2]
     except (ValueError, IndexError):
         raise DataError(f"{where}: expected 'X Y command', got {line!r}") from None
+    _check_point(x, y, where)
+    return x, y, text
 
 
 def parse_simulator_line(line: str, where: str) -> tuple[float, float, str, str, str]:
+    """(x, y, command, colour, position words) of a ``test_simulator`` line; the point lies
+    inside the image, the colour is one of ``COLOURS``, each position word one of ``POSITIONS``."""
     parts = line.split(",")
     if len(parts) != 5:
         raise DataError(f"{where}: expected 'X,Y,command,colour,position', got {line!r}")
     try:
-        return float(parts[0]), float(parts[1]), parts[2].strip(), parts[3].strip(), parts[4].strip()
+        x, y = float(parts[0]), float(parts[1])
     except ValueError:
         raise DataError(f"{where}: bad coordinates in {line!r}") from None
+    _check_point(x, y, where)
+    colour, position = parts[3].strip(), parts[4].strip()
+    if colour not in COLOURS:
+        raise DataError(f"{where}: unknown colour {colour!r} (expected one of {', '.join(COLOURS)})")
+    unknown = [w for w in position.split() if w not in POSITIONS]
+    if unknown or not position:
+        raise DataError(f"{where}: unknown position {position!r} (expected words among "
+                        f"{', '.join(POSITIONS)})")
+    return x, y, parts[2].strip(), colour, position
 
 
 def load_dataset(root: str | os.PathLike | None = None) -> Dataset:
@@ -431,12 +461,29 @@ def is_success(px, py, x, y) -> bool:
 
 
 # ---------------------------------------------------------------- folder check
-def check_data(root: str | os.PathLike | None = None) -> list[str]:
-    """Validate a dataset folder against DATASET.md; returns a list of problems (empty = ok)."""
+def dataset_digests() -> dict[str, str]:
+    """{path in the dataset folder: sha256} of every upstream file the course uses (the list
+    committed in ``dataset_sha256.txt``)."""
+    out = {}
+    for line in DIGESTS.read_text().splitlines():
+        if line.strip():
+            digest, rel = line.split(maxsplit=1)
+            out[rel] = digest
+    return out
+
+
+def check_data(root: str | os.PathLike | None = None, digests: bool = True) -> list[str]:
+    """Validate a dataset folder against DATASET.md; returns a list of problems (empty = ok).
+
+    Every file is read as the course reads it (points inside the image, known colours and
+    positions, safe question files, decodable images); with ``digests`` (the default) each
+    file's sha256 must also be the committed one, so a swapped or edited file is named (an
+    image whose digest matches is not decoded again: the upstream images decode)."""
     try:
         root = find_data_root(root)
     except DataError as e:
         return [str(e)]
+    expected = dataset_digests() if digests else {}
     problems = []
     for folder, (suffix, count) in LAYOUT.items():
         d = root / folder
@@ -446,13 +493,22 @@ def check_data(root: str | os.PathLike | None = None) -> list[str]:
         files = sorted(d.glob("*" + suffix))
         if len(files) != count:
             problems.append(f"{d}: {len(files)} {suffix} files, expected {count}")
+        if digests:
+            missing = sorted({r for r in expected if r.startswith(folder + "/")}
+                             - {f"{folder}/{p.name}" for p in files})
+            if missing:
+                problems.append(f"{d}: missing {', '.join(Path(r).name for r in missing[:5])}"
+                                + (f" and {len(missing) - 5} more" if len(missing) > 5 else ""))
         lines = pairs = 0
         for p in files:
+            wrong = _digest_problems(p, expected.get(f"{folder}/{p.name}")) if digests else []
+            problems += wrong
             try:
                 if suffix == ".jpg":
-                    im = read_image(p)
-                    if im.shape != (IMAGE_SIZE, IMAGE_SIZE, 3):
-                        problems.append(f"{p}: shape {im.shape}, expected 250x250x3")
+                    if wrong or not digests:  # an upstream image is known to decode
+                        im = read_image(p)
+                        if im.shape != (IMAGE_SIZE, IMAGE_SIZE, 3):
+                            problems.append(f"{p}: shape {im.shape}, expected 250x250x3")
                 elif suffix == ".npz":
                     pairs += sum(len(v) for v in load_question_file(p).values())
                 elif folder == "train_script":
@@ -474,3 +530,16 @@ def check_data(root: str | os.PathLike | None = None) -> list[str]:
         if folder in PAIR_COUNTS and pairs != PAIR_COUNTS[folder] and len(files) == count:
             problems.append(f"{d}: {pairs} (command, question) pairs, expected {PAIR_COUNTS[folder]}")
     return problems
+
+
+def _digest_problems(path: Path, expected: str | None) -> list[str]:
+    if expected is None:
+        return [f"{path}: not a file of the dataset (not in the committed sha256 list)"]
+    try:
+        got = file_sha256(path)
+    except OSError as e:
+        return [f"{path}: cannot be read ({e.strerror})"]
+    if got != expected:
+        return [f"{path}: sha256 {got[:12]}... differs from the committed {expected[:12]}... "
+                "(not the dataset's file; check-data --no-digests checks the content only)"]
+    return []

@@ -2,7 +2,14 @@
 and CLI argument, through the API and the CLI. Each row gets a correct result (an image of
 another size, layout or dtype predicts what the 250 px RGB original predicts, in its own
 pixels) or a one-line error that names what is wrong and where, never a traceback."""
+import io
 import json
+import signal
+import time
+import zipfile
+import zlib
+from contextlib import contextmanager
+from pathlib import Path
 from types import SimpleNamespace
 
 import cv2
@@ -37,7 +44,7 @@ def c(dataset, tmp_path_factory):
     predictor = Predictor(samples=2)
     command = dataset.commands[15][0].text
     return SimpleNamespace(predictor=predictor, predict=predictor.predict, image=image,
-                           path15=str(path15), command=command, tmp=tmp,
+                           path15=str(path15), command=command, tmp=tmp, root=dataset.root,
                            file=lambda name: str(tmp / name),
                            ref=predictor.predict(image, command))
 
@@ -148,7 +155,36 @@ API_RESULTS = [
     row("CPU torch tensor", lambda c: torch.from_numpy(c.image), (250, 250), 0),
     row("non-square 500 x 300", lambda c: cv2.resize(c.image, (500, 300)), (500, 300), 5),
     row("4000 x 3000 JPEG", lambda c: _big_jpeg(c), (4000, 3000), 5),
+    row("JPEG stored turned left, EXIF orientation 6", lambda c: _exif_jpeg(c, 6), (250, 250), 5),
+    row("JPEG stored upside down, EXIF orientation 3", lambda c: _exif_jpeg(c, 3), (250, 250), 5),
+    row("JPEG stored turned right, EXIF orientation 8", lambda c: _exif_jpeg(c, 8), (250, 250), 5),
 ]
+
+#: How to store an image so that a viewer applying EXIF orientation k shows it upright.
+STORED_FOR_ORIENTATION = {
+    1: lambda im: im, 2: lambda im: im[:, ::-1], 3: lambda im: im[::-1, ::-1],
+    4: lambda im: im[::-1], 5: lambda im: im.transpose(1, 0, 2),
+    6: lambda im: np.rot90(im, 1), 7: lambda im: im[::-1, ::-1].transpose(1, 0, 2),
+    8: lambda im: np.rot90(im, -1),
+}
+
+
+def _exif(orientation):
+    """An APP1 segment holding an EXIF IFD with one tag: Orientation = ``orientation``."""
+    tiff = (b"MM\x00*\x00\x00\x00\x08" + b"\x00\x01"
+            + b"\x01\x12\x00\x03\x00\x00\x00\x01" + orientation.to_bytes(2, "big") + b"\x00\x00"
+            + b"\x00\x00\x00\x00")
+    body = b"Exif\x00\x00" + tiff
+    return b"\xff\xe1" + (len(body) + 2).to_bytes(2, "big") + body
+
+
+def _exif_jpeg(c, orientation):
+    """Image 15 stored turned (quality 100) with the EXIF tag that turns it back upright."""
+    stored = np.ascontiguousarray(STORED_FOR_ORIENTATION[orientation](c.image[:, :, ::-1]))
+    jpg = cv2.imencode(".jpg", stored, [cv2.IMWRITE_JPEG_QUALITY, 100])[1].tobytes()
+    path = c.tmp / f"exif{orientation}.jpg"
+    path.write_bytes(jpg[:2] + _exif(orientation) + jpg[2:])
+    return str(path)
 
 
 def _big_jpeg(c):
@@ -274,3 +310,333 @@ def test_cli_subprocess_truncated_image_prints_one_line_and_no_traceback(c):
     assert r.returncode == 2
     assert_cli_error(r.stderr, "IN_sub.jsonl:2", "truncated.jpg", "truncated JPEG")
     assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]
+
+
+# ------------------------------------------------------------------ question files: one line, never a hang
+@contextmanager
+def _within(seconds):
+    """Fail (TimeoutError) instead of hanging when the block runs past ``seconds``."""
+    def expire(*_):
+        raise TimeoutError(f"still running after {seconds} s")
+    old = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _real_question_pickle(c):
+    """question_ambiguous/0000.npz's pickle, cut around its dict: (before, after)."""
+    raw = zipfile.ZipFile(c.root / "question_ambiguous" / "0000.npz").read("arr_0.npy")
+    buf = io.BytesIO(raw)
+    np.lib.format.read_magic(buf)
+    np.lib.format.read_array_header_1_0(buf)
+    body = buf.read()
+    return raw[:len(raw) - len(body)], body[:body.index(b"}")], body[body.rindex(b"at"):]
+
+
+def _question_npz(c, name, dict_pickle):
+    """A question file whose array holds the dict ``dict_pickle`` (pickle opcodes)."""
+    header, before, after = _real_question_pickle(c)
+    with zipfile.ZipFile(c.tmp / name, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("arr_0.npy", header + before + dict_pickle + after)
+    return c.tmp / name
+
+
+def _put(k):
+    return b"r" + k.to_bytes(4, "little")  # LONG_BINPUT k
+
+
+def _get(k):
+    return b"j" + k.to_bytes(4, "little")  # LONG_BINGET k
+
+
+def _laughs(levels, width):
+    """{"c": L}, L_0 = "red", L_k = [L_{k-1}] * width: memo references ``levels`` deep."""
+    out = b"}U\x03red" + _put(1000) + b"0"
+    for k in range(levels):
+        out += b"](" + _get(1000 + k) * width + b"e" + _put(1001 + k) + b"0"
+    return out + b"U\x01c" + _get(1000 + levels) + b"s"
+
+
+def _nested(n):
+    """{"c": [[[...]]]}: ``n`` lists, each in the one before."""
+    return b"}U\x01c" + b"]" * n + b"a" * (n - 1) + b"s"
+
+
+def _zip_field(c, name, local, central, value):
+    """Image 0's question file with a 2-byte field of its entry's zip headers set to ``value``."""
+    raw = bytearray((c.root / "question_ambiguous" / "0000.npz").read_bytes())
+    for at in (raw.find(b"PK\x03\x04") + local, raw.find(b"PK\x01\x02") + central):
+        raw[at: at + 2] = value.to_bytes(2, "little")
+    (c.tmp / name).write_bytes(bytes(raw))
+    return c.tmp / name
+
+
+def _bad_deflate(c, name):
+    """Image 0's question file, deflated, whose deflate data starts with a reserved block type."""
+    entry = zipfile.ZipFile(c.root / "question_ambiguous" / "0000.npz").read("arr_0.npy")
+    with zipfile.ZipFile(c.tmp / name, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("arr_0.npy", entry)
+    raw = bytearray((c.tmp / name).read_bytes())
+    raw[30 + len("arr_0.npy")] = 0x07  # the first block: final, type 3
+    (c.tmp / name).write_bytes(bytes(raw))
+    return c.tmp / name
+
+
+QUESTION_FILES = [
+    # id, the bad file, what the one-line DataError names after the file's path
+    row("billion laughs: memo references 64 levels deep", lambda c: _question_npz(c, "laughs.npz", _laughs(64, 2)),
+        "refused (nests deeper than 8 levels)"),
+    row("billion laughs, shallow: 30 x 30 x 30 shared references",
+        lambda c: _question_npz(c, "wide.npz", _laughs(3, 30)), "refused (holds more than 20000 objects)"),
+    row("100,000 nested lists (a few hundred bytes)", lambda c: _question_npz(c, "nested.npz", _nested(100_000)),
+        "refused (has more than 80000 opcodes)"),
+    row("1,000 nested lists", lambda c: _question_npz(c, "nested1000.npz", _nested(1000)),
+        "refused (nests deeper than 8 levels)"),
+    row("entry with the encrypted flag", lambda c: _zip_field(c, "encrypted.npz", 6, 8, 1),
+        "entry arr_0.npy is encrypted"),
+    row("entry with compression method 99", lambda c: _zip_field(c, "method99.npz", 8, 10, 99),
+        "entry arr_0.npy uses compression method 99 (only stored or deflated entries are read)"),
+    row("entry with a reserved deflate block type", lambda c: _bad_deflate(c, "deflate.npz"),
+        "refused (Error -3 while decompressing data: invalid block type)"),
+]
+
+
+@pytest.mark.parametrize("make, message", QUESTION_FILES)
+def test_bad_question_file_gives_one_line_error_naming_it_at_once(c, make, message):
+    path = make(c)
+    assert path.stat().st_size < 1000 or "nested" in path.name
+    with _within(5), pytest.raises(D.DataError) as e:
+        D.load_question_file(path)
+    assert_one_line_error(str(e.value), f"{path}: {message}")
+
+
+def test_check_data_on_a_billion_laughs_question_file_says_so_at_once(c, dataset):
+    """A real process: check-data names the file in one line and exits 1, in seconds."""
+    root = c.tmp / "laughs-data"
+    for folder in D.LAYOUT:
+        (root / folder).mkdir(parents=True)
+        for f in (dataset.root / folder).iterdir():
+            (root / folder / f.name).symlink_to(f)
+    bad = root / "question_ambiguous" / "0000.npz"
+    bad.unlink()
+    bad.write_bytes(_question_npz(c, "laughs.npz", _laughs(64, 2)).read_bytes())
+    r = run_cli("check-data", str(root), timeout=120)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert f"error: {bad}: refused (nests deeper than 8 levels)\n" in r.stderr
+
+
+# ------------------------------------------------------------------ image files: as a viewer shows them, or refused
+@pytest.mark.parametrize("orientation", range(2, 9))
+def test_read_image_applies_the_exif_orientation(c, orientation):
+    im = D.read_image(_exif_jpeg(c, orientation))
+    assert im.shape == c.image.shape
+    assert np.abs(im.astype(int) - c.image).mean() < 1  # image 15 upright (quality 100)
+
+
+def test_a_turned_photo_gives_the_block_a_viewer_sees(c, dataset):
+    """The filer's case: "pick up the block at the bottom" on image 15 stored turned left
+    with EXIF orientation 6 picks the bottom (blue) block, as on the original."""
+    assert c.command == "pick up the block at the bottom"
+    out = c.predict(_exif_jpeg(c, 6), c.command)
+    blue = next(b for b in dataset.blocks(15) if b.colour == "blue")
+    assert D.is_success(out["x"], out["y"], blue.x, blue.y)
+
+
+def _scan_flipped(c):
+    """Image 15 with 40 bytes in the middle of its scan data inverted, its end marker kept."""
+    raw = bytearray(Path(c.path15).read_bytes())
+    for k in range(2000, 2040):
+        raw[k] ^= 0x5A
+    assert raw.endswith(b"\xff\xd9") and raw.index(b"\xff\xda") < 2000
+    (c.tmp / "bitrot.jpg").write_bytes(bytes(raw))
+    return c.tmp / "bitrot.jpg"
+
+
+def _png_declaring(c, width, height):
+    """A PNG whose header declares width x height RGB pixels (and one tiny IDAT)."""
+    def chunk(kind, body):
+        return (len(body).to_bytes(4, "big") + kind + body
+                + zlib.crc32(kind + body).to_bytes(4, "big"))
+    ihdr = width.to_bytes(4, "big") + height.to_bytes(4, "big") + bytes([8, 2, 0, 0, 0])
+    data = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
+            + chunk(b"IDAT", zlib.compress(bytes(1 + 3 * width))) + chunk(b"IEND", b""))
+    path = c.tmp / f"declares{width}x{height}.png"
+    path.write_bytes(data)
+    return path
+
+
+def _jpeg_declaring(c, width, height):
+    """Image 15 whose frame header declares width x height pixels."""
+    raw = bytearray(Path(c.path15).read_bytes())
+    sof = raw.index(b"\xff\xc0")
+    raw[sof + 5: sof + 9] = height.to_bytes(2, "big") + width.to_bytes(2, "big")
+    path = c.tmp / f"declares{width}x{height}.jpg"
+    path.write_bytes(bytes(raw))
+    return path
+
+
+IMAGE_FILES = [
+    # id, the bad file, what the one-line DataError says after its path
+    row("bit rot in the JPEG scan, end marker intact", _scan_flipped,
+        "corrupt JPEG data (its blocks' data ends early, at byte 5955 in scan 1), not a readable image"),
+    row("PNG declaring 30000 x 30000", lambda c: _png_declaring(c, 30000, 30000),
+        "PNG of 30000 x 30000 = 900,000,000 pixels, more than the 50,000,000 an image may have; "
+        "not decoded"),
+    row("JPEG declaring 40000 x 40000", lambda c: _jpeg_declaring(c, 40000, 40000),
+        "JPEG of 40000 x 40000 = 1,600,000,000 pixels, more than the 50,000,000"),
+    row("GIF (a format not read)", lambda c: _write(c, "one.gif", b"GIF89a" + bytes(20)),
+        "not a readable image (not a JPEG, PNG, BMP or WebP file)"),
+]
+
+
+def _write(c, name, data):
+    (c.tmp / name).write_bytes(data)
+    return c.tmp / name
+
+
+@pytest.mark.parametrize("make, message", IMAGE_FILES)
+def test_bad_image_file_is_refused_in_one_line_before_decoding(c, make, message):
+    path = make(c)
+    t0 = time.monotonic()
+    with pytest.raises(D.DataError) as e:
+        c.predict(str(path), c.command)
+    assert time.monotonic() - t0 < 5
+    assert_one_line_error(str(e.value), f"{path}: {message}")
+
+
+def test_cli_subprocess_corrupt_jpeg_prints_one_line_and_no_libjpeg_warning(c):
+    """A real process: the corrupt file's line is named, the earlier line kept, and nothing
+    but the one error line reaches stderr (libjpeg never sees the file)."""
+    cases, out = c.tmp / "IN_rot.jsonl", c.tmp / "OUT_rot.jsonl"
+    cases.write_text(_case(c) + "\n" + _case(c, str(_scan_flipped(c))) + "\n")
+    r = run_cli("predict", "--cases", str(cases), "--out", str(out), "--samples", "2")
+    assert r.returncode == 2
+    assert_cli_error(r.stderr, "IN_rot.jsonl:2", "bitrot.jpg: corrupt JPEG data")
+    assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]
+
+
+# ------------------------------------------------------------------ check-data reads the content, and the digests
+def _dataset_copy(c, name):
+    """A dataset folder of links to the real files (a file to change is replaced, not edited)."""
+    root = c.tmp / name
+    for folder in D.LAYOUT:
+        (root / folder).mkdir(parents=True)
+        for f in (c.root / folder).iterdir():
+            (root / folder / f.name).symlink_to(f)
+    return root
+
+
+def _replace(root, rel, data: bytes):
+    (root / rel).unlink()
+    (root / rel).write_bytes(data)
+
+
+def _first_line_fields(c, root, rel, sep, **fields):
+    """``rel`` with some fields of its first line replaced ({index: text})."""
+    lines = (c.root / rel).read_text().splitlines()
+    parts = lines[0].split(sep, 2 if sep == " " else 4)
+    for k, text in fields.items():
+        parts[int(k[1:])] = text
+    _replace(root, rel, (sep.join(parts) + "\n" + "\n".join(lines[1:]) + "\n").encode())
+
+
+CHECK_DATA = [
+    # id, the change, what check-data names (one line), whether the content check alone finds it
+    row("image 15 replaced by image 19",
+        lambda c, root: _replace(root, "train_img/0015.jpg", (c.root / "train_img/0019.jpg").read_bytes()),
+        "train_img/0015.jpg: sha256 ", "differs from the committed", False),
+    row("a command at (nan, inf)", lambda c, root: _first_line_fields(c, root, "train_script/0015.txt", " ", f0="nan", f1="inf"),
+        "train_script/0015.txt:1: coordinates (nan, inf) are not finite numbers", "", True),
+    row("a command at (99999, -5)",
+        lambda c, root: _first_line_fields(c, root, "train_script/0015.txt", " ", f0="99999", f1="-5"),
+        "train_script/0015.txt:1: coordinates (99999, -5) lie outside the 250 x 250 image", "", True),
+    row("a simulator case of colour magenta",
+        lambda c, root: _first_line_fields(c, root, "test_simulator/0015.txt", ",", f3="magenta"),
+        "test_simulator/0015.txt:1: unknown colour 'magenta' (expected one of red, yellow, green, "
+        "blue, purple)", "", True),
+    row("a simulator case at position 'nowhere'",
+        lambda c, root: _first_line_fields(c, root, "test_simulator/0015.txt", ",", f4="nowhere"),
+        "test_simulator/0015.txt:1: unknown position 'nowhere'", "", True),
+]
+
+
+@pytest.mark.parametrize("change, message, more, by_content", CHECK_DATA)
+def test_check_data_names_a_changed_file(c, capsys, change, message, more, by_content):
+    root = _dataset_copy(c, f"changed{len(list(c.tmp.glob('changed*')))}")
+    change(c, root)
+    assert cli.main(["check-data", str(root)]) == 1
+    err = capsys.readouterr().err.splitlines()
+    named = [line for line in err if message in line]
+    assert len(named) == 1 and more in named[0] and named[0].startswith(f"error: {root}/")
+    assert all(line.startswith("error: ") for line in err)
+    found = [p for p in D.check_data(root, digests=False) if message in p]
+    assert len(found) == (1 if by_content else 0)
+    if by_content:  # what the demo and every lesson load: refused, not listed
+        with pytest.raises(D.DataError) as e:
+            D.load_dataset(root)
+        assert_one_line_error(str(e.value), message)
+
+
+def test_check_data_of_the_real_dataset_checks_every_digest(c, capsys):
+    assert cli.main(["check-data", str(c.root)]) == 0
+    assert capsys.readouterr().out.strip().endswith("23 test_simulator, every sha256 as committed)")
+    assert len(D.dataset_digests()) == sum(n for _suffix, n in D.LAYOUT.values())
+
+
+# ------------------------------------------------------------------ the weights' manifest: checked, one line naming it
+def _weights_dir(c, name, edit=None, text=None):
+    """A weights folder: the shipped t2p.pt (linked) and its manifest, edited."""
+    from it2p_lite import weights
+    d = c.tmp / name
+    d.mkdir()
+    (d / "t2p.pt").symlink_to(weights.WEIGHTS_DIR / "t2p.pt")
+    manifest = json.loads((weights.WEIGHTS_DIR / "manifest.json").read_text())
+    if edit:
+        edit(manifest["t2p"])
+    (d / "manifest.json").write_text(text(json.dumps(manifest, indent=1)) if text else json.dumps(manifest))
+    return d
+
+
+def _set_model_config(key, value):
+    return lambda entry: entry["model_config"].__setitem__(key, value)
+
+
+WEIGHT_MANIFESTS = [
+    # id, the weights folder, what the one-line WeightsError says after the manifest's path
+    row("model_config.channels 48", lambda c: _weights_dir(c, "w48", _set_model_config("channels", 48)),
+        ("t2p.model_config is not the one its weights were shipped with (its sha256 differs from "
+         "model_config_sha256): edited by hand?",)),
+    row("model_config.dropout 0.9", lambda c: _weights_dir(c, "w09", _set_model_config("dropout", 0.9)),
+        ("t2p.model_config is not the one its weights were shipped with",)),
+    row("an unknown key in model_config", lambda c: _weights_dir(c, "wkey", _set_model_config("width", 3)),
+        ("t2p.model_config: unknown key 'width' (known: input_size, heatmap_size, channels, depth, "
+         "lstm_hidden, dropout, film)",)),
+    row('model_config.dropout "high"', lambda c: _weights_dir(c, "whigh", _set_model_config("dropout", "high")),
+        ("t2p.model_config.dropout must be a number in [0, 1), got 'high'",)),
+    row("model_config.channels 32.5", lambda c: _weights_dir(c, "w325", _set_model_config("channels", 32.5)),
+        ("t2p.model_config.channels must be a whole number of at least 1, got 32.5",)),
+    row("model_config without its digest",
+        lambda c: _weights_dir(c, "wnodigest", lambda e: e.pop("model_config_sha256")),
+        ("t2p: no model_config_sha256 beside its model_config",)),
+    row("the manifest cut in half", lambda c: _weights_dir(c, "whalf", text=lambda t: t[: len(t) // 2]),
+        ("not valid JSON (", "); truncated or edited by hand?")),
+]
+
+
+@pytest.mark.parametrize("make, message", WEIGHT_MANIFESTS)
+def test_bad_weights_manifest_gives_one_line_error_naming_it_and_the_key(c, make, message):
+    from it2p_lite import weights
+    d = make(c)
+    with pytest.raises(weights.WeightsError) as e:
+        weights.load_t2p(directory=d)
+    assert_one_line_error(str(e.value), f"{d / 'manifest.json'}: {message[0]}", *message[1:])
+
+
+def test_the_shipped_manifest_records_each_model_config_digest():
+    from it2p_lite import weights
+    for name, entry in weights.manifest().items():
+        assert entry["model_config_sha256"] == weights.model_config_digest(entry["model_config"])
