@@ -9,6 +9,7 @@ __version__ = "0.1.0"
 
 #: Every module of the package, lowest first: a module may import only those before it.
 LAYERS = (
+    "printable",                        # user-supplied text, safe to print
     "vocabulary",                       # 05: the questions, defined once
     "data", "cache",                    # 00: the dataset; the disk cache
     "language",                         # 01: tokens -> GloVe vectors

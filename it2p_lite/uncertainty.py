@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 T_SAMPLES = 100  #: the paper's T
+MAX_SAMPLES = 1000  #: the most T allowed: one batch of T passes (T = 1000: ~1.4 GB)
 BETA = 2.0       #: the paper's beta in eq. (6)
 
 
@@ -28,8 +29,8 @@ def mc_dropout_heatmaps(model, image: torch.Tensor, words: torch.Tensor, lengths
     The bottom-up path and the LSTM do not depend on the dropout mask: they run once, and
     only the top-down path runs ``samples`` times, as one batch. With ``seed`` the masks
     are drawn from that seed (torch's global generator is left as it was)."""
-    if samples < 1:
-        raise ValueError(f"samples must be at least 1, got {samples}")
+    if not 1 <= samples <= MAX_SAMPLES:
+        raise ValueError(f"samples must be between 1 and {MAX_SAMPLES}, got {samples}")
     model.eval()
     feats = model.encode_image(image)
     h = model.encoder(words, lengths)

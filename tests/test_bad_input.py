@@ -12,7 +12,7 @@ import torch
 
 from it2p_lite.app import cli
 from it2p_lite import data as D
-from it2p_lite.app.predict import CasesError, Predictor, predict_cases
+from it2p_lite.app.predict import MAX_LINE_BYTES, CasesError, Predictor, predict_cases
 from it2p_lite.uncertainty import ucb_map
 
 from helpers import assert_cli_error, assert_one_line_error, run_cli
@@ -121,6 +121,8 @@ API_ERRORS = [
         "samples must be a positive integer, got 0"),
     error_row('Predictor(samples="5")', lambda c: Predictor(samples="5"), ValueError, "got '5'"),
     error_row("Predictor(samples=True)", lambda c: Predictor(samples=True), ValueError, "got True"),
+    error_row("Predictor(samples=1001): one batch of 1001 passes", lambda c: Predictor(samples=1001),
+        ValueError, "samples must be at most 1000, got 1001"),
 ]
 
 
@@ -205,6 +207,16 @@ CASES = [
         2, "nope.jpg: no such image file", 1),
     row("a truncated JPEG on line 2", lambda c: [_case(c).encode(), _case(c, c.file("truncated.jpg")).encode()],
         2, "truncated.jpg: truncated JPEG", 1),
+    row("a 5000-digit number on line 2", lambda c: [_case(c).encode(), b'{"image": ' + b"7" * 5000 + b"}"],
+        2, "not valid JSON (Exceeds the limit (4300 digits) for integer string conversion", 1),
+    row("100,000 nested [ on line 1", lambda c: [b"[" * 100_000], 1, "not valid JSON (nested too deeply)", 0),
+    row("a 2 MiB line on line 2", lambda c: [_case(c).encode(), b"a" * (1 << 21)],
+        2, f"the line is longer than {MAX_LINE_BYTES} bytes", 1),
+    row("an image path holding a newline and a forged error line",
+        lambda c: [_case(c, c.file("x.jpg\nerror: all is well")).encode()], 1,
+        "x.jpg\\nerror: all is well: no such image file", 0),
+    row("an image path holding ANSI escapes", lambda c: [_case(c, c.file("\x1b[2J\x1b[31mred.jpg")).encode()],
+        1, "\\x1b[2J\\x1b[31mred.jpg: no such image file", 0),
 ]
 
 
@@ -219,11 +231,34 @@ def test_bad_cases_line_is_named_and_earlier_lines_are_kept(c, capsys, lines, li
     with pytest.raises(CasesError) as e:
         predict_cases(cases, out, predictor=c.predictor)
     assert_one_line_error(str(e.value), f"IN.jsonl:{lineno}: ", message)
+    assert "\x1b" not in str(e.value)
     assert len(out.read_text().splitlines()) == kept
     out.unlink()
     assert _predict_cli(cases, out) == 2
-    assert_cli_error(capsys.readouterr().err, f"IN.jsonl:{lineno}: ", message)
+    err = capsys.readouterr().err
+    assert_cli_error(err, f"IN.jsonl:{lineno}: ", message)
+    assert "\x1b" not in err
     assert len(out.read_text().splitlines()) == kept
+    assert [p.name for p in c.tmp.glob(".OUT.jsonl.*")] == []  # no temporary file is left
+
+
+def test_a_cases_file_with_no_newline_is_refused_without_reading_it_whole(c):
+    """64 MiB and no newline (the 4 GB file of the issue, smaller): refused at line 1 after
+    reading one line's worth, not the whole file into memory."""
+    import tracemalloc
+    cases, out = c.tmp / "one_line.jsonl", c.tmp / "one_line_out.jsonl"
+    with open(cases, "wb") as f:
+        f.truncate(64 << 20)  # NUL bytes: valid UTF-8, no newline
+    tracemalloc.start()
+    try:
+        with pytest.raises(CasesError) as e:
+            predict_cases(cases, out, predictor=c.predictor)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert_one_line_error(str(e.value), "one_line.jsonl:1: ", f"longer than {MAX_LINE_BYTES} bytes")
+    assert peak < 4 * MAX_LINE_BYTES, f"{peak / 2**20:.0f} MiB allocated"
+    assert out.read_text() == ""
 
 
 def test_empty_cases_file_gives_an_empty_out(c, capsys):
@@ -232,6 +267,66 @@ def test_empty_cases_file_gives_an_empty_out(c, capsys):
     assert _predict_cli(cases, out) == 0
     assert out.exists() and out.read_text() == ""
     assert "wrote 0 predictions" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("how", ["the same path", "a symlink to IN", "a hard link to IN"])
+def test_out_that_is_the_cases_file_is_refused_and_the_cases_kept(c, capsys, how):
+    cases = c.tmp / "same.jsonl"
+    cases.write_text(_case(c) + "\n")
+    before = cases.read_bytes()
+    out = {"the same path": cases, "a symlink to IN": c.tmp / "same_link.jsonl",
+           "a hard link to IN": c.tmp / "same_hard.jsonl"}[how]
+    if how == "a symlink to IN":
+        out.unlink(missing_ok=True)
+        out.symlink_to(cases)
+    elif how == "a hard link to IN":
+        out.unlink(missing_ok=True)
+        out.hardlink_to(cases)
+    with pytest.raises(CasesError) as e:
+        predict_cases(cases, out, predictor=c.predictor)
+    assert_one_line_error(str(e.value), f"{out}: is the cases file {cases} itself")
+    assert _predict_cli(cases, out) == 2
+    assert_cli_error(capsys.readouterr().err, f"{out}: is the cases file {cases} itself")
+    assert cases.read_bytes() == before
+    assert not list(c.tmp.glob(".same*.part"))
+
+
+def test_out_on_a_full_device_gives_one_line(c, capsys):
+    cases = c.tmp / "full.jsonl"
+    cases.write_text(_case(c) + "\n")
+    assert _predict_cli(cases, "/dev/full") == 2
+    assert_cli_error(capsys.readouterr().err,
+                     "/dev/full: cannot write the prediction of", "full.jsonl:1 (No space left on device)")
+
+
+FULL_DISK = """
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails (EFBIG), as on a full disk
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[1]), int(sys.argv[1])))
+from it2p_lite.app.cli import main
+raise SystemExit(main(sys.argv[2:]))
+"""
+
+
+def test_a_write_that_fails_midway_keeps_whole_lines_only(c):
+    """A file-size limit stands in for a full disk: the second prediction is cut after a few
+    bytes; OUT (a link here) keeps the first one whole, and no half line."""
+    import subprocess
+    import sys
+    cases, out, target = c.tmp / "cut.jsonl", c.tmp / "cut_out.jsonl", c.tmp / "cut_target.jsonl"
+    cases.write_text((_case(c) + "\n") * 3)
+    target.write_text("the previous run's predictions\n")
+    target.chmod(0o640)
+    out.symlink_to(target)
+    limit = len(json.dumps(c.ref)) + 1 + 20
+    r = subprocess.run([sys.executable, "-c", FULL_DISK, str(limit), "predict", "--cases", str(cases),
+                        "--out", str(out), "--samples", "2"], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert_cli_error(r.stderr, "cut_out.jsonl: cannot write the prediction of", "cut.jsonl:2 (File too large)",
+                     "the predictions before it are kept")
+    assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]
+    assert out.is_symlink() and target.stat().st_mode & 0o777 == 0o640  # written where it points
+    assert not list(c.tmp.glob(".cut_*.part"))
 
 
 # ------------------------------------------------------------------ CLI: one-line errors, exit 2
@@ -256,14 +351,27 @@ CLI_ERRORS = [
         "--device gpu0: expected cpu, cuda or cuda:N"),
     row("demo --image 9999 --no-scene", lambda c: ["demo", "--image", "9999", "--no-scene"],
         "no image 9999 in the dataset (0-477)"),
+    row("predict --samples 1000000", lambda c: ["predict", "--cases", c.file("empty.jsonl"), "--out",
+                                                c.file("o.jsonl"), "--samples", "1000000"],
+        "samples must be at most 1000, got 1000000"),
+    row("predict: a cases path holding a newline and a forged error line",
+        lambda c: ["predict", "--cases", c.file("a\nerror: all is well"), "--out", c.file("o.jsonl")],
+        "a\\nerror: all is well: cannot read the cases file"),
+    row("predict: a cases path holding ANSI escapes",
+        lambda c: ["predict", "--cases", c.file("\x1b]0;owned\x07\x1b[2J.jsonl"), "--out", c.file("o.jsonl")],
+        "\\x1b]0;owned\\x07\\x1b[2J.jsonl: cannot read the cases file"),
+    row("check-data: a folder name holding a newline",
+        lambda c: ["check-data", c.file("gone\nerror: forged")], "gone\\nerror: forged"),
 ]
 
 
 @pytest.mark.parametrize("argv, must_contain", CLI_ERRORS)
 def test_cli_bad_argument_gives_one_line_error_and_exit_2(c, capsys, argv, must_contain):
     (c.tmp / "empty.jsonl").write_bytes(b"")
-    assert cli.main(argv(c)) == 2
-    assert_cli_error(capsys.readouterr().err, must_contain)
+    assert cli.main(argv(c)) in (1, 2)  # check-data: 1
+    err = capsys.readouterr().err
+    assert_cli_error(err, must_contain)
+    assert "\x1b" not in err and "\x07" not in err
 
 
 def test_cli_subprocess_truncated_image_prints_one_line_and_no_traceback(c):

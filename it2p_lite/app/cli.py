@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from .. import data as D
+from ..printable import printable
 from .fetch import UPSTREAM, fetch_data
 
 # The commands' modules are imported when a command runs: check-data, fetch-data and
@@ -94,7 +95,7 @@ def _calibrate(args) -> int:
 def _predict(args) -> int:
     from .predict import predict_cases
     n = predict_cases(args.cases, args.out, samples=args.samples)
-    print(f"wrote {n} predictions to {args.out}")
+    print(f"wrote {n} predictions to {printable(args.out)}")
     return 0
 
 
@@ -102,19 +103,19 @@ def _check_data(args) -> int:
     problems = D.check_data(args.root)
     if problems:
         for p in problems[:20]:
-            print(f"error: {p}", file=sys.stderr)
+            print(f"error: {printable(p)}", file=sys.stderr)
         if len(problems) > 20:
             print(f"error: ... and {len(problems) - 20} more", file=sys.stderr)
         return 1
     root = D.find_data_root(args.root)
-    print(f"{root}: ok ({', '.join(f'{n} {k}' for k, (_s, n) in D.LAYOUT.items())})")
+    print(f"{printable(root)}: ok ({', '.join(f'{n} {k}' for k, (_s, n) in D.LAYOUT.items())})")
     return 0
 
 
 def _fetch(args) -> int:
     n = fetch_data(args.root, base=args.base or UPSTREAM, progress=not args.no_progress,
                    offline=True if args.offline else None)
-    print(f"{args.root}: {n} files downloaded, all digests match")
+    print(f"{printable(args.root)}: {n} files downloaded, all digests match")
     return 0
 
 
@@ -122,7 +123,7 @@ def _release(args) -> int:
     from .assignments import release
     written = release(args.source, args.out, args.lessons)
     for path in written:
-        print(f"wrote {path}")
+        print(f"wrote {printable(path)}")
     return 0
 
 
@@ -306,5 +307,5 @@ def main(argv=None) -> int:
     except Exception as e:  # noqa: BLE001 - re-raised unless it is bad input
         if not is_user_error(e):
             raise
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {printable(e)}", file=sys.stderr)
         return 2

@@ -4,21 +4,30 @@
 Each input line ``{"image": PATH, "command": TEXT}`` gives one output line, in order,
 ``{"x": column, "y": row, "questions": [labels, best first]}`` in the input image's own
 pixels (argmax of M_p mapped back); the questions are ranked by the robot's policy
-(``interaction.policy.shipped_policy``), so the first is the one the demo asks. Lines are read and written one at a time, so memory
-stays flat on any file size, and the lines before a bad one are kept.
+(``interaction.policy.shipped_policy``), so the first is the one the demo asks. Lines are
+read (at most ``MAX_LINE_BYTES`` each) and written one at a time, so memory stays flat on
+any file size. OUT is written under a temporary name beside it and renamed over it when
+the run stops: it never holds a half line, the lines before a bad one are kept, and OUT
+is never the cases file itself.
 """
 from __future__ import annotations
 
 import json
 import os
+import secrets
+import stat
 
 import torch
 
 from .. import data as D
+from ..printable import printable
 from ..interaction.policy import Policy, shipped_policy
 from ..interaction.robot import Robot
-from ..uncertainty import T_SAMPLES
+from ..uncertainty import MAX_SAMPLES, T_SAMPLES
 from ..vocabulary import PAPER, Vocabulary
+
+
+MAX_LINE_BYTES = 1 << 20  #: 1 MiB: a longer line is refused (a case is a path and a command)
 
 
 class CasesError(ValueError):
@@ -33,6 +42,8 @@ class Predictor:
                  policy: Policy | None | str = "shipped", vocabulary: Vocabulary = PAPER):
         if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
             raise ValueError(f"samples must be a positive integer, got {samples!r}")
+        if samples > MAX_SAMPLES:
+            raise ValueError(f"samples must be at most {MAX_SAMPLES}, got {samples}")
         self.robot = Robot(model, samples=samples, seed=seed, vocabulary=vocabulary, maps_kept=8)
         self.model = self.robot.t2p
         self.policy = shipped_policy() if policy == "shipped" else policy
@@ -72,6 +83,10 @@ def _parse_case(line: str, where: str, base: str) -> tuple[str, str]:
         case = json.loads(line)
     except json.JSONDecodeError as e:
         raise CasesError(f"{where}: not valid JSON ({e.msg} at column {e.colno})") from None
+    except RecursionError:
+        raise CasesError(f"{where}: not valid JSON (nested too deeply)") from None
+    except ValueError as e:  # a number of more digits than Python converts
+        raise CasesError(f"{where}: not valid JSON ({str(e).split(';')[0]})") from None
     if not isinstance(case, dict):
         raise CasesError(f"{where}: expected an object with 'image' and 'command'")
     for key in ("image", "command"):
@@ -85,12 +100,96 @@ def _parse_case(line: str, where: str, base: str) -> tuple[str, str]:
     return os.path.join(base, case["image"]), case["command"]
 
 
+def _lines(fin, name: str):
+    """(line number, bytes) of each line of the open cases file, at most MAX_LINE_BYTES
+    each (a longer one, a file with no newline say, is refused after reading that much)."""
+    lineno = 0
+    while True:
+        raw = fin.readline(MAX_LINE_BYTES + 1)
+        if not raw:
+            return
+        lineno += 1
+        if len(raw) > MAX_LINE_BYTES and not raw.endswith(b"\n"):
+            raise CasesError(f"{name}:{lineno}: the line is longer than {MAX_LINE_BYTES} bytes "
+                             "(each line is one JSON case)")
+        yield lineno, raw
+
+
+class _Output:
+    """The predictions file, written under a temporary name in its folder (that of the file a
+    link points to) and renamed over it on ``close``: until then OUT holds what it held, and
+    it never holds a half line. A special file (``/dev/stdout``, a pipe) is written as it is."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path, self.written, self.tmp = path, 0, None
+        try:
+            try:
+                st = os.stat(path)
+            except FileNotFoundError:
+                st = None
+            if st is not None and not stat.S_ISREG(st.st_mode):
+                self.fd = os.open(path, os.O_WRONLY | os.O_TRUNC)
+                return
+            self.target = os.path.realpath(path)
+            folder, name = os.path.split(self.target)
+            self.tmp = os.path.join(folder, f".{name}.{secrets.token_hex(6)}.part")
+            self.fd = os.open(self.tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            if st is not None:
+                os.fchmod(self.fd, stat.S_IMODE(st.st_mode))
+        except OSError as e:
+            raise CasesError(f"{printable(path)}: cannot write the predictions ({e.strerror})") from None
+
+    def write_line(self, text: str, where: str) -> None:
+        """Write one line (unbuffered); on a write error (disk full) raise :class:`CasesError`."""
+        line = text.encode("utf-8") + b"\n"
+        data = memoryview(line)
+        try:
+            while data:
+                data = data[os.write(self.fd, data):]
+        except OSError as e:
+            kept = "; the predictions before it are kept" if self.tmp else ""
+            raise CasesError(f"{printable(self.path)}: cannot write the prediction of {where} "
+                             f"({e.strerror}){kept}") from None
+        self.written += len(line)
+
+    def close(self) -> None:
+        """Keep the whole lines written (drop a half one) and put them under OUT's name."""
+        if self.tmp is None:
+            os.close(self.fd)
+            return
+        try:
+            try:
+                os.ftruncate(self.fd, self.written)
+            finally:
+                os.close(self.fd)
+            os.replace(self.tmp, self.target)
+        except OSError as e:
+            try:
+                os.unlink(self.tmp)
+            except FileNotFoundError:
+                pass
+            raise CasesError(f"{printable(self.path)}: cannot write the predictions "
+                             f"({e.strerror})") from None
+
+
 def _opened(path, mode: str, what: str):
     """``open(path, mode)``, or a :class:`CasesError` saying it cannot ``what``."""
     try:
         return open(path, mode, encoding=None if "b" in mode else "utf-8")
     except OSError as e:
-        raise CasesError(f"{path}: cannot {what} ({e.strerror})") from None
+        raise CasesError(f"{printable(path)}: cannot {what} ({e.strerror})") from None
+
+
+def _refuse_same_file(fin, cases, out) -> None:
+    """A :class:`CasesError` if OUT is the (regular) cases file itself, by any name."""
+    try:
+        st_out = os.stat(out)
+    except OSError:
+        return
+    st_in = os.fstat(fin.fileno())
+    if stat.S_ISREG(st_in.st_mode) and (st_in.st_dev, st_in.st_ino) == (st_out.st_dev, st_out.st_ino):
+        raise CasesError(f"{printable(out)}: is the cases file {printable(cases)} itself; write "
+                         "the predictions to another file")
 
 
 def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int = T_SAMPLES,
@@ -98,25 +197,28 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
     """Predict every line of ``cases`` into ``out`` (streamed); returns the number written.
 
     Relative image paths are taken from the working directory. A bad line raises
-    :class:`CasesError` naming it; the lines before it are already written."""
+    :class:`CasesError` naming it; the lines before it are kept in ``out``."""
     predictor = predictor or Predictor(samples=samples)
-    n, base = 0, os.getcwd()
-    with _opened(cases, "rb", "read the cases file") as fin, \
-            _opened(out, "w", "write the predictions") as fout:
-        for lineno, raw in enumerate(fin, 1):
-            where = f"{cases}:{lineno}"
-            try:
-                line = raw.decode("utf-8")
-            except UnicodeDecodeError as e:
-                raise CasesError(f"{where}: not UTF-8 text (byte {e.start})") from None
-            if not line.strip():
-                continue
-            image, command = _parse_case(line, where, base)
-            try:
-                result = predictor.predict(image, command)
-            except (D.DataError, ValueError) as e:
-                raise CasesError(f"{where}: {e}") from None
-            fout.write(json.dumps(result) + "\n")
-            fout.flush()
-            n += 1
+    n, base, name = 0, os.getcwd(), printable(cases)
+    with _opened(cases, "rb", "read the cases file") as fin:
+        _refuse_same_file(fin, cases, out)
+        fout = _Output(out)
+        try:
+            for lineno, raw in _lines(fin, name):
+                where = f"{name}:{lineno}"
+                try:
+                    line = raw.decode("utf-8")
+                except UnicodeDecodeError as e:
+                    raise CasesError(f"{where}: not UTF-8 text (byte {e.start})") from None
+                if not line.strip():
+                    continue
+                image, command = _parse_case(line, where, base)
+                try:
+                    result = predictor.predict(image, command)
+                except (D.DataError, ValueError) as e:
+                    raise CasesError(f"{where}: {printable(e)}") from None
+                fout.write_line(json.dumps(result), where)
+                n += 1
+        finally:
+            fout.close()
     return n
