@@ -374,6 +374,37 @@ def test_cli_bad_argument_gives_one_line_error_and_exit_2(c, capsys, argv, must_
     assert "\x1b" not in err and "\x07" not in err
 
 
+PARSE_ERRORS = [
+    # id, argv: refused by the parser, before any work (exit 2)
+    row("demo --threads 0", ["demo", "--threads", "0"], "argument --threads: expected at least 1, got 0"),
+    row("demo --samples 1000000", ["demo", "--samples", "1000000"],
+        "argument --samples: expected at most 1000, got 1000000"),
+    row("demo --figures /dev/null/sub", ["demo", "--figures", "/dev/null/sub"],
+        "argument --figures: cannot write in '/dev/null/sub': '/dev/null' is not a folder"),
+    row("reproduce --level 1.5", ["reproduce", "--level", "1.5"],
+        "argument --level: expected a level strictly between 0 and 1 (0.98: 98%), got 1.5"),
+    row("reproduce --level nan", ["reproduce", "--level", "nan"], "argument --level: expected a level strictly "
+        "between 0 and 1 (0.98: 98%), got nan"),
+    row("reproduce --samples -1", ["reproduce", "--samples", "-1"], "argument --samples: expected at least 0"),
+    row("reproduce --figures under a file", ["reproduce", "--figures", "/dev/null/figures"],
+        "'/dev/null' is not a folder"),
+    row("calibrate --level 0", ["calibrate", "--level", "0"], "argument --level: expected a level"),
+    row("bench --repeats 0", ["bench", "--repeats", "0"], "argument --repeats: expected at least 1, got 0"),
+    row("bench --samples 0", ["bench", "--samples", "0"], "argument --samples: expected at least 1, got 0"),
+    row("train --threads 0", ["train", "t2p", "--threads", "0"], "argument --threads: expected at least 1"),
+    row("an unknown flag holding a newline", ["demo", "--x\nerror: forged"],
+        "unrecognized arguments: --x\\nerror: forged"),
+]
+
+
+@pytest.mark.parametrize("argv, must_contain", PARSE_ERRORS)
+def test_cli_argument_refused_by_the_parser_in_one_line(capsys, argv, must_contain):
+    with pytest.raises(SystemExit) as e:
+        cli.main(argv)
+    assert e.value.code == 2
+    assert_cli_error(capsys.readouterr().err, must_contain)
+
+
 def test_cli_subprocess_truncated_image_prints_one_line_and_no_traceback(c):
     """A real process: nothing else (no traceback, no libjpeg warning) reaches stderr."""
     cases, out = c.tmp / "IN_sub.jsonl", c.tmp / "OUT_sub.jsonl"

@@ -4,6 +4,8 @@ check-data, fetch-data. Paths default to the working directory (``figures/``, ``
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 from pathlib import Path
 
@@ -14,16 +16,67 @@ from .fetch import UPSTREAM, fetch_data
 # The commands' modules are imported when a command runs: check-data, fetch-data and
 # bench --ik load no torch.
 
+MAX_SAMPLES = 1000  #: uncertainty.MAX_SAMPLES (not imported here: the parser loads no torch)
 
-def positive_int(text: str) -> int:
-    """argparse type: a whole number of at least 1."""
+
+def whole_number(text: str, low: int = 1, high: int | None = None) -> int:
+    """argparse type: a whole number in [low, high]."""
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
+    if value < low:
+        raise argparse.ArgumentTypeError(f"expected at least {low}, got {value}")
+    if high is not None and value > high:
+        raise argparse.ArgumentTypeError(f"expected at most {high}, got {value}")
     return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number of at least 1."""
+    return whole_number(text)
+
+
+def mc_samples(text: str) -> int:
+    """argparse type: a number of MC-dropout samples T, 1 to MAX_SAMPLES."""
+    return whole_number(text, 1, MAX_SAMPLES)
+
+
+def mc_samples_or_zero(text: str) -> int:
+    """argparse type: MC-dropout samples T, 0 (one pass, dropout off) to MAX_SAMPLES."""
+    return whole_number(text, 0, MAX_SAMPLES)
+
+
+def level(text: str) -> float:
+    """argparse type: a success level strictly between 0 and 1."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and 0 < value < 1):
+        raise argparse.ArgumentTypeError(f"expected a level strictly between 0 and 1 "
+                                         f"(0.98: 98%), got {text}")
+    return value
+
+
+def writable_folder(text: str) -> str:
+    """argparse type: a folder that is or can be made and written (checked, not made)."""
+    path = Path(text)
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise argparse.ArgumentTypeError(f"cannot write in {text!r}: {str(probe)!r} is not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"cannot write in {text!r}: {str(probe)!r} is not writable")
+    return text
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, with its errors as the one line "error: ..." (exit 2) of every command."""
+
+    def error(self, message):
+        self.exit(2, f"error: {printable(message)} (see {self.prog} --help)\n")
 
 
 def _reproduce(args) -> int:
@@ -156,7 +209,7 @@ def _demo(args) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m it2p_lite", description=__doc__)
+    p = Parser(prog="python -m it2p_lite", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("demo", help="the whole loop on a test image: heatmaps, question, "
@@ -166,18 +219,21 @@ def parser() -> argparse.ArgumentParser:
                    help='the command (default: "pick up the left block" on image 76, else '
                         "the image's first ambiguous simulator case)")
     d.add_argument("--ask", action="store_true", help="type the answer yourself (stdin)")
-    d.add_argument("--samples", type=int, default=100, help="MC-dropout samples T (default 100)")
-    d.add_argument("--figures", default="figures")
+    d.add_argument("--samples", type=mc_samples, default=100,
+                   help=f"MC-dropout samples T (default 100, at most {MAX_SAMPLES})")
+    d.add_argument("--figures", type=writable_folder, default="figures")
     d.add_argument("--no-scene", action="store_true", help="skip Meshcat and Chromium")
-    d.add_argument("--threads", type=int, default=2)
+    d.add_argument("--threads", type=positive_int, default=2)
     d.set_defaults(fn=_demo)
 
     r = sub.add_parser("reproduce", help="print the paper's table and write Fig. 7b")
-    r.add_argument("--samples", type=int, default=100, help="MC-dropout samples T (default 100)")
+    r.add_argument("--samples", type=mc_samples_or_zero, default=100,
+                   help=f"MC-dropout samples T (default 100, at most {MAX_SAMPLES}; 0: one pass "
+                        "with dropout off)")
     r.add_argument("--data", default=None, help="dataset folder (default: IT2P_DATA, data/, ../shared)")
-    r.add_argument("--figures", default="figures")
-    r.add_argument("--threads", type=int, default=2)
-    r.add_argument("--level", type=float, default=0.98,
+    r.add_argument("--figures", type=writable_folder, default="figures")
+    r.add_argument("--threads", type=positive_int, default=2)
+    r.add_argument("--level", type=level, default=0.98,
                    help="success level of ask-or-act's acts without a question (default 0.98)")
     r.add_argument("--through-predict", action="store_true",
                    help="instead: the one-question row played through predict's interface")
@@ -203,7 +259,7 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--eval-every", type=int, default=None,
                    help="test accuracy every N epochs (default 1; always after the last; "
                         "0: never)")
-    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--threads", type=positive_int, default=2)
     t.add_argument("--run-dir", default=None, help="checkpoints (default runs/MODEL); resumes")
     t.add_argument("--no-ship", dest="ship", action="store_false",
                    help="do not ship the weights at all")
@@ -218,7 +274,7 @@ def parser() -> argparse.ArgumentParser:
 
     ca = sub.add_parser("calibrate", help="ask-or-act's threshold for the shipped chooser, "
                                           "written to the weights' manifest")
-    ca.add_argument("--level", type=float, default=0.98)
+    ca.add_argument("--level", type=level, default=0.98)
     ca.add_argument("--weights", default="package",
                     help="weights folder whose chooser to calibrate (default: the package's)")
     ca.add_argument("--data", default=None, help="dataset folder (default: IT2P_DATA, data/, ../shared)")
@@ -233,9 +289,9 @@ def parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="time one interaction turn")
     b.add_argument("--json", action="store_true", help="print only the JSON line")
-    b.add_argument("--samples", type=int, default=100)
-    b.add_argument("--repeats", type=int, default=20)
-    b.add_argument("--threads", type=int, default=2)
+    b.add_argument("--samples", type=mc_samples, default=100)
+    b.add_argument("--repeats", type=positive_int, default=20)
+    b.add_argument("--threads", type=positive_int, default=2)
     b.add_argument("--stream", type=positive_int, default=None, metavar="N",
                    help="instead: predict's memory over an N-line cases file (use --samples 1)")
     b.add_argument("--ik", action="store_true",
