@@ -67,6 +67,77 @@ def test_fetch_verifies_resumes_and_never_leaves_bad_files(dataset, tmp_path):
     assert not list(dest.rglob("*.part"))
 
 
+class RangeServer:
+    """A local HTTP server of ``folder`` that honours ``Range: bytes=N-`` (206, or 416 when N
+    is past the end); ``ranges`` lists the Range header of each request (None: none)."""
+
+    def __init__(self, folder):
+        import functools
+        import http.server
+        import threading
+        self.ranges = ranges = []
+
+        class Handler(http.server.SimpleHTTPRequestHandler):
+            def do_GET(self):
+                data = open(self.translate_path(self.path), "rb").read()
+                rng = self.headers.get("Range")
+                ranges.append(rng)
+                start = int(rng.split("=")[1].split("-")[0]) if rng else 0
+                if start >= len(data) and rng:
+                    self.send_response(416)
+                    self.send_header("Content-Range", f"bytes */{len(data)}")
+                    self.send_header("Content-Length", "0")
+                    self.end_headers()
+                    return
+                self.send_response(206 if rng else 200)
+                if rng:
+                    self.send_header("Content-Range", f"bytes {start}-{len(data) - 1}/{len(data)}")
+                self.send_header("Content-Length", str(len(data) - start))
+                self.end_headers()
+                self.wfile.write(data[start:])
+
+            def log_message(self, *args):
+                pass
+
+        self.httpd = http.server.ThreadingHTTPServer(
+            ("127.0.0.1", 0), functools.partial(Handler, directory=str(folder)))
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/"
+        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
+        self.thread.start()
+
+    def close(self):
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+def test_fetch_drops_a_part_the_server_cannot_resume_and_resumes_a_prefix(tmp_path):
+    import hashlib
+    src = tmp_path / "upstream"
+    src.mkdir()
+    data = bytes(range(256)) * 40
+    (src / "f.bin").write_bytes(data)
+    digest = hashlib.sha256(data).hexdigest()
+    dest = tmp_path / "data" / "f.bin"
+    part = dest.with_name("f.bin.part")
+    server = RangeServer(src)
+    try:
+        dest.parent.mkdir()
+        part.write_bytes(data + b"left over from another version")  # longer: HTTP 416
+        assert fetch.fetch_file(server.url + "f.bin", dest, digest)
+        assert dest.read_bytes() == data and not part.exists()
+        assert server.ranges == [f"bytes={len(data) + 30}-", None]  # refused, then all of it
+        dest.unlink()
+        part.write_bytes(data[:1000])  # a prefix: resumed
+        assert fetch.fetch_file(server.url + "f.bin", dest, digest)
+        assert dest.read_bytes() == data and server.ranges[2:] == ["bytes=1000-"]
+        dest.unlink()
+        part.write_bytes(data)  # whole, not yet renamed: nothing to download
+        assert fetch.fetch_file(server.url + "f.bin", dest, digest)
+        assert dest.read_bytes() == data and len(server.ranges) == 3
+    finally:
+        server.close()
+
+
 def test_fetch_refuses_network_when_offline(tmp_path, monkeypatch):
     with pytest.raises(fetch.FetchError, match="network"):
         fetch.fetch_data(tmp_path, progress=False, only=["train_script/0000.txt"], offline=True)

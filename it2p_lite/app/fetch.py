@@ -2,14 +2,15 @@
 repository (``hiddenmaze/InteractivePickup``, folder ``data/``), checking every file
 against the sha256 digests committed in ``dataset_sha256.txt``.
 
-A file is written to ``NAME.part`` (resumed if a partial one exists), verified, then
-renamed: the final name never holds a half-written or altered file. It touches the network
-only when allowed: ``offline=True`` (or ``IT2P_OFFLINE`` set, which the tests do) refuses any
-address but a local one.
+A file is written to ``NAME.part`` (resumed if a partial one exists; started over if the
+server cannot resume it), verified, then renamed: the final name never holds a half-written
+or altered file. It touches the network only when allowed: ``offline=True`` (or
+``IT2P_OFFLINE`` set, which the tests do) refuses any address but a local one.
 """
 from __future__ import annotations
 
 import os
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -44,6 +45,30 @@ def _is_local(base: str) -> bool:
     return base.startswith("file:") or "://127.0.0.1" in base or "://localhost" in base
 
 
+def _download(url: str, part: Path, timeout: float) -> None:
+    """Append the rest of ``url`` to ``part`` (a Range request; all of it when there is no
+    part, or the server sends the whole file). A part the server cannot resume (HTTP 416:
+    it is as long as the file or longer, so not a prefix of it) is dropped and the whole
+    file fetched again."""
+    have = part.stat().st_size if part.exists() else 0
+    req = urllib.request.Request(url)
+    if have and not url.startswith("file:"):
+        req.add_header("Range", f"bytes={have}-")
+    try:
+        resp = urllib.request.urlopen(req, timeout=timeout)
+    except urllib.error.HTTPError as e:
+        if e.code != 416 or not have:
+            raise
+        e.close()
+        part.unlink()
+        return _download(url, part, timeout)
+    with resp:
+        status = getattr(resp, "status", None) or 200
+        with open(part, "ab" if have and status == 206 else "wb") as f:
+            for chunk in iter(lambda: resp.read(1 << 16), b""):
+                f.write(chunk)
+
+
 def fetch_file(url: str, dest: Path, digest: str, timeout: float = 30.0) -> bool:
     """Download ``url`` to ``dest`` unless it is already there with the right digest.
     Returns True if something was downloaded."""
@@ -51,19 +76,11 @@ def fetch_file(url: str, dest: Path, digest: str, timeout: float = 30.0) -> bool
         return False
     dest.parent.mkdir(parents=True, exist_ok=True)
     part = dest.with_name(dest.name + ".part")
-    have = part.stat().st_size if part.exists() else 0
-    req = urllib.request.Request(url)
-    if have and not url.startswith("file:"):
-        req.add_header("Range", f"bytes={have}-")
-    try:
-        with urllib.request.urlopen(req, timeout=timeout) as resp:
-            status = getattr(resp, "status", None) or 200
-            resumed = have and status == 206
-            with open(part, "ab" if resumed else "wb") as f:
-                for chunk in iter(lambda: resp.read(1 << 16), b""):
-                    f.write(chunk)
-    except OSError as e:
-        raise FetchError(f"{url}: download failed ({e}); run fetch-data again to resume") from None
+    if not (part.exists() and file_sha256(part) == digest):  # else: complete, not yet renamed
+        try:
+            _download(url, part, timeout)
+        except OSError as e:
+            raise FetchError(f"{url}: download failed ({e}); run fetch-data again to resume") from None
     got = file_sha256(part)
     if got != digest:
         part.unlink()
