@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from it2p_lite.app import cli
+from it2p_lite.app import cli, demo
 from it2p_lite import data as D
 from it2p_lite.app.predict import MAX_LINE_BYTES, CasesError, Predictor, predict_cases
 from it2p_lite.uncertainty import ucb_map
@@ -123,7 +123,14 @@ API_ERRORS = [
     error_row("Predictor(samples=True)", lambda c: Predictor(samples=True), ValueError, "got True"),
     error_row("Predictor(samples=1001): one batch of 1001 passes", lambda c: Predictor(samples=1001),
         ValueError, "samples must be at most 1000, got 1001"),
+    error_row("demo.run into /dev/null/sub: refused before the demo runs",
+        lambda c: demo.run(figures="/dev/null/sub", samples=2, browser=False, say=_no_dialogue),
+        ValueError, "figures folder /dev/null/sub: cannot write there (Not a directory)"),
 ]
+
+
+def _no_dialogue(line):
+    raise AssertionError(f"the demo ran before its figures folder was checked: {line}")
 
 
 @pytest.mark.parametrize("call, error, must_contain", API_ERRORS)

@@ -1,15 +1,21 @@
 """``python -m it2p_lite demo``: the whole loop on one test image. F_T's heatmaps for an
 ambiguous command, the policy's question (``interaction.policy``: F_Q x grounded, asked
 when ask-or-act says the command does not name one block), the answer (from the
-simulator, or typed with --ask), the new heatmaps, and Baxter picking the chosen block in
-Meshcat; the dialogue is printed and the figures and the scene are written to figures/.
+simulator, or typed with --ask, asked again until it is understood), the new heatmaps, and
+Baxter picking the chosen block in Meshcat; the dialogue is printed and the figures and the
+scene are written to figures/, all at the end: a run replaces the last run's OUTPUTS
+together, and an interrupted one leaves them as they were.
 
 Uses every layer: ``interaction`` (the robot, its policy, the simulator) and ``pick``.
 """
 from __future__ import annotations
 
+import os
+import shutil
 import sys
+import tempfile
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,10 +28,13 @@ from ..interaction.simulator import answer, extend_command, question_text
 from ..language import tokenize
 from ..pick import kinematics as R
 from ..pick import scene as S
+from ..printable import printable
 from ..vocabulary import PAPER
 
 DEFAULT_IMAGE = 76
 DEFAULT_COMMAND = "pick up the left block"
+OUTPUTS = ("demo_heatmaps.png", "demo_scene.png", "demo_scene.html")  #: what a run writes
+YES, NO = ("yes", "y", "yeah", "yep"), ("no", "n", "nope")
 
 
 @dataclass
@@ -57,9 +66,50 @@ def _case(ds: D.Dataset, image: int, command: str):
 def _typed_answer(question: str, typed: str) -> list[str]:
     """The words a typed answer appends: "yes" -> the question's words, else what was typed."""
     words = tokenize(typed)
-    if words and words[0] in ("yes", "y", "yeah", "yep"):
+    if words and words[0] in YES:
         return PAPER.words(question) + words[1:]
-    return [w for w in words if w not in ("no", "n", "nope", "it", "is", "the", "one")]
+    return [w for w in words if w not in (*NO, "it", "is", "the", "one")]
+
+
+#: The colours and places of the questions: an answer names one, or starts with yes or no.
+KNOWN_WORDS = {w for q in PAPER for w in q.words}
+PLACES = tuple(dict.fromkeys(w for label in PAPER.positions for w in PAPER.words(label)))
+UNDERSTOOD = (f"yes, no, a colour ({', '.join(PAPER.colours)}) or a place "
+              f"({', '.join(PLACES)})")
+
+
+def _ask(question: str, say, listen) -> str:
+    """The user's answer to ``question``, asked again until it starts with yes or no or
+    names a colour or place (KNOWN_WORDS); a ValueError if the input ends first."""
+    while True:
+        try:
+            reply = listen("User: ").strip()
+        except EOFError:
+            raise ValueError("demo --ask: the input ended before an answer the robot "
+                             f"understands ({UNDERSTOOD})") from None
+        if listen is input and not sys.stdin.isatty():
+            print(printable(reply))   # piped in: show it, as a terminal would have
+        words = tokenize(reply)
+        if words and (words[0] in (*YES, *NO) or KNOWN_WORDS.intersection(words)):
+            return reply
+        say(f"Robot: Sorry, I understand {UNDERSTOOD}. {question_text(question)}")
+
+
+@contextmanager
+def _staged(figures: Path):
+    """A temporary folder in ``figures`` for the run's OUTPUTS, moved in when the block
+    ends: each one written replaces the old file, each one not written removes the previous
+    run's. Interrupted, the block leaves ``figures`` as it was."""
+    stage = Path(tempfile.mkdtemp(prefix=".demo-", dir=figures))
+    try:
+        yield stage
+        for name in OUTPUTS:
+            if (stage / name).exists():
+                os.replace(stage / name, figures / name)
+            else:
+                (figures / name).unlink(missing_ok=True)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 def plot_heatmaps(image, before, after, command, new_command, pixel, path) -> Path:
@@ -117,12 +167,18 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
         raise ValueError(f"the simulator knows no intended block for {command!r} on image "
                          f"{image}: answer the robot yourself with --ask")
     figures = Path(figures)
+    try:
+        figures.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryDirectory(dir=figures).cleanup()
+    except OSError as e:
+        raise ValueError(f"figures folder {printable(figures)}: cannot write there "
+                         f"({e.strerror})") from None
     robot = Robot(samples=samples)
     im = ds.image(image)
     robot.look(im)
     blocks = ds.blocks(image)
     say(f"(image {image}: {', '.join(f'{b.colour} at ({b.x:.0f}, {b.y:.0f})' for b in blocks)})")
-    say(f"User: {command}")
+    say(f"User: {printable(command)}")
     m_p, m_u = robot.heatmaps(command)
     question = (None if policy.wants_to_stop(robot, command, m_p, m_u)
                 else policy.next_question(robot, command, m_p, m_u))
@@ -132,9 +188,7 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     if question is None:
         pass
     elif ask:
-        reply = listen("User: ").strip()
-        if listen is input and not sys.stdin.isatty():
-            print(reply)   # piped in: show it, as a terminal would have
+        reply = _ask(question, say, listen)
         if not (question == "this" and reply.lower().startswith("y")):
             new_command = " ".join([command, *_typed_answer(question, reply)])
     else:
@@ -162,24 +216,26 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     if success is not None:
         say(f"({'the intended block' if success else 'not the intended block'}: "
             f"{case.colour or 'target'} at ({case.x:.0f}, {case.y:.0f}))")
-    written = [plot_heatmaps(im, (m_p, m_u), after, command, new_command, pixel,
-                             figures / "demo_heatmaps.png")]
-    if browser:
-        try:
-            sc = S.Scene(camera=camera)
-            sc.draw([(b.colour, (b.x, b.y)) for b in blocks], traj.q[0])
-            sc.look_at_pick(point, traj.arm)
-            if S.chromium() is None:
-                raise S.SceneError("Chromium is not installed (apt-get install chromium)")
-            written.append(scene_strip(sc, traj, picked, figures / "demo_scene.png"))
-            sc.play(traj, picked)
-            html = figures / "demo_scene.html"
-            html.write_text(sc.html(controls=True), encoding="utf-8")
-            written.append(html)
-        except S.SceneError as e:
-            say(f"(no scene snapshot: {e}; the heatmaps are still written)")
-        finally:
-            S.stop_all()
+    with _staged(figures) as stage:
+        plot_heatmaps(im, (m_p, m_u), after, command, new_command, pixel,
+                      stage / "demo_heatmaps.png")
+        if browser:
+            try:
+                sc = S.Scene(camera=camera)
+                sc.draw([(b.colour, (b.x, b.y)) for b in blocks], traj.q[0])
+                sc.look_at_pick(point, traj.arm)
+                if S.chromium() is None:
+                    say("(no scene snapshot: Chromium is not installed (apt-get install "
+                        "chromium); the heatmaps and the scene's HTML are still written)")
+                else:
+                    scene_strip(sc, traj, picked, stage / "demo_scene.png")
+                sc.play(traj, picked)
+                (stage / "demo_scene.html").write_text(sc.html(controls=True), encoding="utf-8")
+            except S.SceneError as e:
+                say(f"(no scene snapshot: {e}; the heatmaps are still written)")
+            finally:
+                S.stop_all()
+        written = [figures / name for name in OUTPUTS if (stage / name).exists()]
     return DemoResult(image, new_command, question, reply, pixel, point, traj.arm, picked,
                       success, written)
 
@@ -191,6 +247,6 @@ def main(args) -> int:
     res = run(args.image, args.command, args.ask, args.samples, args.figures,
               browser=not args.no_scene)
     for p in res.figures:
-        print(f"wrote {p}")
+        print(f"wrote {printable(p)}")
     print(f"({time.time() - t0:.0f} s)")
     return 0

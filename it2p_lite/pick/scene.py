@@ -6,7 +6,9 @@ Introduced in lesson 07 (``notebooks/07_pixel_to_pick.ipynb``).
 """
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from pathlib import Path
@@ -250,11 +252,28 @@ def _chromium_screenshot(html, png, size, timeout: float, profile) -> Path:
            "--virtual-time-budget=3000", Path(html).resolve().as_uri()]
     if png.exists():
         png.unlink()
+    # its own process group, ended whole however this ends (a time-out, Ctrl-C, SIGTERM):
+    # no helper process of Chromium outlives it, writing into ``profile`` as it is removed
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        r = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True,
-                           timeout=timeout)
+        _out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
         raise SceneError(f"Chromium did not finish the screenshot within {timeout:.0f} s") from None
+    finally:
+        _end_group(proc)
     if not png.exists():
-        raise SceneError(f"Chromium wrote no screenshot (exit {r.returncode}): {r.stderr[-1000:]}")
+        raise SceneError(f"Chromium wrote no screenshot (exit {proc.returncode}): {err[-1000:]}")
     return png
+
+
+def _end_group(proc: subprocess.Popen) -> None:
+    """Kill the process group that ``proc`` leads (started with ``start_new_session``) and
+    reap ``proc``."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass  # the group is gone already
+    proc.wait()
+    for stream in (proc.stdout, proc.stderr):
+        stream.close()
