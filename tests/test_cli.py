@@ -166,3 +166,9 @@ def test_bench_default_samples_is_the_papers_t():
     from it2p_lite import uncertainty
     from it2p_lite.app import bench
     assert bench.T_SAMPLES == uncertainty.T_SAMPLES
+
+
+def test_the_parser_bounds_samples_as_the_networks_do():
+    from it2p_lite import uncertainty
+    from it2p_lite.app import cli
+    assert cli.MAX_SAMPLES == uncertainty.MAX_SAMPLES
