@@ -181,6 +181,14 @@ def test_api_1x1_image_gives_its_only_pixel(c):
     assert sorted(out["questions"]) == sorted(D.QUESTIONS)
 
 
+def test_api_the_same_bytes_in_another_shape_are_another_image(c):
+    """The robot keeps an image's maps by its digest: 250 x 250 and the same bytes as
+    500 x 125 are two images, not one."""
+    c.predict(c.image, c.command)
+    other = np.ascontiguousarray(c.image).reshape(125, 500, 3)
+    assert c.predict(other, c.command) == Predictor(samples=2).predict(other, c.command)
+
+
 def test_api_heatmaps_of_a_gray_image(c):
     m_p, m_u, size = c.predictor.heatmaps(_rgb_to(c, cv2.COLOR_RGB2GRAY), c.command)
     assert m_p.shape == m_u.shape == (64, 64) and size == (250, 250)

@@ -6,12 +6,12 @@ Introduced in lesson 06 (``notebooks/06_interactive.ipynb``).
 """
 from __future__ import annotations
 
-import hashlib
 from collections import OrderedDict
 
 import torch
 
 from .. import data as D
+from ..cache import image_digest
 from ..hourglass import images_to_tensor
 from ..language import CommandBank
 from ..uncertainty import T_SAMPLES, mc_dropout_heatmaps
@@ -40,7 +40,7 @@ class Robot:
         """Set the scene: an RGB uint8 image (H, W, 3). Looking again at the same image
         keeps its encoding."""
         im = D.to_rgb_uint8(image)
-        digest = hashlib.sha1(im.tobytes()).hexdigest()
+        digest = image_digest(im)  # bytes and shape: the same bytes as 500 x 125 are another image
         if digest == self.image_id:
             return
         self.size = (im.shape[1], im.shape[0])
