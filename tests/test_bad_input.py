@@ -306,6 +306,24 @@ def test_out_that_is_the_cases_file_is_refused_and_the_cases_kept(c, capsys, how
     assert not list(c.tmp.glob(".same*.part"))
 
 
+def test_out_dev_stdout_writes_where_the_shell_points_it(c):
+    """``--out /dev/stdout >> log``: the predictions follow what the log held (it is not
+    truncated, nor replaced by a renamed file), then the 'wrote' line."""
+    import subprocess
+    import sys
+    cases, log = c.tmp / "stdout.jsonl", c.tmp / "stdout.log"
+    cases.write_text(_case(c) + "\n")
+    log.write_text("before\n")
+    with open(log, "a") as f:
+        r = subprocess.run([sys.executable, "-m", "it2p_lite", "predict", "--cases", str(cases),
+                            "--out", "/dev/stdout", "--samples", "2"], stdout=f, stderr=subprocess.PIPE,
+                           text=True)
+    assert r.returncode == 0, r.stderr
+    lines = log.read_text().splitlines()
+    assert lines[0] == "before" and json.loads(lines[1]) == c.ref
+    assert lines[2:] == ["wrote 1 predictions to /dev/stdout"]
+
+
 def test_out_on_a_full_device_gives_one_line(c, capsys):
     cases = c.tmp / "full.jsonl"
     cases.write_text(_case(c) + "\n")

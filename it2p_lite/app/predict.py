@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import secrets
 import stat
 
@@ -115,20 +116,40 @@ def _lines(fin, name: str):
         yield lineno, raw
 
 
+def _open_file_named(path) -> int | None:
+    """N when ``path`` names this process's open file N (``/dev/stdout``, ``/dev/fd/N``,
+    ``/proc/self/fd/N``, or a link to one), else None."""
+    own = re.compile(rf"/(?:dev/fd|proc/(?:self|{os.getpid()})/fd)/(\d+)")
+    p = os.path.abspath(path)
+    for _ in range(40):  # as many links as the kernel follows
+        m = own.fullmatch(p)
+        if m:
+            return int(m.group(1))
+        if not os.path.islink(p):
+            return None
+        p = os.path.normpath(os.path.join(os.path.dirname(p), os.readlink(p)))
+    return None
+
+
 class _Output:
     """The predictions file, written under a temporary name in its folder (that of the file a
     link points to) and renamed over it on ``close``: until then OUT holds what it held, and
-    it never holds a half line. A special file (``/dev/stdout``, a pipe) is written as it is."""
+    it never holds a half line. A special file (a pipe, a device) and ``/dev/stdout`` are
+    written as they are."""
 
     def __init__(self, path: str | os.PathLike):
         self.path, self.written, self.tmp = path, 0, None
         try:
+            inherited = _open_file_named(path)
+            if inherited is not None:  # /dev/stdout: where the shell points it, at its offset
+                self.fd = os.dup(inherited)
+                return
             try:
                 st = os.stat(path)
             except FileNotFoundError:
                 st = None
             if st is not None and not stat.S_ISREG(st.st_mode):
-                self.fd = os.open(path, os.O_WRONLY | os.O_TRUNC)
+                self.fd = os.open(path, os.O_WRONLY)
                 return
             self.target = os.path.realpath(path)
             folder, name = os.path.split(self.target)
