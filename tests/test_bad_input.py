@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 import torch
 
-from it2p_lite.app import cli
+from it2p_lite.app import cli, demo
 from it2p_lite import data as D
-from it2p_lite.app.predict import CasesError, Predictor, predict_cases
+from it2p_lite.app.predict import MAX_LINE_BYTES, CasesError, Predictor, predict_cases
 from it2p_lite.uncertainty import ucb_map
 
 from helpers import assert_cli_error, assert_one_line_error, run_cli
@@ -128,7 +128,16 @@ API_ERRORS = [
         "samples must be a positive integer, got 0"),
     error_row('Predictor(samples="5")', lambda c: Predictor(samples="5"), ValueError, "got '5'"),
     error_row("Predictor(samples=True)", lambda c: Predictor(samples=True), ValueError, "got True"),
+    error_row("Predictor(samples=1001): one batch of 1001 passes", lambda c: Predictor(samples=1001),
+        ValueError, "samples must be at most 1000, got 1001"),
+    error_row("demo.run into /dev/null/sub: refused before the demo runs",
+        lambda c: demo.run(figures="/dev/null/sub", samples=2, browser=False, say=_no_dialogue),
+        ValueError, "figures folder /dev/null/sub: cannot write there (Not a directory)"),
 ]
+
+
+def _no_dialogue(line):
+    raise AssertionError(f"the demo ran before its figures folder was checked: {line}")
 
 
 @pytest.mark.parametrize("call, error, must_contain", API_ERRORS)
@@ -208,6 +217,14 @@ def test_api_1x1_image_gives_its_only_pixel(c):
     assert sorted(out["questions"]) == sorted(D.QUESTIONS)
 
 
+def test_api_the_same_bytes_in_another_shape_are_another_image(c):
+    """The robot keeps an image's maps by its digest: 250 x 250 and the same bytes as
+    500 x 125 are two images, not one."""
+    c.predict(c.image, c.command)
+    other = np.ascontiguousarray(c.image).reshape(125, 500, 3)
+    assert c.predict(other, c.command) == Predictor(samples=2).predict(other, c.command)
+
+
 def test_api_heatmaps_of_a_gray_image(c):
     m_p, m_u, size = c.predictor.heatmaps(_rgb_to(c, cv2.COLOR_RGB2GRAY), c.command)
     assert m_p.shape == m_u.shape == (64, 64) and size == (250, 250)
@@ -241,6 +258,16 @@ CASES = [
         2, "nope.jpg: no such image file", 1),
     row("a truncated JPEG on line 2", lambda c: [_case(c).encode(), _case(c, c.file("truncated.jpg")).encode()],
         2, "truncated.jpg: truncated JPEG", 1),
+    row("a 5000-digit number on line 2", lambda c: [_case(c).encode(), b'{"image": ' + b"7" * 5000 + b"}"],
+        2, "not valid JSON (Exceeds the limit (4300 digits) for integer string conversion", 1),
+    row("100,000 nested [ on line 1", lambda c: [b"[" * 100_000], 1, "not valid JSON (nested too deeply)", 0),
+    row("a 2 MiB line on line 2", lambda c: [_case(c).encode(), b"a" * (1 << 21)],
+        2, f"the line is longer than {MAX_LINE_BYTES} bytes", 1),
+    row("an image path holding a newline and a forged error line",
+        lambda c: [_case(c, c.file("x.jpg\nerror: all is well")).encode()], 1,
+        "x.jpg\\nerror: all is well: no such image file", 0),
+    row("an image path holding ANSI escapes", lambda c: [_case(c, c.file("\x1b[2J\x1b[31mred.jpg")).encode()],
+        1, "\\x1b[2J\\x1b[31mred.jpg: no such image file", 0),
 ]
 
 
@@ -255,11 +282,34 @@ def test_bad_cases_line_is_named_and_earlier_lines_are_kept(c, capsys, lines, li
     with pytest.raises(CasesError) as e:
         predict_cases(cases, out, predictor=c.predictor)
     assert_one_line_error(str(e.value), f"IN.jsonl:{lineno}: ", message)
+    assert "\x1b" not in str(e.value)
     assert len(out.read_text().splitlines()) == kept
     out.unlink()
     assert _predict_cli(cases, out) == 2
-    assert_cli_error(capsys.readouterr().err, f"IN.jsonl:{lineno}: ", message)
+    err = capsys.readouterr().err
+    assert_cli_error(err, f"IN.jsonl:{lineno}: ", message)
+    assert "\x1b" not in err
     assert len(out.read_text().splitlines()) == kept
+    assert [p.name for p in c.tmp.glob(".OUT.jsonl.*")] == []  # no temporary file is left
+
+
+def test_a_cases_file_with_no_newline_is_refused_without_reading_it_whole(c):
+    """64 MiB and no newline (the 4 GB file of the issue, smaller): refused at line 1 after
+    reading one line's worth, not the whole file into memory."""
+    import tracemalloc
+    cases, out = c.tmp / "one_line.jsonl", c.tmp / "one_line_out.jsonl"
+    with open(cases, "wb") as f:
+        f.truncate(64 << 20)  # NUL bytes: valid UTF-8, no newline
+    tracemalloc.start()
+    try:
+        with pytest.raises(CasesError) as e:
+            predict_cases(cases, out, predictor=c.predictor)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert_one_line_error(str(e.value), "one_line.jsonl:1: ", f"longer than {MAX_LINE_BYTES} bytes")
+    assert peak < 4 * MAX_LINE_BYTES, f"{peak / 2**20:.0f} MiB allocated"
+    assert out.read_text() == ""
 
 
 def test_empty_cases_file_gives_an_empty_out(c, capsys):
@@ -268,6 +318,84 @@ def test_empty_cases_file_gives_an_empty_out(c, capsys):
     assert _predict_cli(cases, out) == 0
     assert out.exists() and out.read_text() == ""
     assert "wrote 0 predictions" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("how", ["the same path", "a symlink to IN", "a hard link to IN"])
+def test_out_that_is_the_cases_file_is_refused_and_the_cases_kept(c, capsys, how):
+    cases = c.tmp / "same.jsonl"
+    cases.write_text(_case(c) + "\n")
+    before = cases.read_bytes()
+    out = {"the same path": cases, "a symlink to IN": c.tmp / "same_link.jsonl",
+           "a hard link to IN": c.tmp / "same_hard.jsonl"}[how]
+    if how == "a symlink to IN":
+        out.unlink(missing_ok=True)
+        out.symlink_to(cases)
+    elif how == "a hard link to IN":
+        out.unlink(missing_ok=True)
+        out.hardlink_to(cases)
+    with pytest.raises(CasesError) as e:
+        predict_cases(cases, out, predictor=c.predictor)
+    assert_one_line_error(str(e.value), f"{out}: is the cases file {cases} itself")
+    assert _predict_cli(cases, out) == 2
+    assert_cli_error(capsys.readouterr().err, f"{out}: is the cases file {cases} itself")
+    assert cases.read_bytes() == before
+    assert not list(c.tmp.glob(".same*.part"))
+
+
+def test_out_dev_stdout_writes_where_the_shell_points_it(c):
+    """``--out /dev/stdout >> log``: the predictions follow what the log held (it is not
+    truncated, nor replaced by a renamed file), then the 'wrote' line."""
+    import subprocess
+    import sys
+    cases, log = c.tmp / "stdout.jsonl", c.tmp / "stdout.log"
+    cases.write_text(_case(c) + "\n")
+    log.write_text("before\n")
+    with open(log, "a") as f:
+        r = subprocess.run([sys.executable, "-m", "it2p_lite", "predict", "--cases", str(cases),
+                            "--out", "/dev/stdout", "--samples", "2"], stdout=f, stderr=subprocess.PIPE,
+                           text=True)
+    assert r.returncode == 0, r.stderr
+    lines = log.read_text().splitlines()
+    assert lines[0] == "before" and json.loads(lines[1]) == c.ref
+    assert lines[2:] == ["wrote 1 predictions to /dev/stdout"]
+
+
+def test_out_on_a_full_device_gives_one_line(c, capsys):
+    cases = c.tmp / "full.jsonl"
+    cases.write_text(_case(c) + "\n")
+    assert _predict_cli(cases, "/dev/full") == 2
+    assert_cli_error(capsys.readouterr().err,
+                     "/dev/full: cannot write the prediction of", "full.jsonl:1 (No space left on device)")
+
+
+FULL_DISK = """
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails (EFBIG), as on a full disk
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[1]), int(sys.argv[1])))
+from it2p_lite.app.cli import main
+raise SystemExit(main(sys.argv[2:]))
+"""
+
+
+def test_a_write_that_fails_midway_keeps_whole_lines_only(c):
+    """A file-size limit stands in for a full disk: the second prediction is cut after a few
+    bytes; OUT (a link here) keeps the first one whole, and no half line."""
+    import subprocess
+    import sys
+    cases, out, target = c.tmp / "cut.jsonl", c.tmp / "cut_out.jsonl", c.tmp / "cut_target.jsonl"
+    cases.write_text((_case(c) + "\n") * 3)
+    target.write_text("the previous run's predictions\n")
+    target.chmod(0o640)
+    out.symlink_to(target)
+    limit = len(json.dumps(c.ref)) + 1 + 20
+    r = subprocess.run([sys.executable, "-c", FULL_DISK, str(limit), "predict", "--cases", str(cases),
+                        "--out", str(out), "--samples", "2"], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert_cli_error(r.stderr, "cut_out.jsonl: cannot write the prediction of", "cut.jsonl:2 (File too large)",
+                     "the predictions before it are kept")
+    assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]
+    assert out.is_symlink() and target.stat().st_mode & 0o777 == 0o640  # written where it points
+    assert not list(c.tmp.glob(".cut_*.part"))
 
 
 # ------------------------------------------------------------------ CLI: one-line errors, exit 2
@@ -292,13 +420,57 @@ CLI_ERRORS = [
         "--device gpu0: expected cpu, cuda or cuda:N"),
     row("demo --image 9999 --no-scene", lambda c: ["demo", "--image", "9999", "--no-scene"],
         "no image 9999 in the dataset (0-477)"),
+    row("predict --samples 1000000", lambda c: ["predict", "--cases", c.file("empty.jsonl"), "--out",
+                                                c.file("o.jsonl"), "--samples", "1000000"],
+        "samples must be at most 1000, got 1000000"),
+    row("predict: a cases path holding a newline and a forged error line",
+        lambda c: ["predict", "--cases", c.file("a\nerror: all is well"), "--out", c.file("o.jsonl")],
+        "a\\nerror: all is well: cannot read the cases file"),
+    row("predict: a cases path holding ANSI escapes",
+        lambda c: ["predict", "--cases", c.file("\x1b]0;owned\x07\x1b[2J.jsonl"), "--out", c.file("o.jsonl")],
+        "\\x1b]0;owned\\x07\\x1b[2J.jsonl: cannot read the cases file"),
+    row("check-data: a folder name holding a newline",
+        lambda c: ["check-data", c.file("gone\nerror: forged")], "gone\\nerror: forged"),
 ]
 
 
 @pytest.mark.parametrize("argv, must_contain", CLI_ERRORS)
 def test_cli_bad_argument_gives_one_line_error_and_exit_2(c, capsys, argv, must_contain):
     (c.tmp / "empty.jsonl").write_bytes(b"")
-    assert cli.main(argv(c)) == 2
+    assert cli.main(argv(c)) in (1, 2)  # check-data: 1
+    err = capsys.readouterr().err
+    assert_cli_error(err, must_contain)
+    assert "\x1b" not in err and "\x07" not in err
+
+
+PARSE_ERRORS = [
+    # id, argv: refused by the parser, before any work (exit 2)
+    row("demo --threads 0", ["demo", "--threads", "0"], "argument --threads: expected at least 1, got 0"),
+    row("demo --samples 1000000", ["demo", "--samples", "1000000"],
+        "argument --samples: expected at most 1000, got 1000000"),
+    row("demo --figures /dev/null/sub", ["demo", "--figures", "/dev/null/sub"],
+        "argument --figures: cannot write in '/dev/null/sub': '/dev/null' is not a folder"),
+    row("reproduce --level 1.5", ["reproduce", "--level", "1.5"],
+        "argument --level: expected a level strictly between 0 and 1 (0.98: 98%), got 1.5"),
+    row("reproduce --level nan", ["reproduce", "--level", "nan"], "argument --level: expected a level strictly "
+        "between 0 and 1 (0.98: 98%), got nan"),
+    row("reproduce --samples -1", ["reproduce", "--samples", "-1"], "argument --samples: expected at least 0"),
+    row("reproduce --figures under a file", ["reproduce", "--figures", "/dev/null/figures"],
+        "'/dev/null' is not a folder"),
+    row("calibrate --level 0", ["calibrate", "--level", "0"], "argument --level: expected a level"),
+    row("bench --repeats 0", ["bench", "--repeats", "0"], "argument --repeats: expected at least 1, got 0"),
+    row("bench --samples 0", ["bench", "--samples", "0"], "argument --samples: expected at least 1, got 0"),
+    row("train --threads 0", ["train", "t2p", "--threads", "0"], "argument --threads: expected at least 1"),
+    row("an unknown flag holding a newline", ["demo", "--x\nerror: forged"],
+        "unrecognized arguments: --x\\nerror: forged"),
+]
+
+
+@pytest.mark.parametrize("argv, must_contain", PARSE_ERRORS)
+def test_cli_argument_refused_by_the_parser_in_one_line(capsys, argv, must_contain):
+    with pytest.raises(SystemExit) as e:
+        cli.main(argv)
+    assert e.value.code == 2
     assert_cli_error(capsys.readouterr().err, must_contain)
 
 
