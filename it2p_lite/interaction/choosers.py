@@ -19,7 +19,7 @@ from ..questions import question_values, rank_questions
 from ..uncertainty import BETA
 from ..weights import load_network, load_qgn
 from .grounded import GroundedNet, combined_scores, question_features
-from .lookahead import lookahead
+from .lookahead import SAME_KIND, lookahead
 
 
 def load_grounded(name: str = "chooser", directory=None) -> GroundedNet:
@@ -93,8 +93,12 @@ class CombinedChooser:
 
 
 class LookaheadChooser:
-    """The look-ahead's order (``lookahead.Lookahead.ranked``); it needs no network of its own."""
+    """The look-ahead's order (``lookahead.Lookahead.ranked``); it needs no network of its own.
+    ``same_kind``: the penalty on a question of the kind the command already uses."""
     name = "lookahead"
 
+    def __init__(self, same_kind: float = SAME_KIND):
+        self.same_kind = same_kind
+
     def rank(self, robot, command: str, m_p, m_u) -> list[str]:
-        return lookahead(robot, command, m_p, m_u).ranked()
+        return lookahead(robot, command, m_p, m_u).ranked(self.same_kind)

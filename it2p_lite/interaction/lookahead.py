@@ -56,13 +56,14 @@ class Lookahead:
     same_kind: dict
     vocabulary: Vocabulary = PAPER
 
-    def ranked(self) -> list[str]:
+    def ranked(self, same_kind_penalty: float = SAME_KIND) -> list[str]:
         """Allowed labels (none repeats a command word), best first: "This one?" first when
-        no plausible question's ``expected`` beats acting now, else after those that do."""
+        no plausible question's ``expected`` beats acting now, else after those that do. A
+        question of the kind the command already uses pays ``same_kind_penalty``."""
         vocab = self.vocabulary
         qs = [q for q in question_labels(vocab) if not repeats(q, self.command, vocab)]
         qs.sort(key=lambda q: (self.plausible[q] < MIN_PLAUSIBLE,
-                               self.expected[q] + SAME_KIND * self.same_kind[q],
+                               self.expected[q] + same_kind_penalty * self.same_kind[q],
                                -self.plausible[q], vocab.index(q)))
         now, useful = self.expected["this"], [q for q in qs if self.plausible[q] >= MIN_PLAUSIBLE]
         if not useful or now <= min(self.expected[q] for q in useful):
