@@ -100,3 +100,40 @@ def test_block_follows_fails_when_the_block_moves_before_the_grasp():
 def test_dls_step_without_damping_gets_the_pseudo_inverse_hint():
     with pytest.raises(AssertionError, match="plain pseudo-inverse"):
         lesson08.check_dls_step(lambda J, e, lam: np.linalg.pinv(J) @ e)
+
+
+# ---- the whole IK loop
+def _variant(**change):
+    return lambda target, arm, q0, damping=1e-4, tol=1e-4, angle_tol=1e-3, max_iter=100: \
+        lesson08._ik_variant(target, arm, q0, damping, tol, angle_tol, max_iter, **change)
+
+
+def test_ik_loop_passes_on_reference(passes):
+    passes(lesson08.check_ik_loop, notebook_answer("08", "ik_loop"))
+
+
+def test_ik_loop_refuses_the_packages_solver():
+    def through_the_package(target, arm, q0, damping=1e-4, tol=1e-4, angle_tol=1e-3, max_iter=100):
+        r = R.solve_ik(target, arm, q0=q0, damping=damping, tol=tol, angle_tol=angle_tol, max_iter=max_iter)
+        return r.q, r.success, r.iterations
+    with pytest.raises(AssertionError, match="package's pick.kinematics.solve_ik"):
+        lesson08.check_ik_loop(through_the_package)
+
+
+@pytest.mark.parametrize("change, hint", [
+    ({"clamp": "none"}, "clamp q to the joint limits"),
+    ({"clamp": "end"}, "clamping once at the end is not enough"),
+    ({"stop": "position"}, "stop only when both errors are small"),
+    ({"stop": "whole"}, "separately"),
+    ({"recompute": False}, "compute it again at every iteration")])
+def test_ik_loop_fails_on_a_planted_error_with_its_hint(change, hint):
+    with pytest.raises(AssertionError, match=hint):
+        lesson08.check_ik_loop(_variant(**change))
+
+
+def test_ik_loop_reaching_too_soon_fails_without_a_false_hint():
+    def one_step_less(target, arm, q0, damping=1e-4, tol=1e-4, angle_tol=1e-3, max_iter=100):
+        q, reached, k = _variant()(target, arm, q0, damping, tol, angle_tol, max(max_iter - 1, 0))
+        return q, reached, k
+    with pytest.raises(AssertionError, match=r"expected False after 30 \(q differs"):
+        lesson08.check_ik_loop(one_step_less)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from ..pick import kinematics as R
 from .common import _as_float_array, passed, refuse_shortcuts
@@ -129,3 +130,99 @@ def check_block_follows(fn) -> None:
                         "with it: use the whole 4x4 poses)")
             raise AssertionError(f"{where}: steps {bad[:5]} differ from the reference{hint}")
     passed("block_follows keeps the block rigidly in the gripper for 2 blocks x 3 grasp steps")
+
+
+# ---------------------------------------------------------------- the IK loop
+def _ik_variant(target, arm, q0, damping=1e-4, tol=1e-4, angle_tol=1e-3, max_iter=100,
+                clamp="each", stop="both", recompute=True):
+    """The IK loop of ``R.solve_ik`` and its usual mistakes: ``clamp`` "each" (the right one),
+    "end" or "none"; ``stop`` "both" (right), "position" (the angle ignored) or "whole" (|e| <
+    tol); ``recompute`` False takes the Jacobian once, at q0. Returns (q, reached, steps)."""
+    m = R.arm_model(arm)
+    d = m.createData()
+    fid = m.getFrameId(f"{arm}_gripper")
+    lo, hi = m.lowerPositionLimit, m.upperPositionLimit
+    q, target, J = np.array(q0, dtype=float), np.asarray(target, dtype=float), None
+    reached = False
+    for k in range(max_iter + 1):
+        pin.forwardKinematics(m, d, q)
+        e = R.pose_error(pin.updateFramePlacement(m, d, fid).homogeneous, target)
+        small_p, small_a = np.linalg.norm(e[:3]) < tol, np.linalg.norm(e[3:]) < angle_tol
+        if {"both": small_p and small_a, "position": small_p, "whole": np.linalg.norm(e) < tol}[stop]:
+            reached = True
+            break
+        if k == max_iter:
+            break
+        if J is None or recompute:
+            J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED)[:5]
+        q = q + J.T @ np.linalg.solve(J @ J.T + damping * np.eye(5), e)
+        if clamp == "each":
+            q = np.clip(q, lo, hi)
+    if clamp == "end":
+        q = np.clip(q, lo, hi)
+    return q, reached, k
+
+
+#: (target, arm, keyword arguments): reachable points, one by the torso where the joint limits
+#: bind on almost every step, an unreachable one, a large damping, a loop cut short, and
+#: tolerances under which the position converges long before the angle.
+IK_CASES = [([0.679, 0.274, -0.13], "left", {}),
+            ([0.55, -0.2, -0.15], "right", {}),
+            ([0.2, 0.0, -0.15], "left", {}),
+            ([1.4, 0.0, -0.15], "left", {"max_iter": 30}),
+            ([0.6, 0.1, -0.05], "left", {"damping": 0.1}),
+            ([0.6, 0.3, -0.13], "left", {"max_iter": 3}),
+            ([0.65, 0.2, -0.1], "left", {"tol": 1e-2, "angle_tol": 1e-5})]
+IK_MISTAKES = (
+    ({"clamp": "none"}, " (clamp q to the joint limits, m.lowerPositionLimit and "
+                        "m.upperPositionLimit, after every step)"),
+    ({"clamp": "end"}, " (clamping once at the end is not enough: clamp after every step, so that "
+                       "the next error and Jacobian are taken where the arm can really be)"),
+    ({"stop": "position"}, " (stop only when both errors are small: position < tol and angle < "
+                           "angle_tol)"),
+    ({"stop": "whole"}, " (test the position part e[:3] against tol and the angle part e[3:] "
+                        "against angle_tol, separately)"),
+    ({"recompute": False}, " (the Jacobian changes with q: compute it again at every iteration)"))
+
+
+def _ik_hint(outs) -> str:
+    """The hint of the mistake that reproduces every one of ``outs``, else ""."""
+    for change, hint in IK_MISTAKES:
+        if all(o is not None and o[1] == w[1] and o[2] == w[2] and np.allclose(o[0], w[0], atol=1e-6)
+               for o, w in zip(outs, (_ik_variant(t, a, R.SEED[a], **kw, **change)
+                                      for t, a, kw in IK_CASES))):
+            return hint
+    return ""
+
+
+def check_ik_loop(fn) -> None:
+    """``fn(target, arm, q0, damping, tol, angle_tol, max_iter)`` -> (q, reached, steps): the
+    damped-least-squares IK loop of ``R.solve_ik`` (the error and the Jacobian at q, a DLS step,
+    q clamped to the joint limits after each step; stop when both errors are below tolerance,
+    or after ``max_iter`` steps), compared with it on 7 targets."""
+    fn = refuse_shortcuts(fn, R.solve_ik)
+    outs, first_bad = [], None
+    for c, (target, arm, kw) in enumerate(IK_CASES):
+        args = {"damping": 1e-4, "tol": 1e-4, "angle_tol": 1e-3, "max_iter": 100, **kw}
+        ref = R.solve_ik(target, arm, q0=R.SEED[arm], **args)
+        out = fn(np.array(target, float), arm, R.SEED[arm].copy(), **args)
+        where = f"target {target} ({arm} arm, {', '.join(f'{k} {v}' for k, v in kw.items()) or 'defaults'})"
+        assert isinstance(out, tuple) and len(out) == 3, \
+            f"{where}: fn should return a triple (q, reached, steps), got {type(out).__name__}"
+        q = _as_float_array(out[0], f"{where}: q").reshape(-1)
+        assert q.shape == (7,), f"{where}: q should hold the arm's 7 joint angles, got shape {q.shape}"
+        got = (q, bool(out[1]), int(out[2]))
+        outs.append(got)
+        lo, hi = R.arm_model(arm).lowerPositionLimit, R.arm_model(arm).upperPositionLimit
+        if first_bad is None:
+            if np.any(q < lo - 1e-9) or np.any(q > hi + 1e-9):
+                first_bad = (f"{where}: q leaves the joint limits", IK_MISTAKES[0][1])
+            elif (got[1], got[2]) != (ref.success, ref.iterations) or not np.allclose(q, ref.q, atol=1e-6):
+                first_bad = (f"{where}: got reached {got[1]} after {got[2]} steps, expected "
+                             f"{ref.success} after {ref.iterations} (q differs by up to "
+                             f"{float(np.abs(q - ref.q).max()):.3g} rad)", "")
+    if first_bad is not None:
+        message, fallback = first_bad
+        raise AssertionError(message + (_ik_hint(outs) or fallback))
+    passed("ik_loop matches R.solve_ik on 7 targets, incl. one by the torso, an unreachable one "
+           "and a loop cut short")

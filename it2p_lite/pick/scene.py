@@ -93,10 +93,11 @@ class Scene:
         self.vis["/Axes"].set_property("visible", False)
         self.set_view()
 
-    def set_view(self, eye=(1.95, 0.7, 0.75), target=(0.45, 0.0, -0.2)) -> None:
-        """Look from ``eye`` at ``target`` (base frame). meshcat's camera starts out looking at
-        the origin from the direction (3, 0, 1) and a page that nobody touches keeps that
-        direction, so the drawing (everything under /meshcat) is turned and shifted instead."""
+    def set_view(self, eye=(1.95, 0.7, 0.75), target=(0.45, 0.0, -0.2), zoom: float = 1.0) -> None:
+        """Look from ``eye`` at ``target`` (base frame), magnified ``zoom`` times. meshcat's
+        camera starts out looking at the origin from the direction (3, 0, 1) and a page that
+        nobody touches keeps that direction, so the drawing (everything under /meshcat) is
+        turned, shifted and scaled about ``target`` instead."""
         eye, target = np.asarray(eye, float), np.asarray(target, float)
         dist = float(np.linalg.norm(eye - target))
 
@@ -108,18 +109,20 @@ class Scene:
 
         v = np.array([3.0, 0.0, 1.0]) / np.sqrt(10.0)
         W = np.eye(4)
-        W[:3, :3] = frame(v) @ frame(eye - target).T
+        W[:3, :3] = zoom * frame(v) @ frame(eye - target).T
         W[:3, 3] = -W[:3, :3] @ target
         self.vis.set_transform(W)
         p = dist * v   # the camera object lives in a y-up frame: (x, y, z) -> (x, z, -y)
         self.vis["/Cameras/default/rotated/<object>"].set_property(
             "position", [float(p[0]), float(p[2]), float(-p[1])])
 
-    def look_at_pick(self, point, arm: str) -> None:
-        """A close view of a pick at table ``point``, from the front and the arm's side."""
+    def look_at_pick(self, point, arm: str, zoom: float = 1.0) -> None:
+        """A close view of a pick at table ``point``, from the front and the arm's side;
+        ``zoom`` 2.5 frames the gripper and the block (pre-grasp, closed, lifted differ visibly)."""
         side = 1.0 if arm == "left" else -1.0
         p = np.asarray(point, float)
-        self.set_view(eye=p + [0.7, 0.6 * side, 0.6], target=p + [-0.1, 0.0, 0.1])
+        self.set_view(eye=p + [0.7, 0.6 * side, 0.6], target=p + [-0.1, 0.0, 0.1] if zoom == 1.0
+                      else p + [0.0, 0.0, 0.1], zoom=zoom)
 
     def draw_table(self) -> None:
         import meshcat.geometry as g
