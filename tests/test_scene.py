@@ -189,3 +189,15 @@ def test_browser_screenshot_shows_the_robot_and_the_blocks(srv, browser, tmp_pat
     rest = colour_pixels(sc.snapshot(tmp_path / "no_robot.png", size=(800, 600)))
     assert rest["dark"] < full["dark"] / 20, rest    # the dark pixels were the robot's
     assert rest["yellow"] < 5 and rest["red"] > 40, rest
+
+
+def test_the_robot_is_drawn_with_its_meshes_for_a_live_viewer(srv):
+    parts = S.robot_meshes()
+    assert {"universe", "left_s0", "right_w2", "l_gripper_l_finger_joint"} <= set(parts)
+    assert all(p.is_file() and p.suffix == ".DAE" for group in parts.values() for p, _, _ in group)
+    sc = S.Scene(S.connect(srv))
+    sc.draw_robot(meshes=True)
+    assert len(sc.html()) > 20e6          # the meshes went to the server (rods: under 1.1 MB)
+    q = R.full_configuration("left", R.SEED["left"])
+    T = R.joint_poses(q)["left_s0"] @ parts["left_s0"][0][1]
+    assert np.allclose(T[:3, 3], R.frame_pose(q, "left_upper_shoulder")[:3, 3])

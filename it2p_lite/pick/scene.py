@@ -66,8 +66,48 @@ def robot_links():
     return links
 
 
+def _rpy(r, p, y) -> np.ndarray:
+    """URDF's roll-pitch-yaw angles as a rotation matrix, R = Rz(y) Ry(p) Rx(r)."""
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def robot_meshes():
+    """Baxter's visual meshes, one group per joint of the full model: {joint name: [(DAE file,
+    4x4 pose in that joint's frame, RGB colour)]}, read from the URDF's text (no mesh is parsed
+    here; the files hold about 20 MB, for a live viewer, not for a snapshot)."""
+    import xml.etree.ElementTree as ET
+    m = R.full_model()
+    share = Path(R.baxter_dir()).parents[2]     # share/example-robot-data/robots/baxter_description
+    out = {}
+    for link in ET.parse(R.urdf_path()).getroot().iter("link"):
+        name = link.get("name")
+        if not m.existFrame(name):
+            continue
+        frame = m.frames[m.getFrameId(name)]
+        for visual in link.findall("visual"):
+            mesh = visual.find("geometry/mesh")
+            if mesh is None:
+                continue
+            origin = visual.find("origin")
+            T = np.eye(4)
+            if origin is not None:
+                T[:3, :3] = _rpy(*map(float, origin.get("rpy", "0 0 0").split()))
+                T[:3, 3] = [float(v) for v in origin.get("xyz", "0 0 0").split()]
+            rgba = visual.find("material/color")
+            rgb = [float(v) for v in rgba.get("rgba").split()[:3]] if rgba is not None else [0.2] * 3
+            colour = int(sum(round(255 * c) << s for c, s in zip(rgb, (16, 8, 0))))
+            path = share / mesh.get("filename").removeprefix("package://")
+            out.setdefault(m.names[frame.parentJoint], []).append(
+                (path, frame.placement.homogeneous @ T, colour))
+    return out
+
+
 class Scene:
-    """The table, the blocks and Baxter in a meshcat viewer (a light, mesh-free robot)."""
+    """The table, the blocks and Baxter in a meshcat viewer (a light, mesh-free robot, or its
+    meshes for a live viewer)."""
 
     def __init__(self, vis=None, camera=None):
         self.vis = vis if vis is not None else connect()
@@ -157,9 +197,19 @@ class Scene:
             self.vis[f"blocks/{k}"].set_transform(T)
             self.blocks.append((colour, p))
 
-    def draw_robot(self, q=None) -> None:
-        """Baxter as dark rods, a torso, a pedestal and a head, at configuration ``q``."""
+    def draw_robot(self, q=None, meshes: bool = False) -> None:
+        """Baxter as dark rods, a torso, a pedestal and a head, at configuration ``q``; with
+        ``meshes``, as the real robot (its URDF's meshes: seconds to send, and a page of ~40 MB)."""
         import meshcat.geometry as g
+        if meshes:
+            for joint, parts in robot_meshes().items():
+                for k, (path, T, colour) in enumerate(parts):
+                    node = self.vis[f"robot/{joint}/mesh{k}"]
+                    node.set_object(g.DaeMeshGeometry.from_file(str(path)),
+                                    g.MeshLambertMaterial(color=colour))
+                    node.set_transform(T)
+            self.set_configuration(R.full_configuration("left", R.SEED["left"]) if q is None else q)
+            return
         mat = g.MeshLambertMaterial(color=ROBOT_COLOUR)
         for joint, rods in self._links.items():
             for k, (a, b, r) in enumerate(rods):
@@ -186,11 +236,11 @@ class Scene:
         for k, T in (block_poses or {}).items():
             self.vis[f"blocks/{k}"].set_transform(T)
 
-    def draw(self, blocks, q=None) -> None:
-        """Table, blocks and robot."""
+    def draw(self, blocks, q=None, meshes: bool = False) -> None:
+        """Table, blocks and robot (drawn with its meshes if ``meshes``)."""
         self.draw_table()
         self.draw_blocks(blocks)
-        self.draw_robot(q)
+        self.draw_robot(q, meshes)
 
     def play(self, traj, block: int | None = None, fps: int | None = None) -> None:
         """Play a :class:`kinematics.PickTrajectory` as a meshcat animation; blocks[``block``] is
