@@ -19,6 +19,24 @@ def lstm_cell(x, h, c, w_ih, w_hh, b_ih, b_hh):
     return h, c
 
 
+def gate_activations(lstm: nn.LSTM, words: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The gates of a one-layer ``lstm`` at each word of one command (``words``: (n, E)), from
+    h = c = 0, with :func:`lstm_cell`'s equations (eq. 1): {"input", "forget", "output": the
+    sigmoid gates, "candidate": tanh(g), "cell": c_t, "hidden": h_t}, each (n, H)."""
+    w_ih, w_hh, b_ih, b_hh = lstm.weight_ih_l0, lstm.weight_hh_l0, lstm.bias_ih_l0, lstm.bias_hh_l0
+    h = c = torch.zeros(lstm.hidden_size)
+    out = {k: [] for k in ("input", "forget", "output", "candidate", "cell", "hidden")}
+    with torch.no_grad():
+        for x in words:
+            i, f, g, o = (x @ w_ih.T + b_ih + h @ w_hh.T + b_hh).chunk(4, dim=-1)
+            i, f, g, o = torch.sigmoid(i), torch.sigmoid(f), torch.tanh(g), torch.sigmoid(o)
+            c = f * c + i * g
+            h = o * torch.tanh(c)
+            for k, v in zip(out, (i, f, o, g, c, h)):
+                out[k].append(v)
+    return {k: torch.stack(v) for k, v in out.items()}
+
+
 class LSTMEncoder(nn.Module):
     """Word vectors (B, L, 50) with lengths (B,) -> last hidden state h_{n_c} (B, hidden)."""
 

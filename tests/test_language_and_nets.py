@@ -4,7 +4,7 @@ import torch.nn.functional as F
 
 from it2p_lite import language as L
 from it2p_lite.hourglass import LITE, Text2Pickup, upsample2x
-from it2p_lite.lstm import LSTMEncoder, lstm_cell
+from it2p_lite.lstm import LSTMEncoder, gate_activations, lstm_cell
 from it2p_lite.uncertainty import mc_dropout_heatmaps, mean_and_std, ucb_map
 
 
@@ -95,3 +95,15 @@ def test_paper_configuration_builds_at_the_papers_size():
         out = m(torch.rand(1, 3, 256, 256), torch.randn(2, 4, 50), torch.tensor([4, 2]),
                 torch.tensor([0, 0]))
     assert out.shape == (2, 64, 64)
+
+
+def test_gate_activations_replay_torch_lstm_word_by_word():
+    torch.manual_seed(0)
+    lstm = torch.nn.LSTM(5, 4, batch_first=True)
+    x = torch.randn(6, 5)
+    g = gate_activations(lstm, x)
+    with torch.no_grad():
+        out, (_, c) = lstm(x[None])
+    assert torch.allclose(g["hidden"], out[0], atol=1e-6) and torch.allclose(g["cell"][-1], c[0, 0], atol=1e-6)
+    for name in ("input", "forget", "output"):
+        assert g[name].shape == (6, 4) and bool(((g[name] > 0) & (g[name] < 1)).all())
