@@ -66,8 +66,48 @@ def robot_links():
     return links
 
 
+def _rpy(r, p, y) -> np.ndarray:
+    """URDF's roll-pitch-yaw angles as a rotation matrix, R = Rz(y) Ry(p) Rx(r)."""
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def robot_meshes():
+    """Baxter's visual meshes, one group per joint of the full model: {joint name: [(DAE file,
+    4x4 pose in that joint's frame, RGB colour)]}, read from the URDF's text (no mesh is parsed
+    here; the files hold about 20 MB, for a live viewer, not for a snapshot)."""
+    import xml.etree.ElementTree as ET
+    m = R.full_model()
+    share = Path(R.baxter_dir()).parents[2]     # share/example-robot-data/robots/baxter_description
+    out = {}
+    for link in ET.parse(R.urdf_path()).getroot().iter("link"):
+        name = link.get("name")
+        if not m.existFrame(name):
+            continue
+        frame = m.frames[m.getFrameId(name)]
+        for visual in link.findall("visual"):
+            mesh = visual.find("geometry/mesh")
+            if mesh is None:
+                continue
+            origin = visual.find("origin")
+            T = np.eye(4)
+            if origin is not None:
+                T[:3, :3] = _rpy(*map(float, origin.get("rpy", "0 0 0").split()))
+                T[:3, 3] = [float(v) for v in origin.get("xyz", "0 0 0").split()]
+            rgba = visual.find("material/color")
+            rgb = [float(v) for v in rgba.get("rgba").split()[:3]] if rgba is not None else [0.2] * 3
+            colour = int(sum(round(255 * c) << s for c, s in zip(rgb, (16, 8, 0))))
+            path = share / mesh.get("filename").removeprefix("package://")
+            out.setdefault(m.names[frame.parentJoint], []).append(
+                (path, frame.placement.homogeneous @ T, colour))
+    return out
+
+
 class Scene:
-    """The table, the blocks and Baxter in a meshcat viewer (a light, mesh-free robot)."""
+    """The table, the blocks and Baxter in a meshcat viewer (a light, mesh-free robot, or its
+    meshes for a live viewer)."""
 
     def __init__(self, vis=None, camera=None):
         self.vis = vis if vis is not None else connect()
@@ -93,10 +133,11 @@ class Scene:
         self.vis["/Axes"].set_property("visible", False)
         self.set_view()
 
-    def set_view(self, eye=(1.95, 0.7, 0.75), target=(0.45, 0.0, -0.2)) -> None:
-        """Look from ``eye`` at ``target`` (base frame). meshcat's camera starts out looking at
-        the origin from the direction (3, 0, 1) and a page that nobody touches keeps that
-        direction, so the drawing (everything under /meshcat) is turned and shifted instead."""
+    def set_view(self, eye=(1.95, 0.7, 0.75), target=(0.45, 0.0, -0.2), zoom: float = 1.0) -> None:
+        """Look from ``eye`` at ``target`` (base frame), magnified ``zoom`` times. meshcat's
+        camera starts out looking at the origin from the direction (3, 0, 1) and a page that
+        nobody touches keeps that direction, so the drawing (everything under /meshcat) is
+        turned, shifted and scaled about ``target`` instead."""
         eye, target = np.asarray(eye, float), np.asarray(target, float)
         dist = float(np.linalg.norm(eye - target))
 
@@ -108,18 +149,20 @@ class Scene:
 
         v = np.array([3.0, 0.0, 1.0]) / np.sqrt(10.0)
         W = np.eye(4)
-        W[:3, :3] = frame(v) @ frame(eye - target).T
+        W[:3, :3] = zoom * frame(v) @ frame(eye - target).T
         W[:3, 3] = -W[:3, :3] @ target
         self.vis.set_transform(W)
         p = dist * v   # the camera object lives in a y-up frame: (x, y, z) -> (x, z, -y)
         self.vis["/Cameras/default/rotated/<object>"].set_property(
             "position", [float(p[0]), float(p[2]), float(-p[1])])
 
-    def look_at_pick(self, point, arm: str) -> None:
-        """A close view of a pick at table ``point``, from the front and the arm's side."""
+    def look_at_pick(self, point, arm: str, zoom: float = 1.0) -> None:
+        """A close view of a pick at table ``point``, from the front and the arm's side;
+        ``zoom`` 2.5 frames the gripper and the block (pre-grasp, closed, lifted differ visibly)."""
         side = 1.0 if arm == "left" else -1.0
         p = np.asarray(point, float)
-        self.set_view(eye=p + [0.7, 0.6 * side, 0.6], target=p + [-0.1, 0.0, 0.1])
+        self.set_view(eye=p + [0.7, 0.6 * side, 0.6], target=p + [-0.1, 0.0, 0.1] if zoom == 1.0
+                      else p + [0.0, 0.0, 0.1], zoom=zoom)
 
     def draw_table(self) -> None:
         import meshcat.geometry as g
@@ -154,9 +197,19 @@ class Scene:
             self.vis[f"blocks/{k}"].set_transform(T)
             self.blocks.append((colour, p))
 
-    def draw_robot(self, q=None) -> None:
-        """Baxter as dark rods, a torso, a pedestal and a head, at configuration ``q``."""
+    def draw_robot(self, q=None, meshes: bool = False) -> None:
+        """Baxter as dark rods, a torso, a pedestal and a head, at configuration ``q``; with
+        ``meshes``, as the real robot (its URDF's meshes: seconds to send, and a page of ~40 MB)."""
         import meshcat.geometry as g
+        if meshes:
+            for joint, parts in robot_meshes().items():
+                for k, (path, T, colour) in enumerate(parts):
+                    node = self.vis[f"robot/{joint}/mesh{k}"]
+                    node.set_object(g.DaeMeshGeometry.from_file(str(path)),
+                                    g.MeshLambertMaterial(color=colour))
+                    node.set_transform(T)
+            self.set_configuration(R.full_configuration("left", R.SEED["left"]) if q is None else q)
+            return
         mat = g.MeshLambertMaterial(color=ROBOT_COLOUR)
         for joint, rods in self._links.items():
             for k, (a, b, r) in enumerate(rods):
@@ -183,11 +236,11 @@ class Scene:
         for k, T in (block_poses or {}).items():
             self.vis[f"blocks/{k}"].set_transform(T)
 
-    def draw(self, blocks, q=None) -> None:
-        """Table, blocks and robot."""
+    def draw(self, blocks, q=None, meshes: bool = False) -> None:
+        """Table, blocks and robot (drawn with its meshes if ``meshes``)."""
         self.draw_table()
         self.draw_blocks(blocks)
-        self.draw_robot(q)
+        self.draw_robot(q, meshes)
 
     def play(self, traj, block: int | None = None, fps: int | None = None) -> None:
         """Play a :class:`kinematics.PickTrajectory` as a meshcat animation; blocks[``block``] is
