@@ -3,8 +3,11 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from helpers import notebook_answer
+
 from it2p_lite import data as D
 from it2p_lite.graders import lesson05
+from it2p_lite.questions import QuestionNet
 from it2p_lite.uncertainty import ucb_map
 
 
@@ -47,37 +50,63 @@ def test_qgn_input_fails_without_batch_axis():
         lesson05.check_qgn_input(lambda p, u, im, beta=2.0: _reference_input(p, u, im, beta)[0])
 
 
-# ---- the scoring head f3 * g
-def _reference_head(f2, g, f3, out):
-    return out(F.relu(f3(torch.cat([f2, g], 1))) * g)
+# ---- F_Q's forward pass (Fig. 3)
+def _forward(cat_first=True, relu3=True, product=True, relu2=True, pool=True, conv_relu=True,
+             m_c_first=True, softmax=False, dropout=False):
+    def qgn_forward(net, m_c, image, words, lengths):
+        x = torch.cat([m_c[:, None], image] if m_c_first else [image, m_c[:, None]], dim=1)
+        for k in range(0, len(net.cnn), 3):
+            x = net.cnn[k](x)
+            x = F.relu(x) if conv_relu else x
+            x = F.max_pool2d(x, 2) if pool else x
+        f2 = net.f2(x.flatten(1))
+        f2 = F.relu(f2) if relu2 else f2
+        f2 = F.dropout(f2, 0.2, True) if dropout else f2
+        g = net.encoder(words, lengths)
+        f3 = net.f3(torch.cat([f2, g] if cat_first else [g, f2], dim=1))
+        f3 = F.relu(f3) if relu3 else f3
+        v = net.out(f3 * g if product else f3 + g)
+        return F.softmax(v, 1) if softmax else v
+    return qgn_forward
 
 
-def test_question_head_passes_on_reference(passes):
-    passes(lesson05.check_question_head, _reference_head)
+def test_qgn_forward_passes_on_reference(passes):
+    passes(lesson05.check_qgn_forward, notebook_answer("05", "qgn_forward"))
 
 
-def test_question_head_passes_on_the_network_itself(passes):
-    # the same computation written out through QuestionNet's own modules
-    def via_modules(f2, g, f3, out):
-        return out(torch.relu(f3(torch.cat((f2, g), dim=-1))).mul(g))
-    passes(lesson05.check_question_head, via_modules)
+def test_qgn_forward_passes_through_the_cnn_module(passes):
+    def via_modules(net, m_c, image, words, lengths):
+        f2 = torch.relu(net.f2(net.cnn(torch.cat([m_c.unsqueeze(1), image], 1)).flatten(1)))
+        g = net.encoder(words, lengths)
+        return net.out(torch.relu(net.f3(torch.cat((f2, g), dim=-1))).mul(g))
+    passes(lesson05.check_qgn_forward, via_modules)
 
 
-@pytest.mark.parametrize("wrong, message", [
-    (lambda f2, g, f3, out: out(F.relu(f3(torch.cat([g, f2], 1))) * g), "in that order"),
-    (lambda f2, g, f3, out: out(f3(torch.cat([f2, g], 1)) * g), "ReLU"),
-    (lambda f2, g, f3, out: out(F.relu(f3(torch.cat([f2, g], 1))) + g), "not a sum"),
-    (lambda f2, g, f3, out: out(F.relu(f3(torch.cat([f2, g], 1)))), "before the last layer"),
-    (lambda f2, g, f3, out: F.softmax(_reference_head(f2, g, f3, out), 1), "no softmax"),
-])
-def test_question_head_fails_on_planted_errors(wrong, message):
+@pytest.mark.parametrize("kw, message", [
+    ({"cat_first": False}, "in that order"),
+    ({"product": False}, "not a sum"),
+    ({"relu3": False}, "ReLU before the product"),
+    ({"relu2": False}, "ReLU after the first fully connected"),
+    ({"pool": False}, "max-pool"),
+    ({"conv_relu": False}, "each convolution is followed by a ReLU"),
+    ({"m_c_first": False}, "M_c comes first"),
+    ({"softmax": True}, "no softmax"),
+    ({"dropout": True}, "call to call"),
+], ids=lambda v: str(v) if isinstance(v, dict) else "")
+def test_qgn_forward_fails_on_planted_errors(kw, message):
     with pytest.raises(AssertionError, match=message):
-        lesson05.check_question_head(wrong)
+        lesson05.check_qgn_forward(_forward(**kw))
 
 
-def test_question_head_fails_with_one_score():
+def test_qgn_forward_fails_with_one_score():
     with pytest.raises(AssertionError, match="shape"):
-        lesson05.check_question_head(lambda f2, g, f3, out: _reference_head(f2, g, f3, out).max(1).values)
+        lesson05.check_qgn_forward(lambda *a: _forward()(*a).max(1).values)
+
+
+def test_qgn_forward_refuses_the_package():
+    for shortcut in (lambda net, *a: net(*a), lambda net, *a: QuestionNet.forward(net, *a)):
+        with pytest.raises(AssertionError, match="questions.QuestionNet.forward"):
+            lesson05.check_qgn_forward(shortcut)
 
 
 # ---- the best valid question

@@ -9,7 +9,7 @@ import torch.nn.functional as F
 from .. import data as D
 from ..questions import QuestionNet
 from ..uncertainty import BETA, ucb_map
-from .common import passed
+from .common import passed, refuse_shortcuts
 
 
 def check_qgn_input(fn) -> None:
@@ -65,20 +65,76 @@ def check_qgn_input(fn) -> None:
            "and the default beta = 2")
 
 
-def check_question_head(fn) -> None:
-    """``fn(f2, g, f3_layer, out_layer)`` -> V_Q (N, 15): f3 = ReLU(f3_layer([f2, g])) (the
-    image feature first), then V_Q = out_layer(f3 * g), as in ``QuestionNet.forward``."""
-    torch.manual_seed(51)
-    nets = [QuestionNet().eval(), QuestionNet(hidden=32).eval()]
-    g_ = torch.Generator().manual_seed(52)
-    for k, (net, n_batch) in enumerate(zip(nets * 2, (1, 4, 3, 2))):
-        hidden = net.f3.out_features
-        f2 = torch.relu(torch.randn(n_batch, hidden, generator=g_))
-        g = torch.tanh(torch.randn(n_batch, hidden, generator=g_))
+def _variants(net, m_c, image, words, lengths):
+    """F_Q's forward with one planted mistake each: {hint: V_Q}."""
+    x = torch.cat([m_c[:, None], image], dim=1)
+    g = net.encoder(words, lengths)
+
+    def head(f2, cat_first=True, relu=True, product=True):
+        f3 = net.f3(torch.cat([f2, g] if cat_first else [g, f2], 1))
+        f3 = F.relu(f3) if relu else f3
+        return net.out(f3 * g if product else f3 + g)
+
+    def cnn(no_pool=False, no_relu=False):
+        y = x
+        for k in range(0, len(net.cnn), 3):
+            y = net.cnn[k](y)
+            y = y if no_relu else F.relu(y)
+            y = y if no_pool else F.max_pool2d(y, 2)
+        return y.flatten(1)
+
+    f2 = F.relu(net.f2(cnn()))
+    return {
+        " (concatenate [f2, g] in that order: the image feature first)": lambda: head(f2, cat_first=False),
+        " (f3 and g are combined by an element-wise product, not a sum)": lambda: head(f2, product=False),
+        " (f3 is followed by a ReLU before the product)": lambda: head(f2, relu=False),
+        " (f2 = ReLU(FC(f1)): the ReLU after the first fully connected layer is missing)":
+            lambda: head(net.f2(cnn())),
+        " (each convolution is followed by a ReLU, then the 2x2 max-pool)": lambda: head(F.relu(net.f2(cnn(no_relu=True)))),
+        " (multiply f3 by g before the last layer)": lambda: net.out(F.relu(net.f3(torch.cat([f2, g], 1)))),
+        " (M_c comes first, channel 0, then the image)":
+            lambda: head(F.relu(net.f2(_cnn_of(net, torch.cat([image, m_c[:, None]], 1))))),
+        " (V_Q is the output layer's raw scores: no softmax here, the loss applies it)":
+            lambda: F.softmax(head(f2), dim=1),
+    }
+
+
+def _cnn_of(net, x):
+    return net.cnn(x).flatten(1)
+
+
+def check_qgn_forward(fn) -> None:
+    """``fn(net, m_c, image, words, lengths)`` -> V_Q (N, 15), F_Q's forward pass (Fig. 3)
+    over the layers of ``net``, a ``questions.QuestionNet``: T = [M_c, image] (4 channels),
+    net.cnn (3 conv + ReLU + 2x2 max-pool), flatten, f2 = ReLU(net.f2(.)), g =
+    net.encoder(words, lengths), f3 = ReLU(net.f3([f2, g])), V_Q = net.out(f3 * g); compared
+    with ``QuestionNet.forward`` (in eval mode: no dropout) on 4 batches and 2 sizes."""
+    fn = refuse_shortcuts(fn, QuestionNet.forward)
+    torch.manual_seed(54)
+    nets = [QuestionNet(hidden=32, heatmap_size=16).eval(), QuestionNet().eval()]
+    with torch.no_grad():   # larger weights than torch's initialisation: every mistake shows
+        for p in (p for net in nets for p in net.parameters()):
+            p.mul_(2.0)
+    g_ = torch.Generator().manual_seed(55)
+    for k, (net, n_batch) in enumerate(zip(nets * 2, (1, 2, 3, 1))):
+        side = net.heatmap_size
+        m_c = torch.rand(n_batch, side, side, generator=g_) * 1.4
+        image = torch.rand(n_batch, 3, side, side, generator=g_)
+        lengths = torch.randint(2, 7, (n_batch,), generator=g_)
+        words = torch.randn(n_batch, int(lengths.max()), 50, generator=g_)
+        for b, n in enumerate(lengths.tolist()):
+            words[b, n:] = 0
+        where = f"case {k} (N = {n_batch}, {side}x{side} maps, hidden size {net.f3.out_features})"
         with torch.no_grad():
-            ref = net.out(F.relu(net.f3(torch.cat([f2, g], 1))) * g)
-            got = fn(f2.clone(), g.clone(), net.f3, net.out)
-        where = f"case {k} (N = {n_batch}, hidden size {hidden})"
+            ref = net(m_c, image, words, lengths)
+            try:
+                got = fn(net, m_c.clone(), image.clone(), words.clone(), lengths.clone())
+            except RuntimeError as e:
+                hint = ""
+                if "mat1 and mat2" in str(e):
+                    hint = (f" (the flattened features do not fit net.f2, which takes {net.f2.in_features}: "
+                            "each convolution is followed by a ReLU and a 2x2 max-pool, 3 halvings)")
+                raise AssertionError(f"{where}: your forward fails: {str(e).splitlines()[0]}{hint}") from None
         try:
             got = torch.as_tensor(got, dtype=ref.dtype).detach()
         except (TypeError, ValueError, RuntimeError):
@@ -88,22 +144,23 @@ def check_question_head(fn) -> None:
         if torch.allclose(got, ref, atol=1e-4):
             continue
         with torch.no_grad():
-            wrong = {
-                " (concatenate [f2, g] in that order: the image feature first)":
-                    net.out(F.relu(net.f3(torch.cat([g, f2], 1))) * g),
-                " (f3 is followed by a ReLU before the product)":
-                    net.out(net.f3(torch.cat([f2, g], 1)) * g),
-                " (f3 and g are combined by an element-wise product, not a sum)":
-                    net.out(F.relu(net.f3(torch.cat([f2, g], 1))) + g),
-                " (multiply f3 by g before the last layer)":
-                    net.out(F.relu(net.f3(torch.cat([f2, g], 1)))),
-                " (V_Q is the output layer's raw scores: no softmax here, the loss applies it)":
-                    F.softmax(ref, dim=1),
-            }
-        hint = next((h for h, v in wrong.items() if v.shape == got.shape and torch.allclose(got, v, atol=1e-4)), "")
-        raise AssertionError(f"{where}: V_Q differs from the reference by up to "
-                             f"{float((got - ref).abs().max()):.3f}{hint}")
-    passed("question_head gives V_Q = FC(ReLU(FC([f2, g])) * g) for 4 batches and 2 network sizes")
+            hint = ""
+            for h, make in _variants(net, m_c, image, words, lengths).items():
+                try:
+                    v = make()
+                except RuntimeError:   # a shape the network cannot take
+                    continue
+                if v.shape == got.shape and torch.allclose(got, v, atol=1e-4):
+                    hint = h
+                    break
+            if not hint:
+                again = torch.as_tensor(fn(net, m_c.clone(), image.clone(), words.clone(), lengths.clone()))
+                if not torch.allclose(again.detach(), got, atol=1e-6):
+                    hint = (" (V_Q changes from call to call: dropout on f2 follows the network's mode, "
+                            "F.dropout(f2, net.dropout, net.training), and is off in eval mode)")
+        raise AssertionError(f"{where}: V_Q differs from QuestionNet's by up to "
+                             f"{float((got - ref).abs().max()):.2e}{hint}")
+    passed("qgn_forward gives QuestionNet's V_Q = FC(ReLU(FC([f2, g])) * g) for 4 batches and 2 network sizes")
 
 
 def check_best_valid_question(fn) -> None:
