@@ -92,10 +92,11 @@ def test_qgn_forward_passes_through_the_cnn_module(passes):
     ({"m_c_first": False}, "M_c comes first"),
     ({"softmax": True}, "no softmax"),
     ({"dropout": True}, "call to call"),
-], ids=lambda v: str(v) if isinstance(v, dict) else "")
+], ids=lambda v: ",".join(v) if isinstance(v, dict) else "")
 def test_qgn_forward_fails_on_planted_errors(kw, message):
+    planted = _forward(**kw)
     with pytest.raises(AssertionError, match=message):
-        lesson05.check_qgn_forward(_forward(**kw))
+        lesson05.check_qgn_forward(planted)
 
 
 def test_qgn_forward_fails_with_one_score():
