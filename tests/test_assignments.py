@@ -150,3 +150,14 @@ def test_bad_assignment_input_gets_one_line(tmp_path):
         A.release("notebooks", tmp_path, only=["42"])
     with pytest.raises(A.AssignmentError, match="no such folder"):
         A.grade(tmp_path / "nope", "notebooks", tmp_path / "g.csv", tmp_path / "fb", only=["00"])
+
+
+def test_grade_command_totals_leave_written_answers_to_the_teacher(monkeypatch, tmp_path, capsys):
+    from it2p_lite.app import cli
+    rows = [A.Grade("alice", "06_interactive_loop", "ex1-simulator_answer", 3.0, 3.0),
+            A.Grade("alice", "06_interactive_loop", "ex2-play_one_question", 0.0, 4.0),
+            A.Grade("alice", "06_interactive_loop", "inv-beta", None, 3.0)]
+    monkeypatch.setattr(A, "grade", lambda *a, **k: rows)
+    assert cli.main(["grade", str(tmp_path), "--csv", str(tmp_path / "g.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "alice 06_interactive_loop: 3 of 7 points, 3 more to grade by hand" in out

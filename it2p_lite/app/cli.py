@@ -188,10 +188,14 @@ def _grade(args) -> int:
     grades = grade(args.submitted, args.source, args.csv, args.feedback, args.lessons)
     totals: dict = {}
     for g in grades:
-        got, most = totals.get((g.student, g.lesson), (0.0, 0.0))
-        totals[(g.student, g.lesson)] = (got + g.points, most + g.max_points)
-    for (student, lesson), (got, most) in sorted(totals.items()):
-        print(f"{student} {lesson}: {got:g} of {most:g} points")
+        got, most, by_hand = totals.get((g.student, g.lesson), (0.0, 0.0, 0.0))
+        if g.by_hand:  # a written answer: the teacher's to grade
+            totals[(g.student, g.lesson)] = (got, most, by_hand + g.max_points)
+        else:
+            totals[(g.student, g.lesson)] = (got + g.points, most + g.max_points, by_hand)
+    for (student, lesson), (got, most, by_hand) in sorted(totals.items()):
+        left = f", {by_hand:g} more to grade by hand" if by_hand else ""
+        print(f"{student} {lesson}: {got:g} of {most:g} points{left}")
     print(f"wrote {args.csv} and the feedback in {args.feedback}/")
     return 0
 
