@@ -241,6 +241,9 @@ def command_colour(text: str) -> str | None:
     return None
 
 
+IMAGES_KEPT = 32  #: decoded images a Dataset keeps (190 KB each): the 23 test images fit
+
+
 @dataclass
 class Dataset:
     """All of the dataset's text, with images loaded on demand."""
@@ -261,8 +264,21 @@ class Dataset:
         return self.root / "train_img" / f"{i:04d}.jpg"
 
     def image(self, i: int) -> np.ndarray:
-        """The RGB image ``i`` as uint8 (250, 250, 3)."""
-        return read_image(self.image_path(i))
+        """The RGB image ``i`` as uint8 (250, 250, 3), a fresh copy. The last
+        ``IMAGES_KEPT`` decoded images are kept (keyed by the file's size and time), since
+        the table's rows show the robot the same test images again and again."""
+        path = self.image_path(i)
+        try:
+            st = path.stat()
+        except OSError:
+            return read_image(path)  # its own error names the file
+        key = (i, st.st_size, st.st_mtime_ns)
+        kept = self.__dict__.setdefault("_decoded", {})
+        if key not in kept:
+            if len(kept) >= IMAGES_KEPT:
+                kept.pop(next(iter(kept)))
+            kept[key] = read_image(path)
+        return kept[key].copy()
 
     def blocks(self, i: int) -> list[Block]:
         """Every block of image ``i``: each distinct centre in its ``train_script`` file, with
