@@ -3,13 +3,19 @@
 """
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from .. import data as D
 from .. import language as L
-from ..hourglass import upsample2x
+from ..evaluate import case_set, score, t2p_predictions
+from ..hourglass import ModelConfig, Residual, Text2Pickup, upsample2x
+from ..training.configs import TrainConfig, fast_mode
+from ..training.tasks import PickupTask
 from .common import first_hint, passed, refuse_shortcuts
 
 
@@ -118,3 +124,295 @@ def check_mirror_example(fn) -> None:
                 hint = " (a left-right flip changes only x, an up-down flip only y)"
             raise AssertionError(f"{where}: target ({gx}, {gy}), expected ({ref[1]}, {ref[2]}){hint}")
     passed("mirror_example rewrites the command and the target for 7 flips, incl. none and both")
+
+
+# ---------------------------------------------------------------- the core, written by the student
+def _randomised(module: nn.Module, seed: int) -> nn.Module:
+    """``module`` with random weights and batch-norm statistics (none left at 1 or 0, so
+    that a layer left out or taken in another order shows), in eval mode."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for name, t in module.state_dict().items():
+            if t.is_floating_point():
+                r = torch.rand(t.shape, generator=g)
+                if t.dim() > 1:  # uniform, variance 1 / fan-in: the signal keeps its size
+                    t.copy_((2 * r - 1) * (3 / (t[0].numel())) ** 0.5)
+                else:
+                    t.copy_(0.5 + r if name.endswith(("running_var", "weight")) else r - 0.5)
+    return module.eval()
+
+
+def _residual_variants(ref: Residual, x: torch.Tensor) -> list[tuple[torch.Tensor, str]]:
+    """What the likely mistakes compute, with their hints."""
+    def relu(t):
+        return F.relu(t)
+    skip = ref.skip(x)
+    inner = ref.conv2(relu(ref.bn2(ref.conv1(relu(ref.bn1(x))))))
+    post = relu(ref.bn2(ref.conv2(relu(ref.bn1(ref.conv1(x)))))) if ref.conv1.in_channels == ref.conv2.in_channels else None
+    out = [(inner, " (the skip is missing: the module returns x + g(x), or its 1x1 projection + g(x))"),
+           (relu(inner + skip), " (a ReLU after the addition: the pre-activation module adds and stops there)"),
+           (ref.conv2(ref.bn2(relu(ref.conv1(ref.bn1(relu(x)))))) + skip,
+            " (ReLU before batch norm: the order is batch norm, then ReLU, then the convolution)"),
+           (inner + ref.skip(relu(ref.bn1(x))),
+            " (the skip adds the normalised, activated x: it must carry x itself, untouched)")]
+    if post is not None:
+        out.append((post + skip, " (that is the post-activation order conv -> norm -> ReLU: here "
+                                 "norm and ReLU come before each convolution)"))
+    out.append((ref.conv2(ref.bn2(ref.conv1(ref.bn1(x)))) + skip,
+                " (the ReLUs are missing: batch norm -> ReLU -> convolution, twice)"))
+    return out
+
+
+def check_residual(cls) -> None:
+    """``cls(cin, cout)`` -> a pre-activation residual module with the parameters of
+    ``hourglass.Residual`` (bn1, conv1, bn2, conv2, skip: a 1x1 convolution when cin != cout);
+    loaded with the same weights, it must compute the same as the package's, in train and
+    eval mode."""
+    if cls is Residual:
+        raise AssertionError("this is the package's hourglass.Residual itself: the exercise is "
+                             "to write it yourself")
+    for cin, cout, seed in ((32, 32, 0), (33, 32, 1), (4, 8, 2), (6, 3, 3)):
+        torch.manual_seed(seed)
+        ref = _randomised(Residual(cin, cout), seed)
+        mine = cls(cin, cout)
+        assert isinstance(mine, nn.Module), f"cls({cin}, {cout}) should be an nn.Module"
+        if isinstance(mine, Residual):
+            raise AssertionError("your module is (a subclass of) the package's hourglass.Residual: "
+                                 "write its layers and forward yourself")
+        want = {k: tuple(v.shape) for k, v in ref.state_dict().items()}
+        have = {k: tuple(v.shape) for k, v in mine.state_dict().items()}
+        if want != have:
+            missing, extra = sorted(set(want) - set(have)), sorted(set(have) - set(want))
+            wrong = sorted(k for k in set(want) & set(have) if want[k] != have[k])
+            hint = first_hint(
+                (any(k.startswith("skip") for k in missing) and cin != cout,
+                 " (when cin != cout the skip is nn.Conv2d(cin, cout, 1, bias=False))"),
+                (any(k.startswith("skip") for k in extra) and cin == cout,
+                 " (when cin == cout the skip is nn.Identity(): no parameters)"),
+                (any(k.endswith("bias") and k.startswith("conv") for k in extra),
+                 " (the convolutions have bias=False: the batch norm after them shifts anyway)"),
+                (any(k.startswith("bn2") for k in wrong),
+                 " (bn2 normalises conv1's output: cout channels)"))
+            raise AssertionError(f"Residual({cin}, {cout}): parameters differ from the package's: "
+                                 f"missing {missing}, unexpected {extra}, other shapes {wrong}{hint}")
+        mine.load_state_dict(ref.state_dict())
+        g = torch.Generator().manual_seed(10 + seed)
+        x = torch.randn(2, cin, 8, 6, generator=g)
+        run = refuse_shortcuts(lambda m, t: m(t), Residual.forward)
+        for mode in ("eval", "train"):
+            ref.train(mode == "train")
+            mine.train(mode == "train")
+            with torch.no_grad():
+                want_y = ref(x.clone())
+                try:
+                    got = run(mine, x.clone())
+                except RuntimeError as e:
+                    raise AssertionError(f"Residual({cin}, {cout}) failed on a {tuple(x.shape)} input: "
+                                         f"{str(e).splitlines()[0][:160]} (is the skip a 1x1 "
+                                         "convolution when the channels change?)") from None
+                if not isinstance(got, torch.Tensor) or tuple(got.shape) != tuple(want_y.shape):
+                    raise AssertionError(f"Residual({cin}, {cout}): output shape "
+                                         f"{tuple(getattr(got, 'shape', ()))}, expected {tuple(want_y.shape)}")
+                if not torch.allclose(got, want_y, atol=1e-4, rtol=1e-4):
+                    hint = first_hint(*((tuple(v.shape) == tuple(got.shape) and torch.allclose(got, v, atol=1e-4, rtol=1e-4), h)
+                                        for v, h in _residual_variants(ref, x)))
+                    raise AssertionError(f"Residual({cin}, {cout}) in {mode} mode: outputs differ from "
+                                         f"the package's with the same weights{hint}")
+    passed("your residual module equals hourglass.Residual with the same weights, with and "
+           "without the 1x1 skip, in train and eval mode")
+
+
+def _hourglass_variant(m: Text2Pickup, images, h, skip=True, film=True, view="rows",
+                       first="features", up="nearest", fine=True, film_gain="1+g"):
+    """F_T's forward (eval mode) with one of the likely mistakes switched in."""
+    def up2(t):
+        return upsample2x(t) if up == "nearest" else F.interpolate(t, scale_factor=2, mode="bilinear")
+    x = m.stem(images)
+    feats = []
+    for sk, down in zip(m.skips, m.downs):
+        feats.append(sk(x))
+        x = down(F.max_pool2d(x, 2))
+    x = m.bottom(x)
+    n = h.shape[0]
+    for d in reversed(range(m.config.depth)):
+        s = m.map_sizes[d]
+        if m.films is not None and film:
+            g, b = m.films[d](h).chunk(2, dim=-1)
+            gain = (1 + g) if film_gain == "1+g" else g
+            x = x * gain[:, :, None, None] + b[:, :, None, None]
+        t = m.text_maps[d](h).view(n, 1, s, s)
+        if view == "columns":
+            t = t.transpose(2, 3)
+        x = m.fuse[d](torch.cat([x, t] if first == "features" else [t, x], dim=1))
+        if d > 0:
+            x = up2(x) + (feats[d] if skip else 0)
+    out = up2(m.head(x))
+    return (out + m.fine(feats[0]) if fine else out)[:, 0]
+
+
+def check_hourglass(fn) -> None:
+    """``fn(model, images, h)`` -> F_T's heatmap logits (N, n_m, n_m) for N images and N
+    command states h (N, hidden), computed from ``model``'s own layers in eval mode: the
+    bottom-up path with a skip branch at each scale, then before each upsampling h mapped to
+    an s x s map (and FiLM, where the config has it), concatenated, fused; nearest 2x up, plus
+    the skip. Compared with ``Text2Pickup.decode(encode_image(...))``."""
+    fn = refuse_shortcuts(fn, Text2Pickup.forward, Text2Pickup.encode_image, Text2Pickup.decode)
+    configs = [ModelConfig(input_size=32, heatmap_size=32, channels=8, depth=3, lstm_hidden=12, film=False),
+               ModelConfig(input_size=32, heatmap_size=32, channels=8, depth=3, lstm_hidden=12, film=True),
+               ModelConfig(input_size=16, heatmap_size=16, channels=4, depth=2, lstm_hidden=6, film=True)]
+    for k, cfg in enumerate(configs):
+        torch.manual_seed(k)
+        m = _randomised(Text2Pickup(cfg), 20 + k)
+        g = torch.Generator().manual_seed(30 + k)
+        images = torch.rand(3, 3, cfg.input_size, cfg.input_size, generator=g)
+        h = torch.randn(3, cfg.lstm_hidden, generator=g)
+        with torch.no_grad():
+            want = m.decode(m.encode_image(images), h)
+            what = f"config {k} (side {cfg.input_size}, depth {cfg.depth}, FiLM {'on' if cfg.film else 'off'})"
+            try:
+                got = fn(m, images.clone(), h.clone())
+            except RuntimeError as e:
+                raise AssertionError(
+                    f"{what}: your forward failed: {str(e).splitlines()[0][:160]} (at step d the "
+                    "features have side model.map_sizes[d]: the command map is fused there, "
+                    "before the upsampling, then x is upsampled and the skip of the new side "
+                    "added)") from None
+            if not isinstance(got, torch.Tensor) or tuple(got.shape) != tuple(want.shape):
+                shape = tuple(getattr(got, "shape", ()))
+                raise AssertionError(f"{what}: output shape {shape}, expected {tuple(want.shape)} "
+                                     "(N heatmaps: drop the channel axis of the last map)")
+            if not torch.allclose(got, want, atol=1e-4, rtol=1e-4):
+                variants = [(dict(skip=False), " (no skip branch: after each upsampling add the "
+                             "skip branch of that side)"),
+                            (dict(view="columns"), " (the command map is transposed: "
+                             "view(n, 1, s, s) fills it row by row)"),
+                            (dict(first="map"), " (the command map comes after the features: "
+                             "torch.cat([x, map], dim=1), as the fuser's weights expect)"),
+                            (dict(up="bilinear"), " (that is bilinear upsampling: nearest copies "
+                             "each cell into a 2 x 2 block)"),
+                            (dict(fine=False), " (the finest skip is missing: add model.fine of "
+                             "the first skip branch to the upsampled head)"),
+                            (dict(film=False), " (FiLM is missing: this config has it, "
+                             "x * (1 + gain) + bias before each fusion)"),
+                            (dict(film_gain="g"), " (FiLM scales by 1 + gain, not by gain)")]
+                hint = first_hint(*((torch.allclose(got, _hourglass_variant(m, images, h, **v),
+                                                    atol=1e-4, rtol=1e-4), hint)
+                                    for v, hint in variants))
+                raise AssertionError(f"{what}: heatmaps differ from the package's forward with "
+                                     f"the same weights{hint}")
+    passed("your hourglass forward equals Text2Pickup's on 3 configurations, with FiLM and "
+           "without")
+
+
+def training_batches(ds, images: int = 16, epochs: int = 1, seed: int = 0, images_per_batch: int = 4,
+                     commands_per_image: int = 16, flip: bool = True) -> list[tuple]:
+    """The batches ``train.train`` would draw from the first ``images`` training images:
+    a list of (images, words, lengths, index, xs, ys), mirrored at random (``PickupTask.batch``)."""
+    cfg = TrainConfig(max_train_images=images, images_per_batch=images_per_batch,
+                      commands_per_image=commands_per_image, flip=flip)
+    task = PickupTask(cfg, ds, None)
+    out = []
+    for epoch in range(epochs):
+        rng = np.random.default_rng([seed, epoch])
+        task.start_epoch(rng)
+        out += [task.batch(s, rng) for s in range(task.steps_per_epoch)]
+    return out
+
+
+def _reference_training(model, batches, lr, zero_grad=True, once=True, train_mode=True,
+                        reduce="mean", swap=False):
+    """The loop of the exercise, with one of the likely mistakes switched in."""
+    if train_mode:
+        model.train()
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    history = []
+    for ims, words, lengths, index, xs, ys in batches:
+        if not once:
+            opt = torch.optim.Adam(model.parameters(), lr=lr)
+        heat = model(ims, words, lengths, index)
+        target = torch.from_numpy(D.gaussian_heatmap(np.asarray(ys if swap else xs),
+                                                     np.asarray(xs if swap else ys)))
+        loss = ((heat - target) ** 2).mean() if reduce == "mean" else ((heat - target) ** 2).sum()
+        if zero_grad:
+            opt.zero_grad()
+        loss.backward()
+        opt.step()
+        history.append(loss.item())
+    return history
+
+
+#: Held-out accuracy (``held_out_accuracy``) that the reference loop's fast-mode run (LITE,
+#: seed 0, 32 images x 8 commands, 2 epochs: 16 steps) exceeds with a margin: it reached
+#: 20.3% (an untrained network: about 1%).
+ACCURACY_FLOOR = 0.10
+
+
+def held_out_accuracy(model, ds, images: int = 8) -> float:
+    """Share (0-1) of the unambiguous test commands of the first ``images`` test images that
+    ``model`` gets right (one deterministic pass; the paper's 20 px rule)."""
+    keep = set(ds.test_ids[:images])
+    cases = [c for c in case_set(ds, "unambiguous") if c[0] in keep]
+    return score("t2p", "unambiguous", t2p_predictions(model, ds, cases, 0), cases).hits / len(cases)
+
+
+def _history(got, steps, what):
+    try:
+        hist = [float(v) for v in got]
+    except (TypeError, ValueError):
+        raise AssertionError(f"{what}: fn should return the list of the losses, one float per "
+                             f"step, got {type(got).__name__}") from None
+    assert len(hist) == steps, (f"{what}: {len(hist)} losses for {steps} batches: record one "
+                                "loss per step (loss.item())")
+    return hist
+
+
+def check_training_loop(fn, ds, run: dict | None = None) -> None:
+    """``fn(model, batches, lr)`` trains ``model`` in place, one Adam step a batch, on eq. (2)'s
+    mean squared error to the Gaussian heatmaps, and returns the losses. First compared step
+    by step with the reference on a tiny network; then it trains the LITE F_T (seed 0) and
+    must lower the loss and reach ``ACCURACY_FLOOR`` on the held-out test commands. ``run``,
+    if given, receives that run's loss history and accuracy (for the notebook's plot)."""
+    torch.manual_seed(0)
+    tiny = Text2Pickup(ModelConfig(channels=4, depth=4, lstm_hidden=8, dropout=0.0)).eval()
+    batches = training_batches(ds, images=4, epochs=2, images_per_batch=2, commands_per_image=3)
+    want = _reference_training(copy.deepcopy(tiny), batches, 1e-2)
+    mine = copy.deepcopy(tiny)
+    got = _history(fn(mine, batches, 1e-2), len(batches), "tiny network")
+    same_params = all(torch.allclose(a, b) for a, b in zip(mine.parameters(), tiny.parameters()))
+    if same_params:
+        raise AssertionError("tiny network: the weights never changed: call optimizer.step() "
+                             "after loss.backward(), at every step")
+    if not np.allclose(got, want, rtol=1e-4, atol=1e-7):
+        variants = [(dict(reduce="sum"), " (that is the summed squared error; take the mean, "
+                     "as train.train does)"),
+                    (dict(swap=True), " (x and y are swapped: x is the column, y the row)"),
+                    (dict(zero_grad=False), " (the gradients pile up: call optimizer.zero_grad() "
+                     "at every step)"),
+                    (dict(once=False), " (the optimiser is created anew at every step, so Adam "
+                     "forgets its averages: create it once, before the loop)"),
+                    (dict(train_mode=False), " (call model.train() first: in training batch norm "
+                     "uses the batch's own statistics)")]
+        hint = first_hint(*((np.allclose(got, _reference_training(copy.deepcopy(tiny), batches, 1e-2, **v),
+                                         rtol=1e-4, atol=1e-7), h) for v, h in variants))
+        if not hint and abs(got[0] - want[0]) > 1e-4 * want[0]:
+            hint = " (already the first loss differs: the loss is the mean squared error to D.gaussian_heatmap(xs, ys))"
+        raise AssertionError(f"tiny network: losses {np.round(got, 5).tolist()}, expected "
+                             f"{np.round(want, 5).tolist()}{hint}")
+    # the learning curve of the LITE network
+    images, commands = (32, 8) if fast_mode() else (128, 16)
+    torch.manual_seed(0)
+    model = Text2Pickup()
+    batches = training_batches(ds, images=images, epochs=2, commands_per_image=commands)
+    hist = _history(fn(model, batches, 2e-3), len(batches), "LITE network")
+    k = max(2, len(hist) // 4)
+    first, last = float(np.mean(hist[:k])), float(np.mean(hist[-k:]))
+    accuracy = held_out_accuracy(model, ds)
+    if run is not None:
+        run.update(history=hist, accuracy=accuracy, images=images, epochs=2)
+    assert all(np.isfinite(hist)), "LITE network: the loss is not finite"
+    assert last < 0.5 * first, (f"LITE network: the mean loss of the last {k} steps ({last:.4f}) is not "
+                                f"half that of the first {k} ({first:.4f}): it does not learn")
+    assert accuracy >= ACCURACY_FLOOR, (f"LITE network: held-out accuracy {100 * accuracy:.1f}%, "
+                                        f"below the floor of {100 * ACCURACY_FLOOR:.0f}%")
+    passed(f"your loop matches the reference step by step on a tiny network, and trains the "
+           f"LITE F_T: the loss falls, held-out accuracy above {100 * ACCURACY_FLOOR:.0f}%")

@@ -67,7 +67,9 @@ class PickupTask:
     def start_epoch(self, rng):
         self.order = rng.permutation(len(self.ids))
 
-    def loss(self, step: int, rng) -> torch.Tensor:
+    def batch(self, step: int, rng):
+        """Step ``step``'s batch of the epoch: (images (B, 3, n_i, n_i), words, lengths,
+        index (N,): each command's image, xs, ys: its target in 250 px), mirrored at random."""
         cfg = self.cfg
         sel = self.order[step * cfg.images_per_batch:(step + 1) * cfg.images_per_batch]
         ims, texts, xs, ys, index = [], [], [], [], []
@@ -89,10 +91,12 @@ class PickupTask:
                 xs.append(D.IMAGE_SIZE - 1 - c.x if hflip else c.x)
                 ys.append(D.IMAGE_SIZE - 1 - c.y if vflip else c.y)
                 index.append(k)
-        ims = torch.stack(ims)
         w, n = self.bank.batch(texts)
-        w, index = w.to(self.device), torch.tensor(index, device=self.device)
-        if cfg.model == "t2p":
+        return torch.stack(ims), w.to(self.device), n, torch.tensor(index, device=self.device), xs, ys
+
+    def loss(self, step: int, rng) -> torch.Tensor:
+        ims, w, n, index, xs, ys = self.batch(step, rng)
+        if self.cfg.model == "t2p":
             heat = self.model(ims, w, n, index)
             return F.mse_loss(heat.float(), heatmap_targets(xs, ys).to(self.device))
         pred = self.model(ims, summed_word_vectors(w, n), index)
