@@ -94,7 +94,7 @@ PLANTED = {
     "00": ("my_is_success", "return abs(px - x) < 20 and abs(py - y) < 20", "ex3-is_success"),
     "01": ("my_tokenize", "return command.split()", "ex1-tokenize"),
     "02": ("my_lstm_param_count", "return 4 * hidden * (embed_dim + hidden)", "ex3-lstm_param_count"),
-    "03": ("my_upsample2x", "return x.repeat(1, 1, 2, 2)", "ex1-upsample2x"),
+    "03": ("my_upsample2x", "return x.repeat(1, 1, 2, 2)", "ex2-upsample2x"),
     "04": ("my_ucb_map", "return beta * m_p + m_u", "ex2-ucb_map"),
     "05": ("best_valid_question", "return valid[0]", "ex3-best_valid_question"),
     "06": ("my_play_one_question", "return play(robot, ds, case, policy.one_question(chooser))",
