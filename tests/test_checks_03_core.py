@@ -167,7 +167,7 @@ def test_training_loop_fails_with_a_planted_error(dataset, mistake, hint):
 def test_training_loop_fails_without_a_step(dataset):
     def no_step(model, batches, lr):
         model.train()
-        return [float(F.mse_loss(model(*b[:4]), torch.zeros(len(b[4]), 64, 64))) for b in batches]
+        return [F.mse_loss(model(*b[:4]), torch.zeros(len(b[4]), 64, 64)).item() for b in batches]
     with pytest.raises(AssertionError, match="optimizer.step"):
         lesson03.check_training_loop(no_step, dataset)
 
