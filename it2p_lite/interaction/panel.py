@@ -142,7 +142,9 @@ class Panel:
         for a, b in self.buttons.items():
             b.on_click(lambda _b, a=a: self.click(a))
         self.widget = W.VBox([W.HBox([self.image_menu, self.command_box, self.go_button]),
-                              W.HBox(list(self.buttons.values())), self.view, self.log])
+                              W.HBox(list(self.buttons.values()),
+                                     layout=W.Layout(flex_flow="row wrap")),
+                              self.view, self.log])
         self._enable(False)
 
     def go(self) -> str:

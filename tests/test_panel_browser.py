@@ -1,0 +1,135 @@
+"""The panel as a student uses it: JupyterLab runs headless on 127.0.0.1, headless Chromium
+driven by Playwright opens a notebook that builds the lesson's panel, types a command into
+its text box, presses "Go", clicks an answer button and reads what the robot says and where
+it picks. What is clicked is compared with the same dialogue played through the Python calls
+(``Conversation``), and the pick with the block the person meant."""
+import json
+import os
+import re
+import secrets
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+
+import pytest
+from playwright.sync_api import sync_playwright
+
+from it2p_lite import data as D
+from it2p_lite.interaction.panel import Conversation
+from it2p_lite.interaction.robot import Robot
+from it2p_lite.pick import scene as S
+
+
+IMAGE = 15
+CELL = f"""from it2p_lite import data as D
+from it2p_lite.interaction import panel
+from it2p_lite.interaction.robot import Robot
+ds = D.load_dataset()
+p = panel.Panel(Robot(), ds, images=[{IMAGE}])   # the shipped policy, as predict uses it
+p.widget"""
+WAIT_MS = 180_000  # a bound on every wait (the kernel loads torch and the networks)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def lab(tmp_path):
+    """A JupyterLab server on 127.0.0.1 serving a notebook with the panel; stops after."""
+    if S.chromium() is None:
+        if os.environ.get("CI"):
+            pytest.fail("Chromium is required in CI (.ci/run installs it)")
+        pytest.skip("Chromium is not installed (apt-get install chromium)")
+    nb = {"cells": [{"cell_type": "code", "metadata": {}, "execution_count": None,
+                     "outputs": [], "source": CELL}],
+          "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3",
+                                      "language": "python"}},
+          "nbformat": 4, "nbformat_minor": 5}
+    (tmp_path / "panel.ipynb").write_text(json.dumps(nb))
+    port, token = _free_port(), secrets.token_hex(16)
+    env = dict(os.environ, JUPYTER_CONFIG_DIR=str(tmp_path / "config"),
+               JUPYTERLAB_SETTINGS_DIR=str(tmp_path / "settings"),
+               JUPYTERLAB_WORKSPACES_DIR=str(tmp_path / "workspaces"))
+    log = open(tmp_path / "lab.log", "w")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jupyter", "lab", "--no-browser", "--ip=127.0.0.1",
+         f"--port={port}", f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={tmp_path}",
+         "--LabApp.expose_app_in_browser=True", "--LabApp.news_url=", "--allow-root"],
+        stdout=log, stderr=subprocess.STDOUT, env=env)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                urllib.request.urlopen(f"{base}/api/status?token={token}", timeout=2)
+                break
+            except OSError:
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    pytest.fail("JupyterLab did not start:\n" + (tmp_path / "lab.log").read_text()[-2000:])
+                time.sleep(0.5)
+        yield f"{base}/lab/tree/panel.ipynb?token={token}"
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+        log.close()
+
+
+def _robot_lines(page, n):
+    """Wait until the panel's transcript holds ``n`` robot lines; return the transcript."""
+    page.wait_for_function(
+        """n => Array.from(document.querySelectorAll('.jp-OutputArea-output pre'))
+                .some(e => (e.textContent.match(/Robot:/g) || []).length >= n)""",
+        arg=n, timeout=WAIT_MS)
+    return page.locator(".jp-OutputArea-output pre", has_text="Robot:").inner_text().strip()
+
+
+def test_typing_a_command_and_clicking_an_answer_picks_the_meant_block(lab, dataset, tmp_path):
+    case = next(c for c in dataset.simulator[IMAGE] if c.text == "pick up the upper block")
+    # the same dialogue through the Python calls, to compare with what the browser shows
+    conv = Conversation(Robot())
+    conv.look(IMAGE, dataset)
+    question = conv.command(case.text)
+    assert conv.waiting is not None, "the shipped policy should ask about this ambiguous command"
+    answer = case.colour if conv.waiting != case.colour else "yes"
+    picked = conv.answer(answer)
+    x, y = conv.turns[-1].point
+    assert D.is_success(x, y, case.x, case.y), "the Python dialogue should pick the meant block"
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=S.chromium(), args=["--no-sandbox"])
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(lab, timeout=WAIT_MS)
+            page.wait_for_function("window.jupyterapp && document.querySelector('.jp-Notebook')",
+                                   timeout=WAIT_MS)
+            page.wait_for_function(
+                "window.jupyterapp.shell.currentWidget && window.jupyterapp.shell.currentWidget"
+                ".sessionContext && window.jupyterapp.shell.currentWidget.sessionContext.session"
+                " && window.jupyterapp.shell.currentWidget.sessionContext.session.kernel",
+                timeout=WAIT_MS)
+            page.evaluate("window.jupyterapp.commands.execute('notebook:run-all-cells')")
+            box = page.locator(".widget-text input")
+            box.wait_for(timeout=WAIT_MS)
+            assert not page.locator("button.jupyter-button", has_text=answer).first.is_enabled(), \
+                "the answer buttons are off before the robot asks"
+            box.fill(case.text)
+            page.locator("button.jupyter-button", has_text="Go").click()
+            said = _robot_lines(page, 1)
+            assert said.splitlines() == [f"You: {case.text}", f"Robot: {question}"], said
+            page.locator("button.jupyter-button").filter(has_text=re.compile(f"^{answer}$")).click()
+            said = _robot_lines(page, 2)
+            assert said.splitlines()[-2:] == [f"You: {answer}", f"Robot: {picked}"], said
+            # the maps are drawn beside the transcript (one picture: image + pick, M_p, M_u)
+            assert page.locator(".jp-OutputArea-output img").count() >= 1
+            page.screenshot(path=str(tmp_path / "panel.png"), full_page=True)
+        finally:
+            browser.close()
