@@ -5,8 +5,10 @@ import torch
 from it2p_lite import data as D
 from it2p_lite.evaluate import Row, format_table
 from it2p_lite.interaction import ask_or_act as A
-from it2p_lite.interaction.choosers import FQChooser, GroundedChooser, load_grounded
-from it2p_lite.interaction.evaluation import ask_or_act_cases, interactive_rows, table_policies
+from it2p_lite.interaction.choosers import CombinedChooser, FQChooser, GroundedChooser, load_grounded
+from it2p_lite.interaction.evaluation import (ask_or_act_cases, ask_or_act_curve, curve_table,
+                                              evaluate_ask_or_act, interactive_rows, plot_curve,
+                                              table_policies)
 from it2p_lite.interaction.loop import play
 from it2p_lite.interaction.policy import ask_or_act
 from it2p_lite.interaction.robot import Robot
@@ -108,3 +110,50 @@ def test_table_rows_on_a_few_cases_count_questions_and_refusals(dataset):
     always_act = A.CalibratedStop(grounded, np.inf)
     assert always_act(robot, cases[0].text, *robot.heatmaps(cases[0].text))
     assert "ask or act" in format_table(rows + [Row("ask-or-act", "all", 4, 3, 0.5, 1)])
+
+
+def test_the_curve_equals_ask_or_act_played_at_each_levels_threshold(dataset, tmp_path):
+    robot = Robot(samples=8)
+    all_cases = ask_or_act_cases(dataset)
+    cases = all_cases[:5] + [c for c in all_cases if c[2]][:5]
+    grounded, fq = GroundedChooser(), FQChooser()
+    chooser = CombinedChooser(fq, grounded)
+    # scores spread so that the levels give different thresholds on these cases
+    scores = []
+    for c, _, _ in cases:
+        robot.look(dataset.image(c.image))
+        scores.append(A.act_score(grounded.scores(robot, c.text, *robot.heatmaps(c.text)), c.text))
+    cal = A.Calibration(np.array(scores), np.array([amb for *_, amb in cases]),
+                        np.array([amb for *_, amb in cases]))
+    points = ask_or_act_curve(robot, dataset, chooser, grounded, cal, levels=(0.5, 0.8, 0.95),
+                              cases=cases)
+    for p in points:
+        res = evaluate_ask_or_act(robot, dataset, ask_or_act(chooser, grounded, p.tau), cases)
+        assert (p.success, p.asked, p.needless) == (
+            res.success, res.asked_ambiguous + res.asked_unambiguous, res.asked_unambiguous)
+        assert p.overstep == res.acted_wrong and p.n == 10 and p.n_unambiguous == 5
+    assert [p.asked for p in points] == sorted(p.asked for p in points)  # a higher level asks more
+    assert "| 0.80 |" in curve_table(points)
+    assert plot_curve(points, tmp_path / "curve.png").stat().st_size > 5000
+
+
+@pytest.mark.parametrize("level", [0.8, 0.9, 0.95, 0.98])
+def test_the_conformal_threshold_agrees_with_mapie(dataset, level):
+    """The hand-written threshold against MAPIE's conformal risk control (its CRC bound and
+    its search for the largest safe parameter) on the same calibration scores."""
+    from mapie.risk_control.methods import find_best_predict_param, get_r_hat_plus
+    cal = calibration_set(dataset, load_t2p(), load_grounded(), images=dataset.train_ids[:6],
+                          progress=False)
+    rng = np.random.default_rng(int(100 * level))
+    synthetic = rng.random(400), rng.random(400)
+    for scores, wrong in ((cal.scores, cal.wrong),
+                          (synthetic[0], synthetic[1] < 0.6 * synthetic[0])):
+        lambdas = np.unique(scores)
+        risks = (wrong[:, None] & (scores[:, None] <= lambdas[None, :])).astype(float)
+        _, r_hat_plus = get_r_hat_plus(risks, lambdas, "crc", None, None, None)
+        ours = A.conformal_threshold(scores, wrong, level)
+        if (r_hat_plus > 1 - level + 1e-12).all():  # no safe parameter: MAPIE returns its edge
+            assert ours == -np.inf
+            continue
+        theirs = find_best_predict_param(lambdas, r_hat_plus, np.array([1 - level]))[0]
+        assert ours == pytest.approx(theirs), (level, ours, theirs)

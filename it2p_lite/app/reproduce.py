@@ -1,6 +1,7 @@
 """``python -m it2p_lite reproduce``: the paper's table from the shipped networks, and ours
 beyond it: the baseline and Text2Pickup (Fig. 7b), each question chooser with the paper's
-answering simulator, dialogues, and calibrated ask-or-act on all 1,259 test cases (Fig. 8).
+answering simulator, dialogues, and calibrated ask-or-act on all 1,259 test cases (Fig. 8),
+also as a curve of success against help rate over levels 0.80-0.99.
 """
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ import torch
 from .. import data as D
 from ..evaluate import Row, format_table, paper_table, plot_fig7b
 from ..interaction.choosers import CombinedChooser, FQChooser, GroundedChooser, load_grounded
-from ..interaction.evaluation import ask_or_act_row, interactive_rows, table_policies
+from ..interaction.evaluation import (ask_or_act_curve, ask_or_act_row, curve_table, interactive_rows,
+                                      plot_curve, table_policies)
 from ..interaction.policy import ask_or_act, one_question, shipped_policy
 from ..interaction.robot import Robot
 from ..interaction.simulator import answer, extend_command
@@ -49,6 +51,11 @@ def table(ds: D.Dataset, samples: int = 100, level: float = 0.98, figures: Path 
             f"{res.n_unambiguous} unambiguous commands ({100 * res.needless_rate:.1f}% needless); "
             f"{res.acted_wrong} of the {res.n} cases picked without asking missed "
             f"({100 * res.acted_wrong / res.n:.2f}%, the level allows {100 * (1 - res.level):.0f}%).")
+        points = ask_or_act_curve(robot, ds, policy.chooser, grounded, calibration)
+        notes.append("Ask or act as a curve (thresholds from the same calibration commands; success on all "
+                     f"{points[0].n} test cases):\n" + curve_table(points))
+        if figures:
+            written.append(plot_curve(points, figures / "ask_or_act_curve.png"))
     return rows, notes, written
 
 
