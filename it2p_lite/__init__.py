@@ -15,6 +15,7 @@ LAYERS = (
     "image_files",                      # 00: decoding image files as a viewer shows them
     "data", "cache",                    # 00: the dataset; the disk cache
     "language",                         # 01: tokens -> GloVe vectors
+    "reading",                          # 07: a typed command in the dataset's phrasing
     "lstm",                             # 02
     "hourglass",                        # 03: F_T
     "uncertainty", "baseline", "evaluate",  # 04: MC dropout, the baseline, the paper's table

@@ -17,6 +17,7 @@ from . import data as D
 from .baseline import summed_word_vectors
 from .hourglass import images_to_tensor
 from .language import CommandBank
+from .reading import read_command
 from .uncertainty import T_SAMPLES, mc_dropout_heatmaps
 
 #: The paper's numbers (%): (system, case set) -> accuracy.
@@ -29,11 +30,14 @@ NAMES = {"baseline": "Baseline (CNN + summed word vectors)", "t2p": "Text2Pickup
          "it2p-grounded": "Interactive T2P (grounded chooser)",
          "it2p-combined": "Interactive T2P (F_Q x grounded)",
          "it2p-lookahead": "Interactive T2P (look-ahead)",
-         "ask-or-act": "Ask or act (conformal, F_Q x grounded)"}
+         "ask-or-act": "Ask or act (conformal, F_Q x grounded)",
+         "t2p-read": "Text2Pickup, the command as read"}
 SETS = {"unambiguous": "{n} unambiguous", "ambiguous": "{n} ambiguous, no question",
         "one question": "{n} ambiguous, one question",
         "multi-turn": "{n} ambiguous, <=3 questions",
-        "all": "all {n}, ask or act"}
+        "all": "all {n}, ask or act",
+        "typed: polite": "{n} typed politely", "typed: slip": "{n} with a typing slip",
+        "typed: synonym": "{n} other verb/object", "typed: unseen": "{n} words never trained"}
 
 
 @dataclass
@@ -170,3 +174,88 @@ def plot_fig7b(rows: list[Row], path: str | Path, title="Text2Pickup vs. the bas
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     return Path(path)
+
+
+#: How people type the dataset's commands, for ``typed_variants``: polite frames, and other
+#: words for the verb and the object, some that ``reading`` knows and some it does not
+#: (those reach F_T only through their word vectors).
+POLITE_FRAMES = ("Please {}.", "Could you {}?", "{}, please!", "Can you {} for me?",
+                 "Robot, {}.", "Would you please {}?", "{}. Thanks!", "I want you to {}.")
+KNOWN_SYNONYMS = (("grab", "cube"), ("take", "box"), ("get", "brick"), ("lift", "piece"),
+                  ("fetch", "object"), ("select", "cube"), ("hand me", "box"))
+UNSEEN_SYNONYMS = (("seize", "block"), ("retrieve", "block"), ("snatch", "block"),
+                   ("pick up", "square"), ("pick up", "tile"), ("pick up", "item"))
+TYPED_KINDS = ("polite", "slip", "synonym", "unseen")
+
+
+def _slip(word: str, rng) -> str:
+    """One typing slip in ``word``: two neighbours swapped, a letter dropped, doubled or
+    replaced (never the same word: swapping "ll" in "yellow" is tried again)."""
+    while (typed := _one_slip(word, rng)) == word:
+        pass
+    return typed
+
+
+def _one_slip(word: str, rng) -> str:
+    k = int(rng.integers(len(word) - 1))
+    how = rng.integers(4)
+    if how == 0:
+        return word[:k] + word[k + 1] + word[k] + word[k + 2:]
+    if how == 1:
+        return word[:k] + word[k + 1:]
+    if how == 2:
+        return word[:k] + word[k] + word[k:]
+    near = "qwertyuiopasdfghjklzxcvbnm"
+    return word[:k] + near[(near.index(word[k]) + 1) % 26] + word[k + 1:]
+
+
+def typed_variants(commands: list[str], kind: str, seed: int = 0) -> list[str | None]:
+    """One typed version of each command (None where ``kind`` does not apply): ``polite``
+    (capitals, punctuation, a polite frame), ``slip`` (one typing slip in a colour or
+    position word), ``synonym`` (another verb and object word that ``reading`` knows) or
+    ``unseen`` (one it does not)."""
+    if kind not in TYPED_KINDS:
+        raise ValueError(f"unknown kind {kind!r} (choose {', '.join(TYPED_KINDS)})")
+    rng = np.random.default_rng(seed)
+    attributes = {*D.COLOURS, "left", "right", "upper", "lower", "top", "bottom", "middle",
+                  "center", "leftmost", "rightmost"}
+    out = []
+    for c in commands:
+        if kind == "polite":
+            frame = POLITE_FRAMES[rng.integers(len(POLITE_FRAMES))]
+            text = c[0].upper() + c[1:] if rng.random() < 0.5 else c
+            out.append(frame.format(text) if frame[0] == "{" else frame.format(c))
+        elif kind == "slip":
+            words = c.split()
+            at = [k for k, w in enumerate(words) if w in attributes]
+            if not at:
+                out.append(None)
+                continue
+            k = at[rng.integers(len(at))]
+            words[k] = _slip(words[k], rng)
+            out.append(" ".join(words))
+        else:
+            verb, noun = (KNOWN_SYNONYMS if kind == "synonym" else UNSEEN_SYNONYMS)[
+                rng.integers(len(KNOWN_SYNONYMS if kind == "synonym" else UNSEEN_SYNONYMS))]
+            if not c.startswith("pick up ") or " block" not in c:
+                out.append(None)
+                continue
+            text = verb + c[len("pick up"):]
+            out.append(text.replace(" blocks", " " + noun + "s").replace(" block", " " + noun))
+    return out
+
+
+@torch.no_grad()
+def typed_rows(ds: D.Dataset, model, commands=None, read: bool = False, seed: int = 0) -> list[Row]:
+    """Text2Pickup (one pass, dropout off) on typed versions of unambiguous commands (default
+    the 994 test commands), as typed or, with ``read``, as ``reading.read_command`` reads them:
+    one Row per kind of ``TYPED_KINDS``, on the commands the kind applies to."""
+    commands = ds.test_commands() if commands is None else commands
+    rows = []
+    for kind in TYPED_KINDS:
+        typed = typed_variants([c.text for c in commands], kind, seed)
+        cases = [(c.image, read_command(t).text if read else t, c.x, c.y)
+                 for c, t in zip(commands, typed) if t is not None]
+        preds = t2p_predictions(model, ds, cases, samples=0)
+        rows.append(score("t2p-read" if read else "t2p", f"typed: {kind}", preds, cases))
+    return rows

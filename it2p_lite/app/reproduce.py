@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 
 from .. import data as D
-from ..evaluate import Row, format_table, paper_table, plot_fig7b
+from ..evaluate import Row, format_table, paper_table, plot_fig7b, typed_rows
 from ..interaction.choosers import CombinedChooser, FQChooser, GroundedChooser, load_grounded
 from ..interaction.evaluation import (ask_or_act_curve, ask_or_act_row, curve_table, interactive_rows,
                                       plot_curve, table_policies)
@@ -29,6 +29,7 @@ def table(ds: D.Dataset, samples: int = 100, level: float = 0.98, figures: Path 
     t2p = load_t2p()
     rows: list[Row] = paper_table(ds, t2p, load_baseline(), samples=samples)
     written = [plot_fig7b(rows, figures / "fig7b_t2p_vs_baseline.png")] if figures else []
+    rows += typed_rows(ds, t2p) + typed_rows(ds, t2p, read=True)  # commands as people type them
     notes = []
     if "qgn" in manifest() and "chooser" in manifest():
         robot = Robot(t2p, samples=samples or 100)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import torch
 
 from .. import data as D
+from ..reading import read_command
 from ..vocabulary import PAPER
 from .policy import Policy, shipped_policy
 
@@ -54,13 +55,18 @@ class Conversation:
         self.image, self.turns, self.done = image, [], False
 
     def command(self, text: str) -> str:
-        """Start with the person's command; returns what the robot says."""
+        """Start with the person's command, as ``reading.read_command`` reads it; returns
+        what the robot says (first what it had to guess: "I read 'bule' as blue.")."""
         if self.image is None:
             raise ConversationError("choose an image first (look)")
         if not text or not text.strip():
             raise ConversationError("type a command, e.g. 'pick up the left block'")
+        try:
+            reading = read_command(text)
+        except ValueError as e:
+            raise ConversationError(f"{e}; type a command, e.g. 'pick up the left block'") from None
         self.turns, self.done, self._said = [], False, []
-        return self._turn(text.strip())
+        return " ".join([*reading.notes, self._turn(reading.text)])
 
     @property
     def waiting(self) -> str | None:
