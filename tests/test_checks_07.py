@@ -133,3 +133,64 @@ def test_new_question_passes_on_reference(passes):
 def test_new_question_fails_planted_errors(question, labels, hint):
     with pytest.raises(AssertionError, match=hint):
         lesson07.check_new_question(question, labels)
+
+
+# ---- typing slips (the reading of typed commands)
+def _my_slips(a, b):
+    d = [[max(i, j) if min(i, j) == 0 else 0 for j in range(len(b) + 1)] for i in range(len(a) + 1)]
+    for i in range(1, len(a) + 1):
+        for j in range(1, len(b) + 1):
+            d[i][j] = min(d[i - 1][j] + 1, d[i][j - 1] + 1, d[i - 1][j - 1] + (a[i - 1] != b[j - 1]))
+            if i > 1 and j > 1 and a[i - 1] == b[j - 2] and a[i - 2] == b[j - 1]:
+                d[i][j] = min(d[i][j], d[i - 2][j - 2] + 1)
+    return d[len(a)][len(b)]
+
+
+def test_slips_passes_on_reference(passes):
+    passes(lesson07.check_slips, _my_slips)
+
+
+@pytest.mark.parametrize("wrong, hint", [
+    (lesson07._levenshtein, "count as one slip"),
+    (lambda a, b: sum(x != y for x, y in zip(a, b)) + abs(len(a) - len(b)), "expected"),
+])
+def test_slips_fails_on_planted_errors(wrong, hint):
+    with pytest.raises(AssertionError, match=hint):
+        lesson07.check_slips(wrong)
+
+
+def test_slips_refuses_the_packages_own():
+    from it2p_lite.reading import slips
+    with pytest.raises(AssertionError, match="slips"):
+        lesson07.check_slips(lambda a, b: slips(a, b, limit=99))
+
+
+# ---- one point of the ask-or-act curve
+def _my_curve_point(scores, act_ok, ask_ok, ambiguous, tau):
+    act = scores <= tau
+    return {"success": int(np.where(act, act_ok, ask_ok).sum()), "asked": int((~act).sum()),
+            "needless": int((~act & ~ambiguous).sum()), "overstep": int((act & ~act_ok).sum())}
+
+
+def _strict(scores, act_ok, ask_ok, ambiguous, tau):
+    """The planted error: acting only below tau."""
+    act = scores < tau
+    return {"success": int(np.where(act, act_ok, ask_ok).sum()), "asked": int((~act).sum()),
+            "needless": int((~act & ~ambiguous).sum()), "overstep": int((act & ~act_ok).sum())}
+
+
+def test_curve_point_passes_on_reference(passes):
+    passes(lesson07.check_curve_point, _my_curve_point)
+
+
+@pytest.mark.parametrize("wrong, hint", [
+    (lambda *args: _strict(*args), "at most tau"),
+    (lambda s, a, q, amb, tau: {**_my_curve_point(s, a, q, amb, tau),
+                                "needless": int((~(s <= tau) & amb).sum())}, "unambiguous command"),
+    (lambda s, a, q, amb, tau: {**_my_curve_point(s, a, q, amb, tau), "success": int(a.sum())},
+     "as the robot plays it"),
+    (lambda s, a, q, amb, tau: [1, 2, 3, 4], "a dict"),
+])
+def test_curve_point_fails_on_planted_errors(wrong, hint):
+    with pytest.raises(AssertionError, match=hint):
+        lesson07.check_curve_point(wrong)

@@ -212,3 +212,82 @@ def check_new_question(make_question, with_new_labels) -> None:
         assert sorted(got) == sorted(want), (f"with_new_labels({before}) gives {got}, expected {want}"
                                              + (" (keep the labels that were there)" if not set(labels) <= set(got) else ""))
     passed("'Top one?' is a position question with its mirror images, valid wherever 'Upper one?' is")
+
+
+def _levenshtein(a: str, b: str) -> int:
+    prev = list(range(len(b) + 1))
+    for i in range(1, len(a) + 1):
+        cur = [i] + [0] * len(b)
+        for j in range(1, len(b) + 1):
+            cur[j] = min(prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] != b[j - 1]))
+        prev = cur
+    return prev[-1]
+
+
+def check_slips(fn) -> None:
+    """``fn(a, b)`` -> the typing slips between two words (``reading.slips`` without its
+    limit): letters inserted, deleted or replaced, or two neighbours swapped, each one slip
+    (the optimal string alignment distance)."""
+    from ..reading import slips
+    fn = refuse_shortcuts(fn, slips)
+    pairs = [("bule", "blue"), ("yelow", "yellow"), ("rigth", "right"), ("purpel", "purple"),
+             ("gren", "green"), ("redd", "red"), ("lft", "left"), ("blue", "blue"), ("", "red"),
+             ("red", ""), ("ca", "abc"), ("abcdef", "badcfe"), ("kitten", "sitting"),
+             ("upperleft", "upper"), ("leftmost", "rightmost")]
+    rng = np.random.default_rng(7)
+    letters = np.array(list("abcdelrtu"))
+    pairs += [("".join(rng.choice(letters, rng.integers(0, 7))),
+               "".join(rng.choice(letters, rng.integers(0, 7)))) for _ in range(60)]
+    for a, b in pairs:
+        want = slips(a, b, limit=99)
+        got = fn(a, b)
+        if got == want:
+            continue
+        hint = ""
+        if got == _levenshtein(a, b):
+            hint = (" (two neighbours swapped, as in 'bule' for 'blue', count as one slip, "
+                    "not two: also look two letters back)")
+        elif a == b or not a or not b:
+            hint = " (the slips between a word and itself are 0; to or from '' every letter is one)"
+        raise AssertionError(f"slips({a!r}, {b!r}) = {got!r}, expected {want}{hint}")
+    passed(f"slips agrees with the reference on {len(pairs)} pairs of words, swaps included")
+
+
+def _curve_point_reference(scores, act_ok, ask_ok, ambiguous, tau):
+    scores, act_ok, ask_ok, amb = (np.asarray(a) for a in (scores, act_ok, ask_ok, ambiguous))
+    act = scores <= tau
+    return {"success": int(np.where(act, act_ok, ask_ok).sum()), "asked": int((~act).sum()),
+            "needless": int((~act & ~amb.astype(bool)).sum()),
+            "overstep": int((act & ~act_ok.astype(bool)).sum())}
+
+
+def check_curve_point(fn) -> None:
+    """``fn(scores, act_ok, ask_ok, ambiguous, tau)`` -> one point of the ask-or-act curve
+    (``evaluation.ask_or_act_curve``): the robot acts on a case when its score is at most
+    tau, else asks; counts of successes, questions asked, needless questions (asked on an
+    unambiguous command) and over-steps (acted and missed)."""
+    from ..interaction.evaluation import ask_or_act_curve
+    fn = refuse_shortcuts(fn, ask_or_act_curve)
+    rng = np.random.default_rng(8)
+    n = 200
+    scores = np.round(rng.random(n), 2)          # ties on purpose
+    amb = rng.random(n) < 0.2
+    act_ok = ~amb & (rng.random(n) < 0.97)
+    ask_ok = rng.random(n) < 0.9
+    for tau in (-np.inf, 0.0, float(scores[7]), 0.5, 0.9, np.inf):
+        want = _curve_point_reference(scores, act_ok, ask_ok, amb, tau)
+        got = fn(scores.copy(), act_ok.copy(), ask_ok.copy(), amb.copy(), tau)
+        if not isinstance(got, dict) or set(got) != set(want):
+            raise AssertionError(f"return a dict with the keys {sorted(want)}, got {got!r}")
+        got = {k: int(v) for k, v in got.items()}
+        if got == want:
+            continue
+        hint = ""
+        if got == _curve_point_reference(scores, act_ok, ask_ok, amb, np.nextafter(tau, -np.inf)):
+            hint = " (the robot acts when the score is at most tau: <=, not <)"
+        elif got["needless"] == int((~(scores <= tau) & amb).sum()):
+            hint = " (a needless question is one asked on an unambiguous command)"
+        elif got["success"] == int(act_ok.sum()) or got["success"] == int(ask_ok.sum()):
+            hint = " (each case succeeds as the robot plays it: act_ok where it acts, ask_ok where it asks)"
+        raise AssertionError(f"tau = {tau}: got {got}, expected {want}{hint}")
+    passed("curve_point counts successes, questions, needless questions and over-steps at 6 thresholds")
