@@ -22,12 +22,12 @@ LAYERS = (
     "weights",                          # the shipped networks
     "interaction.simulator", "interaction.maps", "interaction.robot",  # 06-07
     "interaction.lookahead", "interaction.grounded", "interaction.choosers",
-    "interaction.ask_or_act", "interaction.policy", "interaction.loop",
+    "interaction.ask_or_act", "interaction.policy", "interaction.quick", "interaction.loop",
     "interaction.evaluation", "interaction.panel",
     "pick.kinematics", "pick.server", "pick.scene",  # 08
     "training.configs", "training.distributed", "training.map_cache", "training.calibration",
     "training.tasks", "training.loop",
-    "app.fetch", "app.predict", "app.calibrate", "app.reproduce", "app.demo", "app.bench",
+    "app.fetch", "app.predict", "app.agreement", "app.calibrate", "app.reproduce", "app.demo", "app.bench",
     "app.assignments", "app.lesson_times", "app.cli",
     "graders.common", *(f"graders.lesson{k:02d}" for k in range(9)),
 )

@@ -105,18 +105,23 @@ class Text2Pickup(nn.Module):
         feats[0] = self.fine(feats[0])
         return feats
 
-    def decode(self, feats, h, index=None, mc: bool = False) -> torch.Tensor:
+    def decode(self, feats, h, index=None, mc: bool = False, masks=None) -> torch.Tensor:
         """Top-down path: heatmap logits (N, n_m, n_m) for commands h (N, hidden) on the
         images ``index`` (N,) of ``feats`` (or on its single image, when ``index`` is None).
 
-        Channel dropout (rate d_r) is on in training and when ``mc`` is set (eqs. 3-5)."""
+        Channel dropout (rate d_r) is on in training and when ``mc`` is set (eqs. 3-5).
+        ``masks``: instead, the dropout masks to apply, one (N, C, 1, 1) per upsampling step,
+        deepest first (``uncertainty.dropout_masks``; a row of ones is a pass without dropout)."""
         if index is not None:
             feats = [f[index] for f in feats]
         drop = self.training or mc
         n = h.shape[0]
         x = feats[-1].expand(n, -1, -1, -1)
-        for d in reversed(range(self.config.depth)):
-            x = F.dropout2d(x, self.config.dropout, training=drop)
+        for j, d in enumerate(reversed(range(self.config.depth))):
+            if masks is not None:
+                x = x * masks[j]
+            else:
+                x = F.dropout2d(x, self.config.dropout, training=drop)
             s = self.map_sizes[d]
             if self.films is not None:
                 g, b = self.films[d](h).chunk(2, dim=-1)

@@ -43,6 +43,20 @@ def mc_dropout_heatmaps(model, image: torch.Tensor, words: torch.Tensor, lengths
     return mean_and_std(heat)
 
 
+def dropout_masks(model, samples: int = T_SAMPLES, seed: int = 0) -> list[torch.Tensor]:
+    """The channel-dropout masks of ``mc_dropout_heatmaps(..., samples, seed)``: one
+    (samples, C, 1, 1) tensor per upsampling step of ``model.decode``, deepest first, 0 or
+    1 / (1 - d_r), drawn as ``F.dropout2d`` draws them (so ``decode(..., masks=...)`` gives
+    the same T samples of eq. 3). torch's global generator is left as it was."""
+    if not 1 <= samples <= MAX_SAMPLES:
+        raise ValueError(f"samples must be between 1 and {MAX_SAMPLES}, got {samples}")
+    keep = 1 - model.config.dropout
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return [torch.empty(samples, model.config.channels, 1, 1).bernoulli_(keep).div_(keep)
+                for _ in range(model.config.depth)]
+
+
 def ucb_map(m_p: torch.Tensor, m_u: torch.Tensor, beta: float = BETA) -> torch.Tensor:
     """Eq. (6): M_c = M_p + beta * M_u (tensors or arrays of one shape, finite)."""
     if tuple(m_p.shape) != tuple(m_u.shape):

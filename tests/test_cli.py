@@ -47,6 +47,11 @@ def test_bench_json_last_line(dataset):
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert result["turn_ms"] > 0 and result["samples"] == 10
+    for key in ("paper_way_ms", "turn_with_question_ms", "paper_way_p90_ms", "turn_p90_ms",
+                "t100_turn_with_question_ms", "threads", "cpu", "torch"):
+        assert key in result, key
+    assert result["ratio_vs_paper"] == round(result["paper_way_ms"] / result["turn_with_question_ms"], 1)
+    assert result["threads"] == 2 and "torch " in result["torch"]
 
 
 def test_fetch_verifies_resumes_and_never_leaves_bad_files(dataset, tmp_path):

@@ -1,12 +1,13 @@
-"""``python -m it2p_lite bench --json``: the time of one interaction turn on this machine:
-image and command in, T MC-dropout samples, M_p and M_u and their argmax out (median after
-warm-up); ``turn_with_chooser_ms`` adds the question ranking of the robot's policy, F_Q x the
-grounded chooser (F_T's maps of the command with each question's words, one batch).
-``bench --ik``: Baxter's inverse kinematics over the table. ``bench --stream N``: the memory
+"""``python -m it2p_lite bench --json``: one interaction turn on this machine against the
+paper's way, in one run (``time_turn``: p50 and p90 after warm-up; ``ratio_vs_paper`` =
+paper_way_ms / turn_with_question_ms). ``bench --predict N``: ``predict``'s cases a second
+on N test commands, fast and today's one-at-a-time. ``bench --agreement``: the fast turn's
+decisions against T = 100 on the 1,259 test cases (``agreement``). ``bench --ik``: Baxter's inverse kinematics over the table. ``bench --stream N``: the memory
 of ``predict`` over an N-line cases file (resident set size as the lines go by)."""
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import time
 
@@ -15,44 +16,160 @@ from .. import data as D
 T_SAMPLES = 100  #: uncertainty.T_SAMPLES (not imported here: `bench --ik` needs no torch)
 
 
+def _cpu_model() -> str:
+    """The CPU's model name and whether it has bfloat16 / AMX units (from /proc/cpuinfo)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            info = f.read()
+    except OSError:
+        import platform
+        return platform.processor() or "unknown"
+    name = next((line.split(":", 1)[1].strip() for line in info.splitlines()
+                 if line.startswith("model name")), "unknown")
+    flags = next((line.split(":", 1)[1].split() for line in info.splitlines()
+                  if line.startswith("flags")), [])
+    extra = [f for f in ("avx512f", "avx512_bf16", "amx_bf16", "amx_int8") if f in flags]
+    return f"{name} ({', '.join(extra) or 'no avx512'})"
+
+
+def _torch_build(torch) -> str:
+    """torch's version, its CPU capability and its oneDNN / OpenMP."""
+    cap = getattr(torch.backends.cpu, "get_cpu_capability", lambda: "?")()
+    par = torch.__config__.parallel_info().splitlines()
+    omp = next((line.strip() for line in par if "OpenMP" in line and "version" in line.lower()), "")
+    return (f"torch {torch.__version__}, CPU capability {cap}, "
+            f"oneDNN {'on' if torch.backends.mkldnn.is_available() else 'off'}"
+            + (f", {omp}" if omp else ""))
+
+
+def _timed(fn, repeats: int, warmup: int) -> list[float]:
+    times = []
+    for k in range(warmup + repeats):
+        t0 = time.perf_counter()
+        fn()
+        if k >= warmup:
+            times.append(1000 * (time.perf_counter() - t0))
+    return times
+
+
+def _p(times, q: int) -> float:
+    """The median (q = 50) or the 90th percentile (q = 90) of the times."""
+    if q == 50 or len(times) < 2:
+        return round(statistics.median(times) if q == 50 else max(times), 1)
+    return round(float(statistics.quantiles(times, n=10, method="inclusive")[8]), 1)
+
+
 def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
               threads: int = 2, image: int = 15, command: str = "pick up the left yellow block"):
-    """Median and spread (ms) of ``repeats`` timed turns, after ``warmup`` untimed ones: M_p
-    and M_u with their argmax, and with the policy's question ranking too."""
+    """p50 and p90 (ms) over ``repeats`` timed runs after ``warmup`` untimed ones, all in one
+    run: the paper's way (T full forward passes of F_T one after another, dropout on, then
+    M_p's argmax), our turn (M_p and M_u of eqs. 3-5 and the argmax; ``interaction.quick``'s
+    early stop, F_T's top-down rows batched) and our turn with the policy's question (act or
+    ask, and the question ranking of F_Q x grounded), and both of ours on the lessons' path
+    (all T samples, ``mc_dropout_heatmaps``). Our turns are on a scene already seen (its
+    bottom-up features and canonical maps kept, as in a dialogue); ``first_turn_*`` on a new one."""
     import torch
 
+    from ..interaction.maps import canonical_commands
     from .predict import Predictor
     torch.set_num_threads(threads)
     im = D.read_image(D.find_data_root() / "train_img" / f"{image:04d}.jpg")
-    pred = Predictor(samples=samples)
+    fast, exact = Predictor(samples=samples), Predictor(samples=samples, quick=False)
+    model = fast.model
+    fast.robot.look(im)
+    x, (w, n) = fast.robot.image_tensor(model.config.input_size), fast.robot.words(command)
 
-    def timed(turn):
-        times = []
-        for k in range(warmup + repeats):
-            t0 = time.perf_counter()
-            turn()
-            if k >= warmup:
-                times.append(1000 * (time.perf_counter() - t0))
-        return times
+    @torch.no_grad()
+    def paper_way():
+        model.eval()
+        heat = torch.stack([model(x, w, n, mc=True)[0] for _ in range(samples)])
+        D.heatmap_argmax(heat.mean(0).numpy())
 
-    def turn():
-        m_p, _m_u, _ = pred.heatmaps(im, command)
-        D.heatmap_argmax(m_p)
+    def fresh(pred, new_image=False):
+        r = pred.robot
+        r._maps.clear()
+        r._augmented.clear()
+        if new_image:
+            r.image_id = None
+        for ch in (pred.policy.chooser.fq, pred.policy.chooser.grounded):
+            ch._last = None
 
-    def turn_and_choose():
-        m_p, m_u, _ = pred.heatmaps(im, command)
-        D.heatmap_argmax(m_p)
-        pred.rank_questions(m_p, m_u)
+    def turn(pred, question: bool, new_image: bool = False):
+        def run():
+            fresh(pred, new_image)
+            m_p, m_u, _ = pred.heatmaps(im, command)
+            D.heatmap_argmax(m_p)
+            if question:
+                pred.acts(m_p, m_u)
+                pred.rank_questions(m_p, m_u)
+        return run
 
-    pred.robot.maps_kept = 0  # time the MC sampling every turn, not a kept result
-    times = timed(turn)
-    chooser = timed(turn_and_choose) if pred.policy is not None else times
-    return {"turn_ms": round(statistics.median(times), 1), "min_ms": round(min(times), 1),
-            "turn_with_chooser_ms": round(statistics.median(chooser), 1),
-            "max_ms": round(max(times), 1), "samples": samples, "repeats": repeats,
-            "threads": threads, "input_size": pred.model.config.input_size,
-            "policy": pred.policy.name if pred.policy is not None else None,
-            "torch": torch.__version__}
+    for pred in (fast, exact):  # the scene seen: features, canonical maps, LSTM states kept
+        pred.heatmaps(im, command)
+        pred.robot.canonical_maps()
+        pred.robot.states(canonical_commands(pred.robot.vocabulary))
+    t = {"paper_way": _timed(paper_way, repeats, warmup)}
+    t["turn"] = _timed(turn(fast, False), repeats, warmup)
+    t["turn_with_question"] = _timed(turn(fast, True), repeats, warmup)
+    t["first_turn_with_question"] = _timed(turn(fast, True, new_image=True), repeats, warmup)
+    t["t100_turn"] = _timed(turn(exact, False), repeats, warmup)
+    t["t100_turn_with_question"] = _timed(turn(exact, True), repeats, warmup)
+    out = {}
+    for k, v in t.items():
+        out[f"{k}_ms"], out[f"{k}_p90_ms"] = _p(v, 50), _p(v, 90)
+    out["ratio_vs_paper"] = round(out["paper_way_ms"] / out["turn_with_question_ms"], 1)
+    out["ratio_turn_vs_paper"] = round(out["paper_way_ms"] / out["turn_ms"], 1)
+    out["ratio_t100_vs_paper"] = round(out["paper_way_ms"] / out["t100_turn_with_question_ms"], 1)
+    out.update({"samples_used": fast.robot.samples_used, "samples": samples, "repeats": repeats,
+                "warmup": warmup, "threads": threads, "cpu": _cpu_model(),
+                "torch": _torch_build(torch), "input_size": model.config.input_size,
+                "policy": fast.policy.name if fast.policy is not None else None,
+                "image": image, "command": command,
+                "load_average": [round(v, 2) for v in os.getloadavg()]})
+    return out
+
+
+def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2) -> dict:
+    """Cases a second of ``predict_cases`` on the first ``lines`` unambiguous test commands
+    (a temporary cases file, in the dataset's order: lines of an image together), the fast
+    way (``Predictor()``: early stop, the image decoded and encoded once) and today's one at
+    a time (every line's image decoded, all T samples), in the same run."""
+    import tempfile
+    from pathlib import Path
+
+    import torch
+
+    from ..evaluate import case_set
+    from .predict import Predictor, predict_cases
+    torch.set_num_threads(threads)
+    ds = D.load_dataset()
+    cases = case_set(ds, "unambiguous")[:lines]
+    with tempfile.TemporaryDirectory() as tmp:
+        src, out = Path(tmp) / "cases.jsonl", Path(tmp) / "out.jsonl"
+        with open(src, "w") as f:
+            for image, text, _x, _y in cases:
+                f.write(json.dumps({"image": str(ds.image_path(image)), "command": text}) + "\n")
+        fast = Predictor(samples=samples)
+        fast.predict(str(ds.image_path(cases[0][0])), cases[0][1])  # warm up
+        t0 = time.perf_counter()
+        n = predict_cases(src, out, predictor=fast)
+        wall = time.perf_counter() - t0
+        with open(out) as f:
+            new = [json.loads(line) for line in f]
+    old_pred = Predictor(samples=samples, quick=False)
+    t0 = time.perf_counter()
+    old = []
+    for image, text, _x, _y in cases:  # today's: each line on its own
+        old_pred._decoded = None
+        old.append(old_pred.predict(str(ds.image_path(image)), text))
+    old_wall = time.perf_counter() - t0
+    same = sum(a["x"] == b["x"] and a["y"] == b["y"] and a["questions"][:1] == b["questions"][:1]
+               for a, b in zip(old, new))
+    rate, old_rate = n / wall, len(old) / old_wall
+    return {"lines": n, "cases_per_s": round(rate, 1), "old_cases_per_s": round(old_rate, 1),
+            "speedup": round(rate / old_rate, 2), "same_pick_and_question": same,
+            "samples": samples, "threads": threads, "cpu": _cpu_model(),
+            "load_average": [round(v, 2) for v in os.getloadavg()]}
 
 
 def ik_main(args) -> int:
@@ -136,10 +253,39 @@ def main(args) -> int:
                   f"{r['lines_per_s']} lines/s")
         print(json.dumps(r))
         return 0 if r["written"] == r["lines"] else 1
-    result = time_turn(args.samples, args.repeats, threads=args.threads)
+    if args.agreement is not None:
+        import torch
+
+        from .agreement import agreement, format_agreement
+        torch.set_num_threads(args.threads)
+        ds = D.load_dataset()
+        cases = None
+        if args.agreement:  # a few cases of each kind
+            from ..interaction.evaluation import ask_or_act_cases
+            every = ask_or_act_cases(ds)
+            cases = ([c for c in every if not c[2]][:args.agreement]
+                     + [c for c in every if c[2]][:args.agreement])
+        r = agreement(ds, cases)
+        if not args.json:
+            print(format_agreement(r))
+        print(json.dumps(r))
+        return 0
+    if args.predict:
+        r = predict_rate(args.predict, args.samples, args.threads)
+        if not args.json:
+            print(f"predict on {r['lines']} test commands (T={r['samples']}, {r['threads']} threads): "
+                  f"{r['cases_per_s']} cases/s, today's one at a time {r['old_cases_per_s']} "
+                  f"({r['speedup']}x); same pick and first question on {r['same_pick_and_question']}")
+        print(json.dumps(r))
+        return 0
+    r = time_turn(args.samples, args.repeats, threads=args.threads)
     if not args.json:
-        print(f"one turn (T={result['samples']}, {result['threads']} threads): "
-              f"median {result['turn_ms']} ms, min {result['min_ms']}, max {result['max_ms']}; "
-              f"with the robot's own question (F_Q x grounded) {result['turn_with_chooser_ms']} ms")
-    print(json.dumps(result))
+        print(f"the paper's way (T={r['samples']} forward passes, {r['threads']} threads): "
+              f"p50 {r['paper_way_ms']} ms, p90 {r['paper_way_p90_ms']}\n"
+              f"our turn: p50 {r['turn_ms']} ms (p90 {r['turn_p90_ms']}); with the policy's "
+              f"question {r['turn_with_question_ms']} ms (p90 {r['turn_with_question_p90_ms']}; "
+              f"{r['samples_used']} samples): {r['ratio_vs_paper']}x the paper's way\n"
+              f"the lessons' path (all T): {r['t100_turn_ms']} ms, with the question "
+              f"{r['t100_turn_with_question_ms']} ms ({r['ratio_t100_vs_paper']}x)")
+    print(json.dumps(r))
     return 0

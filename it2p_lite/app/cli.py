@@ -301,6 +301,11 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--threads", type=positive_int, default=2)
     b.add_argument("--stream", type=positive_int, default=None, metavar="N",
                    help="instead: predict's memory over an N-line cases file (use --samples 1)")
+    b.add_argument("--predict", type=positive_int, default=None, metavar="N",
+                   help="instead: predict's cases/s on N test commands, fast and one at a time")
+    b.add_argument("--agreement", type=whole_number, nargs="?", const=0, default=None, metavar="N",
+                   help="instead: the fast turn's decisions against T = 100 on all 1,259 test "
+                        "cases (N: only the first N of each kind)")
     b.add_argument("--ik", action="store_true",
                    help="instead: Baxter's IK over a 10 x 10 grid of the table, at it and 10 cm above")
     b.set_defaults(fn=_bench)

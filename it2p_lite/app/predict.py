@@ -4,9 +4,12 @@
 Each input line ``{"image": PATH, "command": TEXT}`` gives one output line, in order,
 ``{"x": column, "y": row, "questions": [labels, best first]}`` in the input image's own
 pixels (argmax of M_p mapped back); the questions are ranked by the robot's policy
-(``interaction.policy.shipped_policy``), so the first is the one the demo asks. Lines are
-read (at most ``MAX_LINE_BYTES`` each) and written one at a time, so memory stays flat on
-any file size. OUT is written under a temporary name beside it and renamed over it when
+(``interaction.policy.shipped_policy``), so the first is the one the demo asks. M_p and M_u
+come from the first of the T samples when they settle the pick, act-or-ask and the question
+(``interaction.quick``; ``quick=False``: always all T). Lines are read (at most
+``MAX_LINE_BYTES`` each) in micro-batches of ``BATCH_LINES`` and written in order; lines of
+the same image share its decode and F_T's bottom-up pass, and memory stays flat on any
+file size. OUT is written under a temporary name beside it and renamed over it when
 the run stops: it never holds a half line, the lines before a bad one are kept, and OUT
 is never the cases file itself.
 """
@@ -23,12 +26,14 @@ import torch
 from .. import data as D
 from ..printable import printable
 from ..interaction.policy import Policy, shipped_policy
+from ..interaction.quick import QuickStop
 from ..interaction.robot import Robot
 from ..uncertainty import MAX_SAMPLES, T_SAMPLES
 from ..vocabulary import PAPER, Vocabulary
 
 
 MAX_LINE_BYTES = 1 << 20  #: 1 MiB: a longer line is refused (a case is a path and a command)
+BATCH_LINES = 64  #: lines read before they are predicted (then written, in order)
 
 
 class CasesError(ValueError):
@@ -37,30 +42,69 @@ class CasesError(ValueError):
 
 class Predictor:
     """The robot on single images: ``Predictor().predict(image, command)``; ``policy``
-    ranks the questions (default: the shipped policy; None: no questions)."""
+    ranks the questions (default: the shipped policy; None: no questions). ``quick``: stop
+    MC sampling early when the policy's decisions are settled (``interaction.quick``)."""
 
     def __init__(self, model=None, samples: int = T_SAMPLES, seed: int = 0,
-                 policy: Policy | None | str = "shipped", vocabulary: Vocabulary = PAPER):
+                 policy: Policy | None | str = "shipped", vocabulary: Vocabulary = PAPER,
+                 quick: bool = True):
         if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
             raise ValueError(f"samples must be a positive integer, got {samples!r}")
         if samples > MAX_SAMPLES:
             raise ValueError(f"samples must be at most {MAX_SAMPLES}, got {samples}")
-        self.robot = Robot(model, samples=samples, seed=seed, vocabulary=vocabulary, maps_kept=8)
-        self.model = self.robot.t2p
         self.policy = shipped_policy() if policy == "shipped" else policy
+        early = QuickStop(self.policy) if quick and self.policy is not None else None
+        self.robot = Robot(model, samples=samples, seed=seed, vocabulary=vocabulary, maps_kept=8,
+                           early_stop=early)
+        self.model = self.robot.t2p
         self.samples, self.seed = samples, seed
         self._last = None  # the command of the last ``heatmaps`` call
+        self._decoded = None  # (path, size, mtime) and the image last read from it
 
     def heatmaps(self, image, command: str):
         """(M_p, M_u) as (64, 64) float32 arrays, and the image's (width, height).
 
         ``image`` is a path or an array (gray, RGB or RGBA; uint8, uint16 or float)."""
-        im = D.read_image(image) if isinstance(image, (str, os.PathLike)) else D.to_rgb_uint8(image)
+        im = self._read(image) if isinstance(image, (str, os.PathLike)) else D.to_rgb_uint8(image)
         self._last = None
         self.robot.look(im)
         m_p, m_u = self.robot.heatmaps(command)
         self._last = command
-        return m_p.numpy(), m_u.numpy(), (im.shape[1], im.shape[0])
+        arrays = (m_p.numpy(), m_u.numpy())
+        self._maps = (*arrays, m_p, m_u)
+        return *arrays, (im.shape[1], im.shape[0])
+
+    def _tensors(self, m_p, m_u):
+        """The robot's own tensors when given the arrays ``heatmaps`` returned (the
+        choosers keep their scores of those), else new ones."""
+        kept = getattr(self, "_maps", None)
+        if kept is not None and m_p is kept[0] and m_u is kept[1]:
+            return kept[2], kept[3]
+        return torch.as_tensor(m_p), torch.as_tensor(m_u)
+
+    @torch.no_grad()
+    def acts(self, m_p, m_u) -> bool:
+        """Would the policy act now (True) or ask, on the maps of the last ``heatmaps`` call?"""
+        if self.policy is None:
+            return True
+        if self._last is None:
+            raise ValueError("acts reads the maps of the last heatmaps() call: call it first")
+        return self.policy.wants_to_stop(self.robot, self._last, *self._tensors(m_p, m_u))
+
+    def _read(self, path) -> "np.ndarray":
+        """The image file decoded, the last one kept (keyed by its path, size and time)."""
+        try:
+            st = os.stat(path)
+            key = (os.fspath(path), st.st_size, st.st_mtime_ns)
+        except OSError:
+            key = None  # read_image names the file in its error
+        if key is None or self._decoded is None or self._decoded[0] != key:
+            self._decoded = None
+            im = D.read_image(path)
+            if key is None:
+                return im
+            self._decoded = (key, im)
+        return self._decoded[1]
 
     @torch.no_grad()
     def rank_questions(self, m_p, m_u) -> list[str]:
@@ -69,7 +113,7 @@ class Predictor:
             return []
         if self._last is None:
             raise ValueError("rank_questions ranks the maps of the last heatmaps() call: call it first")
-        return self.policy.ranking(self.robot, self._last, torch.as_tensor(m_p), torch.as_tensor(m_u))
+        return self.policy.ranking(self.robot, self._last, *self._tensors(m_p, m_u))
 
     def predict(self, image, command: str) -> dict:
         """``{"x", "y", "questions"}`` for one image and command (x, y in its own pixels)."""
@@ -225,21 +269,35 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
         _refuse_same_file(fin, cases, out)
         fout = _Output(out)
         try:
-            for lineno, raw in _lines(fin, name):
-                where = f"{name}:{lineno}"
-                try:
-                    line = raw.decode("utf-8")
-                except UnicodeDecodeError as e:
-                    raise CasesError(f"{where}: not UTF-8 text (byte {e.start})") from None
-                if not line.strip():
-                    continue
-                image, command = _parse_case(line, where, base)
-                try:
-                    result = predictor.predict(image, command)
-                except (D.DataError, ValueError) as e:
-                    raise CasesError(f"{where}: {printable(e)}") from None
-                fout.write_line(json.dumps(result), where)
-                n += 1
+            batch = []
+
+            def flush():
+                nonlocal n
+                for where, image, command in batch:
+                    try:
+                        result = predictor.predict(image, command)
+                    except (D.DataError, ValueError) as e:
+                        raise CasesError(f"{where}: {printable(e)}") from None
+                    fout.write_line(json.dumps(result), where)
+                    n += 1
+                batch.clear()
+
+            try:
+                for lineno, raw in _lines(fin, name):
+                    where = f"{name}:{lineno}"
+                    try:
+                        line = raw.decode("utf-8")
+                    except UnicodeDecodeError as e:
+                        raise CasesError(f"{where}: not UTF-8 text (byte {e.start})") from None
+                    if not line.strip():
+                        continue
+                    batch.append((where, *_parse_case(line, where, base)))
+                    if len(batch) >= BATCH_LINES:
+                        flush()
+            except CasesError:
+                flush()  # the lines before the bad one are predicted and written first
+                raise
+            flush()
         finally:
             fout.close()
     return n

@@ -34,13 +34,21 @@ class FQChooser:
     def __init__(self, qgn=None, beta: float = BETA):
         self.qgn = qgn if qgn is not None else load_qgn()
         self.beta = beta
+        self._last = None  # the last result, as GroundedChooser keeps it
 
     @torch.no_grad()
     def scores(self, robot, command: str, m_p, m_u) -> torch.Tensor:
+        key = (id(robot), robot.image_id, command, self.beta, id(self.qgn), self.qgn.training,
+               sum(p._version for p in self.qgn.parameters()))  # the same F_Q, unchanged
+        last = self._last
+        if last and last[0] == key and last[1] is m_p and last[2] is m_u:
+            return last[3]
         self.qgn.eval()
         w, n = robot.words(command)
-        return question_values(self.qgn, robot.image_tensor(self.qgn.heatmap_size), m_p, m_u,
-                               w, n, self.beta)
+        v = question_values(self.qgn, robot.image_tensor(self.qgn.heatmap_size), m_p, m_u,
+                            w, n, self.beta)
+        self._last = (key, m_p, m_u, v)
+        return v
 
     def rank(self, robot, command: str, m_p, m_u) -> list[str]:
         return rank_questions(self.scores(robot, command, m_p, m_u), robot.vocabulary)

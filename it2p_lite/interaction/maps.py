@@ -26,11 +26,17 @@ _C = D.cell_centres()
 _CELLS = torch.tensor(np.stack(np.meshgrid(_C, _C, indexing="ij"), -1).reshape(-1, 2))  # (row, col) px
 
 
+_CT = torch.tensor(_C, dtype=torch.float64)
+
+
 def near_peak(heat: torch.Tensor) -> torch.Tensor:
     """(N, 64, 64) maps -> (N, 4096) bool: cells within the success radius (20 px at 256 px)
-    of each map's argmax."""
-    peak = _CELLS[heat.flatten(1).argmax(1)]                      # (N, 2)
-    dist = torch.cdist(peak[:, None].double(), _CELLS[None].double())[:, 0]
+    of each map's argmax (distances between cell centres, row and column apart)."""
+    n = len(_CT)
+    top = heat.flatten(1).argmax(1)
+    dy = _CT[top // n][:, None, None] - _CT[None, :, None]     # (N, 64, 1)
+    dx = _CT[top % n][:, None, None] - _CT[None, None, :]      # (N, 1, 64)
+    dist = torch.sqrt(dy * dy + dx * dx).flatten(1)
     return dist * 256 / D.IMAGE_SIZE < D.SUCCESS_PX_256
 
 

@@ -14,27 +14,40 @@ from .. import data as D
 from ..cache import image_digest
 from ..hourglass import images_to_tensor
 from ..language import CommandBank
-from ..uncertainty import T_SAMPLES, mc_dropout_heatmaps
+from ..uncertainty import T_SAMPLES, dropout_masks, mc_dropout_heatmaps, mean_and_std
 from ..vocabulary import PAPER, Vocabulary
 from ..weights import load_t2p
 from .maps import augmented_commands, augmented_heatmaps, canonical_commands
 
 
 MAPS_KEPT = 1024  #: (M_p, M_u) pairs kept (32 KB each): the table's games share them
+CHUNK = 32  #: rows of F_T's top-down path per pass in ``sample_heat`` (their features stay in cache)
+STATES_KEPT = 4096  #: LSTM states h of commands kept (1 KB each)
 
 
 class Robot:
-    """F_T with MC dropout on one image at a time (``look``, then ``heatmaps``)."""
+    """F_T with MC dropout on one image at a time (``look``, then ``heatmaps``).
+
+    ``early_stop``: None (the lessons' path: all T samples, ``mc_dropout_heatmaps``), or a
+    rule ``early_stop(robot, command, M_p, M_u, samples)`` -> bool (``samples``: the first
+    samples' heatmaps) with an int ``first``: M_p and
+    M_u come from the first ``first`` samples when it says the policy's decisions would not
+    change with all T (``quick.QuickStop``), else from all T, in ``sample_heat``'s batches."""
 
     def __init__(self, t2p=None, samples: int = T_SAMPLES, seed: int = 0,
-                 vocabulary: Vocabulary = PAPER, maps_kept: int = MAPS_KEPT):
+                 vocabulary: Vocabulary = PAPER, maps_kept: int = MAPS_KEPT, early_stop=None):
         self.t2p = t2p if t2p is not None else load_t2p()
         self.maps_kept = maps_kept
+        self.early_stop = early_stop
+        self.samples_used = None  #: how many MC samples the last computed maps took
         self.samples, self.seed, self.vocabulary = samples, seed, vocabulary
         self.bank = CommandBank()
         self.image_id = None  #: digest of the image the robot looks at
         self._image, self._inputs, self._feats, self._canonical = None, {}, None, None
         self._maps: OrderedDict = OrderedDict()  # (image digest, command, T, seed) -> (M_p, M_u)
+        self._states: OrderedDict = OrderedDict()  # command -> F_T's LSTM state h (hidden,)
+        self._augmented: OrderedDict = OrderedDict()  # (image digest, command) -> maps
+        self._masks = None  # (T, seed, the masks of uncertainty.dropout_masks)
 
     def look(self, image) -> None:
         """Set the scene: an RGB uint8 image (H, W, 3). Looking again at the same image
@@ -45,6 +58,7 @@ class Robot:
             return
         self.size = (im.shape[1], im.shape[0])
         self._image, self._feats, self.image_id, self._canonical = im, None, digest, None
+        self._augmented.clear()
         self._inputs = {self.t2p.config.input_size: images_to_tensor([im], self.t2p.config.input_size)}
 
     def image_tensor(self, size: int) -> torch.Tensor:
@@ -73,20 +87,91 @@ class Robot:
         if key in self._maps:
             self._maps.move_to_end(key)
             return self._maps[key]
-        w, n = self.words(command)
-        maps = mc_dropout_heatmaps(self.t2p, self.image_tensor(self.t2p.config.input_size), w, n,
-                                   self.samples, seed=self.seed)
+        if self.early_stop is None:
+            w, n = self.words(command)
+            maps = mc_dropout_heatmaps(self.t2p, self.image_tensor(self.t2p.config.input_size), w, n,
+                                       self.samples, seed=self.seed)
+            self.samples_used = self.samples
+        else:
+            maps = self._early_stopped(command)
         self._maps[key] = maps
         if len(self._maps) > self.maps_kept:
             self._maps.popitem(last=False)
         return maps
 
+    def _early_stopped(self, command: str):
+        """(M_p, M_u) of the first ``early_stop.first`` samples if the rule accepts them,
+        else of all T (the same samples as ``heatmaps`` without a rule)."""
+        k = min(int(self.early_stop.first), self.samples)
+        heat = self.sample_heat(command, 0, k)
+        maps = mean_and_std(heat)
+        if k < self.samples and not self.early_stop(self, command, *maps, heat):
+            heat = torch.cat([heat, self.sample_heat(command, k)])
+            maps, k = mean_and_std(heat), self.samples
+        self.samples_used = k
+        return maps
+
     @torch.no_grad()
     def augmented_maps(self, command: str) -> torch.Tensor:
         """F_T's maps (1 + questions, 64, 64) of the command and of the command with each
-        question's words appended (``maps.augmented_commands``), dropout off, one batch."""
+        question's words appended (``maps.augmented_commands``), dropout off, one batch
+        (kept for the image when ``sample_heat`` computed them with the MC samples)."""
+        kept = self._augmented.get((self.image_id, command))
+        if kept is not None:
+            return kept
         return augmented_heatmaps(self.t2p, self.features(), self.bank,
                                   augmented_commands(command, self.vocabulary))
+
+    @torch.no_grad()
+    def states(self, commands: list[str]) -> torch.Tensor:
+        """F_T's LSTM states h (N, hidden) of ``commands`` (eq. 1; each kept once computed)."""
+        new = list(dict.fromkeys(c for c in commands if c not in self._states))
+        if new:
+            self.t2p.eval()
+            w, n = self.bank.batch(new)
+            for c, h in zip(new, self.t2p.encoder(w, n)):
+                self._states[c] = h
+            while len(self._states) > STATES_KEPT:
+                self._states.popitem(last=False)
+        return torch.stack([self._states[c] for c in commands])
+
+    def masks(self) -> list[torch.Tensor]:
+        """The dropout masks of the robot's T samples and seed (``uncertainty.dropout_masks``)."""
+        if self._masks is None or self._masks[:2] != (self.samples, self.seed):
+            self._masks = (self.samples, self.seed, dropout_masks(self.t2p, self.samples, self.seed))
+        return self._masks[2]
+
+    @torch.no_grad()
+    def sample_heat(self, command: str, start: int = 0, stop: int | None = None) -> torch.Tensor:
+        """MC samples ``start:stop`` (of T) of F_T's heatmaps for ``command`` (eq. 3), as
+        (stop - start, 64, 64) logits: those of ``heatmaps`` (the same masks), from the
+        image's features computed once, in chunks of ``CHUNK`` rows. The first call for a
+        command also runs its ``augmented_maps`` in the same batch (kept for the image), and the
+        image's first its ``canonical_maps``."""
+        masks = self.masks()
+        stop = self.samples if stop is None else stop
+        if not 0 <= start < stop <= self.samples:
+            raise ValueError(f"samples {start}:{stop} are not within the robot's T = {self.samples}")
+        key = (self.image_id, command)
+        extra = [] if key in self._augmented else augmented_commands(command, self.vocabulary)
+        n_aug = len(extra)
+        if self._canonical is None:  # the image's first command: its canonical maps too
+            extra = extra + canonical_commands(self.vocabulary)
+        h = self.states([command] + extra)
+        rows = torch.cat([h[:1].expand(stop - start, -1), h[1:]])
+        ones = [torch.ones(len(extra), m.shape[1], 1, 1) for m in masks]
+        masks = [torch.cat([m[start:stop], o]) for m, o in zip(masks, ones)]
+        feats = self.features()
+        heat = torch.cat([self.t2p.decode(feats, rows[i:i + CHUNK], masks=[m[i:i + CHUNK] for m in masks])
+                          for i in range(0, len(rows), CHUNK)])
+        k = stop - start
+        if n_aug:
+            self._augmented[key] = heat[k:k + n_aug].clone()
+            while len(self._augmented) > 64:
+                self._augmented.popitem(last=False)
+        if len(extra) > n_aug:
+            self._canonical = heat[k + n_aug:].clone()
+        return heat[:k]
 
     @torch.no_grad()
     def canonical_maps(self) -> torch.Tensor:

@@ -1,0 +1,95 @@
+"""Fewer MC samples when they settle the turn (past the paper): the robot draws the first
+``first`` of its T dropout samples (eqs. 3-5), and keeps their M_p and M_u when the
+policy's three decisions stand clear of what the rest could change:
+
+- the pick: M_p's argmax beats every other cell by ``PIXEL_Z`` standard errors of the
+  difference between the K-sample and the T-sample means of (sample at the argmax - sample
+  at the cell): std over the K samples x sqrt(1/K - 1/T);
+- act or ask: ask-or-act's ``act_score`` lies ``ACT_MARGIN`` or more from its threshold tau;
+- the question: the chooser's best allowed question leads the next by ``QUESTION_MARGIN``.
+
+Otherwise it draws the other T - K samples (the same masks: the maps are then exactly the
+T-sample ones). ``python -m it2p_lite bench --agreement`` checks the decisions against T = 100
+on all 1,259 test cases; the margins were read from training images only.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+
+from .ask_or_act import CalibratedStop, act_score
+from .grounded import allowed
+from .policy import NeverStop, Policy
+
+FIRST_SAMPLES = 25    #: K, the samples drawn first
+# Read from 371 training cases (3 unambiguous and 3 ambiguous commands on every 7th
+# training image from the second): with K = 20 / 30 these margins kept 57% / 62% of them
+# early with 1 / 0 decisions unlike T = 100's (K = 25 here).
+PIXEL_Z = 3.0         #: standard errors by which M_p's argmax must lead every other cell
+ACT_MARGIN = 0.1      #: |act_score - tau| needed to trust act-or-ask
+QUESTION_MARGIN = 1.0  #: lead (log-probability) of the best allowed question over the next
+
+
+def pixel_z(heat: torch.Tensor, samples: int) -> float:
+    """The smallest lead of the k-sample M_p's argmax over another cell, in standard errors
+    of its k-sample mean against the T-sample one (``heat``: the k samples (k, n, n) of eq.
+    3; inf when k = T, 0 for k = 1)."""
+    k = heat.shape[0]
+    if k >= samples:
+        return math.inf
+    if k < 2:
+        return 0.0
+    flat = heat.flatten(1).double()
+    top = int(flat.mean(0).argmax())
+    diff = flat[:, top:top + 1] - flat                       # (k, cells)
+    se = diff.std(0) * math.sqrt(1 / k - 1 / samples)
+    z = diff.mean(0) / se.clamp_min(1e-12)
+    z[top] = math.inf
+    return float(z.min())
+
+
+def question_lead(scores: torch.Tensor, command: str, vocabulary) -> float:
+    """The best allowed question's score minus the next one's (inf if one is allowed)."""
+    s = torch.as_tensor(scores).double().masked_fill(~allowed(command, vocabulary), -math.inf)
+    top2 = torch.topk(s, 2).values
+    if not math.isfinite(float(top2[1])):
+        return math.inf
+    return float(top2[0] - top2[1])
+
+
+class QuickStop:
+    """The early-stop rule of ``Robot(early_stop=...)`` for ``policy`` (module docstring);
+    a policy whose stop or chooser it cannot read (no ``scores``) always gets all T."""
+
+    def __init__(self, policy: Policy, first: int = FIRST_SAMPLES, pixel: float = PIXEL_Z,
+                 act: float = ACT_MARGIN, question: float = QUESTION_MARGIN):
+        if not isinstance(first, int) or first < 1:
+            raise ValueError(f"first must be a positive whole number, got {first!r}")
+        self.policy, self.first = policy, first
+        self.pixel, self.act, self.question = pixel, act, question
+
+    def margins(self, robot, command: str, m_p, m_u, heat) -> dict:
+        """{"pixel": z, "act": |act_score - tau|, "question": lead} of the maps of the k
+        samples ``heat`` (None where the policy's part is not one this rule reads)."""
+        policy, stop = self.policy, self.policy.stop
+        out = {"pixel": pixel_z(heat, robot.samples), "act": None, "question": None}
+        if isinstance(stop, NeverStop):
+            out["act"] = math.inf
+        elif isinstance(stop, CalibratedStop):
+            a = act_score(stop.grounded.scores(robot, command, m_p, m_u), command, robot.vocabulary)
+            out["act"] = abs(a - stop.tau)
+        if hasattr(policy.chooser, "scores"):
+            out["question"] = question_lead(policy.chooser.scores(robot, command, m_p, m_u),
+                                            command, robot.vocabulary)
+        return out
+
+    def __call__(self, robot, command: str, m_p, m_u, heat) -> bool:
+        m = self.margins(robot, command, m_p, m_u, heat)
+        if m["act"] is None or m["question"] is None:
+            return False
+        return m["pixel"] >= self.pixel and m["act"] >= self.act and m["question"] >= self.question
+
+    def __repr__(self) -> str:
+        return (f"QuickStop(first={self.first}, pixel={self.pixel}, act={self.act}, "
+                f"question={self.question})")
