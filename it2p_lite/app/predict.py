@@ -33,7 +33,7 @@ from ..vocabulary import PAPER, Vocabulary
 
 
 MAX_LINE_BYTES = 1 << 20  #: 1 MiB: a longer line is refused (a case is a path and a command)
-BATCH_LINES = 64  #: lines read before they are predicted (then written, in order)
+BATCH_LINES = 32  #: lines read before they are predicted (then written, in order)
 
 
 class CasesError(ValueError):
@@ -54,8 +54,8 @@ class Predictor:
             raise ValueError(f"samples must be at most {MAX_SAMPLES}, got {samples}")
         self.policy = shipped_policy() if policy == "shipped" else policy
         early = QuickStop(self.policy) if quick and self.policy is not None else None
-        self.robot = Robot(model, samples=samples, seed=seed, vocabulary=vocabulary, maps_kept=8,
-                           early_stop=early)
+        self.robot = Robot(model, samples=samples, seed=seed, vocabulary=vocabulary,
+                           maps_kept=BATCH_LINES, early_stop=early)
         self.model = self.robot.t2p
         self.samples, self.seed = samples, seed
         self._last = None  # the command of the last ``heatmaps`` call
@@ -90,6 +90,16 @@ class Predictor:
         if self._last is None:
             raise ValueError("acts reads the maps of the last heatmaps() call: call it first")
         return self.policy.wants_to_stop(self.robot, self._last, *self._tensors(m_p, m_u))
+
+    def prepare(self, image, commands: list[str]) -> None:
+        """Compute the maps of several commands on one image in one batched pass, for the
+        ``predict`` calls that follow (``Robot.prepare``); errors are left to those calls."""
+        try:
+            im = self._read(image) if isinstance(image, (str, os.PathLike)) else D.to_rgb_uint8(image)
+        except (D.DataError, TypeError, ValueError):
+            return
+        self.robot.look(im)
+        self.robot.prepare(commands)
 
     def _read(self, path) -> "np.ndarray":
         """The image file decoded, the last one kept (keyed by its path, size and time)."""
@@ -273,13 +283,20 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
 
             def flush():
                 nonlocal n
-                for where, image, command in batch:
-                    try:
-                        result = predictor.predict(image, command)
-                    except (D.DataError, ValueError) as e:
-                        raise CasesError(f"{where}: {printable(e)}") from None
-                    fout.write_line(json.dumps(result), where)
-                    n += 1
+                start = 0
+                while start < len(batch):  # the lines of one image: one batched pass first
+                    stop = start + 1
+                    while stop < len(batch) and batch[stop][1] == batch[start][1]:
+                        stop += 1
+                    predictor.prepare(batch[start][1], [c for _, _, c in batch[start:stop]])
+                    for where, image, command in batch[start:stop]:
+                        try:
+                            result = predictor.predict(image, command)
+                        except (D.DataError, ValueError) as e:
+                            raise CasesError(f"{where}: {printable(e)}") from None
+                        fout.write_line(json.dumps(result), where)
+                        n += 1
+                    start = stop
                 batch.clear()
 
             try:

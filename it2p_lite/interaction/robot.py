@@ -23,6 +23,7 @@ from .maps import augmented_commands, augmented_heatmaps, canonical_commands
 MAPS_KEPT = 1024  #: (M_p, M_u) pairs kept (32 KB each): the table's games share them
 CHUNK = 32  #: rows of F_T's top-down path per pass in ``sample_heat`` (their features stay in cache)
 STATES_KEPT = 4096  #: LSTM states h of commands kept (1 KB each)
+AUGMENTED_KEPT = 64  #: commands whose augmented maps are kept for the image (240 KB each)
 
 
 class Robot:
@@ -146,32 +147,79 @@ class Robot:
         """MC samples ``start:stop`` (of T) of F_T's heatmaps for ``command`` (eq. 3), as
         (stop - start, 64, 64) logits: those of ``heatmaps`` (the same masks), from the
         image's features computed once, in chunks of ``CHUNK`` rows. The first call for a
-        command also runs its ``augmented_maps`` in the same batch (kept for the image), and the
-        image's first its ``canonical_maps``."""
+        command also runs its ``augmented_maps`` in the same batch (kept for the image), and
+        the image's first its ``canonical_maps``."""
+        return self.sample_heats([command], start, stop)[0]
+
+    @torch.no_grad()
+    def sample_heats(self, commands: list[str], start: int = 0, stop: int | None = None):
+        """``sample_heat`` of several commands on the current image, in one batched pass."""
         masks = self.masks()
         stop = self.samples if stop is None else stop
         if not 0 <= start < stop <= self.samples:
             raise ValueError(f"samples {start}:{stop} are not within the robot's T = {self.samples}")
-        key = (self.image_id, command)
-        extra = [] if key in self._augmented else augmented_commands(command, self.vocabulary)
-        n_aug = len(extra)
+        k = stop - start
+        h_commands = self.states(list(commands))  # a command that cannot be read raises here
+        extra = []  # (command, its augmented commands) not yet kept
+        for c in dict.fromkeys(commands):
+            if (self.image_id, c) not in self._augmented:
+                extra.append((c, augmented_commands(c, self.vocabulary)))
+        texts = [t for _, aug in extra for t in aug]
+        n_aug = len(texts)
         if self._canonical is None:  # the image's first command: its canonical maps too
-            extra = extra + canonical_commands(self.vocabulary)
-        h = self.states([command] + extra)
-        rows = torch.cat([h[:1].expand(stop - start, -1), h[1:]])
-        ones = [torch.ones(len(extra), m.shape[1], 1, 1) for m in masks]
-        masks = [torch.cat([m[start:stop], o]) for m, o in zip(masks, ones)]
+            texts += canonical_commands(self.vocabulary)
+        rows = torch.cat([h_commands.repeat_interleave(k, 0), self.states(texts)]) if texts else \
+            h_commands.repeat_interleave(k, 0)
+        ones = torch.ones(len(texts), masks[0].shape[1], 1, 1)
+        masks = [torch.cat([m[start:stop].repeat(len(commands), 1, 1, 1), ones]) for m in masks]
         feats = self.features()
         heat = torch.cat([self.t2p.decode(feats, rows[i:i + CHUNK], masks=[m[i:i + CHUNK] for m in masks])
                           for i in range(0, len(rows), CHUNK)])
-        k = stop - start
-        if n_aug:
-            self._augmented[key] = heat[k:k + n_aug].clone()
-            while len(self._augmented) > 64:
-                self._augmented.popitem(last=False)
-        if len(extra) > n_aug:
-            self._canonical = heat[k + n_aug:].clone()
-        return heat[:k]
+        at = k * len(commands)
+        for c, aug in extra:
+            self._augmented[(self.image_id, c)] = heat[at:at + len(aug)].clone()
+            at += len(aug)
+        while len(self._augmented) > AUGMENTED_KEPT:
+            self._augmented.popitem(last=False)
+        if len(texts) > n_aug:
+            self._canonical = heat[at:].clone()
+        return [heat[j * k:(j + 1) * k].clone() for j in range(len(commands))]
+
+    @torch.no_grad()
+    def prepare(self, commands: list[str]) -> None:
+        """Compute and keep (M_p, M_u) of several commands on the current image at once, with
+        ``early_stop`` (``heatmaps`` then returns them); a command that cannot be read is left
+        for ``heatmaps`` to refuse. Without a rule this does nothing."""
+        if self.early_stop is None:
+            return
+        todo = []
+        for c in dict.fromkeys(commands):
+            if (self.image_id, c, self.samples, self.seed) in self._maps:
+                continue
+            try:
+                self.bank.batch([c])
+            except (TypeError, ValueError):
+                continue
+            todo.append(c)
+        todo = todo[:max(self.maps_kept, 0)]
+        if not todo:
+            return
+        k = min(int(self.early_stop.first), self.samples)
+        done, rest = {}, []
+        for c, heat in zip(todo, self.sample_heats(todo, 0, k)):
+            maps = mean_and_std(heat)
+            if k == self.samples or self.early_stop(self, c, *maps, heat):
+                done[c] = maps
+            else:
+                rest.append((c, heat))
+        if rest:
+            more = self.sample_heats([c for c, _ in rest], k)
+            for (c, heat), tail in zip(rest, more):
+                done[c] = mean_and_std(torch.cat([heat, tail]))
+        for c in todo:
+            self._maps[(self.image_id, c, self.samples, self.seed)] = done[c]
+        while len(self._maps) > self.maps_kept:
+            self._maps.popitem(last=False)
 
     @torch.no_grad()
     def canonical_maps(self) -> torch.Tensor:
