@@ -279,7 +279,7 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
         _refuse_same_file(fin, cases, out)
         fout = _Output(out)
         try:
-            batch = []
+            batch, prepare = [], getattr(predictor, "prepare", None)
 
             def flush():
                 nonlocal n
@@ -288,7 +288,8 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
                     stop = start + 1
                     while stop < len(batch) and batch[stop][1] == batch[start][1]:
                         stop += 1
-                    predictor.prepare(batch[start][1], [c for _, _, c in batch[start:stop]])
+                    if prepare is not None:  # a predictor of one line at a time has none
+                        prepare(batch[start][1], [c for _, _, c in batch[start:stop]])
                     for where, image, command in batch[start:stop]:
                         try:
                             result = predictor.predict(image, command)
