@@ -22,7 +22,7 @@ LAYERS = (
     "weights",                          # the shipped networks
     "interaction.simulator", "interaction.maps", "interaction.robot",  # 06-07
     "interaction.lookahead", "interaction.grounded", "interaction.choosers",
-    "interaction.ask_or_act", "interaction.policy", "interaction.loop",
+    "interaction.ask_or_act", "interaction.impossible", "interaction.policy", "interaction.loop",
     "interaction.evaluation", "interaction.panel",
     "pick.kinematics", "pick.server", "pick.scene",  # 08
     "training.configs", "training.distributed", "training.map_cache", "training.calibration",

@@ -193,3 +193,29 @@ def act_threshold(name: str = "chooser", directory: Path | None = None) -> dict:
         raise WeightsError(f"the shipped {name!r} has no calibrated ask-or-act threshold: run "
                            "`python -m it2p_lite calibrate`")
     return dict(entries[name]["act_threshold"])
+
+
+REFUSAL = "refusal.json"  #: the impossible-command threshold, beside the manifest
+
+
+def refusal_threshold(directory: Path | None = None) -> dict:
+    """The calibrated threshold of ``interaction.impossible`` for the shipped F_T:
+    ``{"tau", "t2p_sha256", "command", ...}`` from ``weights/refusal.json`` (written by
+    ``python -m it2p_lite calibrate --refusal``), refused when it was calibrated on
+    another F_T than the manifest's."""
+    directory = Path(directory or WEIGHTS_DIR)
+    path = directory / REFUSAL
+    if not path.exists():
+        raise WeightsError(f"{path} is missing: run `python -m it2p_lite calibrate --refusal`")
+    try:
+        t = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise WeightsError(f"{path}: cannot be read as JSON ({type(e).__name__})") from None
+    if not isinstance(t, dict) or not _is_number(t.get("tau")):
+        raise WeightsError(f"{path}: tau must be a finite number, got "
+                           f"{t.get('tau') if isinstance(t, dict) else t!r}")
+    t2p = manifest(directory).get("t2p", {}).get("sha256")
+    if t.get("t2p_sha256") != t2p:
+        raise WeightsError(f"{path}: calibrated for another F_T (t2p_sha256 differs from the "
+                           "manifest's): run `python -m it2p_lite calibrate --refusal`")
+    return t

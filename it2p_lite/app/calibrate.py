@@ -1,6 +1,7 @@
 """``python -m it2p_lite calibrate``: ask-or-act's threshold for the shipped grounded chooser
 (``training.calibration``), written beside it in the weights' manifest, where the default
-policy (``interaction.policy.shipped_policy``) reads it."""
+policy (``interaction.policy.shipped_policy``) reads it; ``--refusal``: the
+impossible-command threshold of the shipped F_T, written to ``weights/refusal.json``."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,9 +9,12 @@ from pathlib import Path
 from .. import data as D
 from ..interaction.ask_or_act import LEVEL
 from ..interaction.choosers import load_grounded
-from ..training.calibration import calibration_set
+import json
+import os
+
+from ..training.calibration import calibration_set, refusal_calibration
 from ..training.loop import write_manifest
-from ..weights import WEIGHTS_DIR, load_t2p, manifest
+from ..weights import REFUSAL, WEIGHTS_DIR, load_t2p, manifest
 
 
 def calibrate(ds: D.Dataset, directory=WEIGHTS_DIR, level: float = LEVEL,
@@ -25,4 +29,20 @@ def calibrate(ds: D.Dataset, directory=WEIGHTS_DIR, level: float = LEVEL,
     entries = manifest(directory)
     entries["chooser"]["act_threshold"] = entry
     write_manifest(entries, directory)
+    return entry
+
+
+def calibrate_refusal(ds: D.Dataset, directory=WEIGHTS_DIR, progress: bool = True) -> dict:
+    """Calibrate the refusal of impossible commands (``interaction.impossible``) on the
+    training images with the F_T of ``directory`` and write ``refusal.json`` there (with
+    that F_T's sha256, so a retrained F_T needs a new one)."""
+    directory = Path(directory)
+    entry = {"tau": None, **refusal_calibration(ds, load_t2p(directory=directory), progress=progress)}
+    entry.update(score="highest value of F_T's map of 'pick up the <colour> block' (dropout off)",
+                 t2p_sha256=manifest(directory)["t2p"]["sha256"],
+                 command="python -m it2p_lite calibrate --refusal")
+    path = directory / REFUSAL
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(entry, indent=1) + "\n")
+    os.replace(tmp, path)
     return entry

@@ -139,8 +139,15 @@ def _train(args) -> int:
 
 def _calibrate(args) -> int:
     from ..weights import WEIGHTS_DIR
-    from .calibrate import calibrate
+    from .calibrate import calibrate, calibrate_refusal
     folder = WEIGHTS_DIR if args.weights == "package" else Path(args.weights)
+    if args.refusal:
+        e = calibrate_refusal(D.load_dataset(args.data), folder, progress=not args.no_progress)
+        print(f"{folder / 'refusal.json'}: refusal threshold {e['tau']:.4f} from {e['images']} "
+              f"training images ({e['possible_commands']} possible commands naming a colour, "
+              f"{e['possible_refused']} refused; {e['impossible_commands']} impossible, "
+              f"{e['impossible_not_refused']} not refused)")
+        return 0
     entry = calibrate(D.load_dataset(args.data), folder, args.level, progress=not args.no_progress)
     print(f"{folder / 'manifest.json'}: ask-or-act threshold {entry['tau']:.4f} at level "
           f"{entry['level']} from {entry['calibration_commands']} calibration commands")
@@ -286,6 +293,8 @@ def parser() -> argparse.ArgumentParser:
                     help="weights folder whose chooser to calibrate (default: the package's)")
     ca.add_argument("--data", default=None, help="dataset folder (default: IT2P_DATA, data/, ../shared)")
     ca.add_argument("--no-progress", action="store_true")
+    ca.add_argument("--refusal", action="store_true",
+                    help="instead: the threshold for refusing impossible commands (refusal.json)")
     ca.set_defaults(fn=_calibrate)
 
     pr = sub.add_parser("predict", help="predict a JSONL file of {image, command} cases")

@@ -1,6 +1,8 @@
 """``python -m it2p_lite reproduce``: the paper's table from the shipped networks, and ours
 beyond it: the baseline and Text2Pickup (Fig. 7b), each question chooser with the paper's
-answering simulator, dialogues, and calibrated ask-or-act on all 1,259 test cases (Fig. 8).
+answering simulator, dialogues, and calibrated ask-or-act on all 1,259 test cases (Fig. 8);
+past the paper, the refusal of impossible commands and the policies with the truthful
+answerer (``beyond_the_paper``).
 """
 from __future__ import annotations
 
@@ -12,12 +14,15 @@ import torch
 from .. import data as D
 from ..evaluate import Row, format_table, paper_table, plot_fig7b
 from ..interaction.choosers import CombinedChooser, FQChooser, GroundedChooser, load_grounded
-from ..interaction.evaluation import ask_or_act_row, interactive_rows, table_policies
+from ..interaction.evaluation import (ask_or_act_row, evaluate_refusal, format_refusal,
+                                      format_truthful, interactive_rows, table_policies,
+                                      truthful_policies, truthful_rows)
+from ..interaction.impossible import RefuseAbsentColour
 from ..interaction.policy import ask_or_act, one_question, shipped_policy
 from ..interaction.robot import Robot
 from ..interaction.simulator import answer, extend_command
 from ..training.calibration import calibration_set
-from ..weights import load_baseline, load_qgn, load_t2p, manifest
+from ..weights import load_baseline, load_qgn, load_t2p, manifest, refusal_threshold
 from .predict import Predictor
 
 
@@ -49,7 +54,19 @@ def table(ds: D.Dataset, samples: int = 100, level: float = 0.98, figures: Path 
             f"{res.n_unambiguous} unambiguous commands ({100 * res.needless_rate:.1f}% needless); "
             f"{res.acted_wrong} of the {res.n} cases picked without asking missed "
             f"({100 * res.acted_wrong / res.n:.2f}%, the level allows {100 * (1 - res.level):.0f}%).")
+        notes += beyond_the_paper(ds, robot, fq, grounded, tau)
     return rows, notes, written
+
+
+def beyond_the_paper(ds: D.Dataset, robot, fq, grounded, tau: float, cases=None,
+                     images=None) -> list[str]:
+    """The tables past the paper's protocol, as text: the refusal of impossible commands
+    (shipped threshold) on the test images (or ``images``), and the truthful answerer's
+    rows on all 1,259 test cases (or ``cases``, see ``truthful_cases``)."""
+    refusal_tau = refusal_threshold()["tau"]
+    ref = evaluate_refusal(ds, robot, RefuseAbsentColour(refusal_tau), images)
+    rows = truthful_rows(ds, robot, truthful_policies(fq, grounded, tau, refusal_tau), cases)
+    return ["", format_refusal(ref), "", format_truthful(rows)]
 
 
 def main(args) -> int:

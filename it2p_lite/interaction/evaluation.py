@@ -1,5 +1,7 @@
 """The interactive rows of the table (Fig. 8 and past it): policies played on the test cases
-with the answering simulator, and calibrated ask-or-act on all 1,259 test cases.
+with the answering simulator, and calibrated ask-or-act on all 1,259 test cases; past the
+paper, the refusal of impossible commands (``impossible``) and the policies played with the
+truthful answerer (``simulator``'s "truthful" mode) on all 1,259.
 
 Introduced in lesson 06 (``notebooks/06_interactive_loop.ipynb``).
 """
@@ -13,8 +15,10 @@ from .. import data as D
 from ..evaluate import Row
 from .ask_or_act import LEVEL
 from .choosers import CombinedChooser, FQChooser, GroundedChooser, LookaheadChooser
+from .impossible import image_impossible_commands
 from .loop import play
-from .policy import ConfidentStop, Policy, ask_or_act, multi_turn, one_question
+from .policy import ConfidentStop, Policy, ask_or_act, multi_turn, one_question, with_refusal
+from .simulator import unambiguous_case
 
 
 def ask_or_act_cases(ds: D.Dataset) -> list[tuple[D.SimulatorCase, list[str], bool]]:
@@ -100,3 +104,127 @@ def ask_or_act_row(ds: D.Dataset, robot, policy: Policy, cases=None, level: floa
     row = Row("ask-or-act", "all", res.n, res.success,
               questions=(res.asked_unambiguous + res.asked_ambiguous) / res.n, refused=res.refused)
     return row, res
+
+
+# ------------------------------------------------------------------ impossible commands
+@dataclass
+class RefusalResult:
+    """Refusals on the test images: impossible commands refused, and false refusals of the
+    possible ones (unambiguous and ambiguous)."""
+    tau: float
+    impossible_refused: int
+    n_impossible: int
+    unambiguous_refused: int
+    n_unambiguous: int
+    ambiguous_refused: int
+    n_ambiguous: int
+
+
+def evaluate_refusal(ds: D.Dataset, robot, refuse, images=None) -> RefusalResult:
+    """``refuse`` (``impossible.RefuseAbsentColour``) on the test images (or ``images``):
+    the impossible commands made from each image's commands (``image_impossible_commands``:
+    a colour word swapped for each colour the image lacks), its unambiguous commands and
+    its ambiguous simulator cases. The rule reads F_T's maps only, no MC sampling."""
+    ids = list(ds.test_ids) if images is None else list(images)
+    counts = dict(imp=0, n_imp=0, un=0, n_un=0, amb=0, n_amb=0)
+    for i in ids:
+        robot.look(ds.image(i))
+        for text, _ in image_impossible_commands(ds, i, robot.vocabulary):
+            counts["n_imp"] += 1
+            counts["imp"] += refuse.absent(robot, text) is not None
+        for c in ds.commands.get(i, []):
+            counts["n_un"] += 1
+            counts["un"] += refuse.absent(robot, c.text) is not None
+        for c in ds.simulator.get(i, []):
+            counts["n_amb"] += 1
+            counts["amb"] += refuse.absent(robot, c.text) is not None
+    return RefusalResult(refuse.tau, counts["imp"], counts["n_imp"], counts["un"], counts["n_un"],
+                         counts["amb"], counts["n_amb"])
+
+
+def format_refusal(res: RefusalResult) -> str:
+    """The refusal's three rows, as the README's table prints them."""
+    pct = lambda k, n: f"{100 * k / max(n, 1):6.2f}%"
+    return "\n".join([
+        f"{'refusal (colour score < ' + format(res.tau, '.3f') + ')':40s} {'cases':28s} {'refused':>8s}",
+        f"{'':40s} {f'{res.n_impossible} impossible commands':28s} {pct(res.impossible_refused, res.n_impossible)}",
+        f"{'':40s} {f'{res.n_unambiguous} unambiguous (false)':28s} {pct(res.unambiguous_refused, res.n_unambiguous)}",
+        f"{'':40s} {f'{res.n_ambiguous} ambiguous (false)':28s} {pct(res.ambiguous_refused, res.n_ambiguous)}"])
+
+
+# ------------------------------------------------------------------ the truthful answerer
+def truthful_cases(ds: D.Dataset) -> list[tuple[D.SimulatorCase, bool]]:
+    """All 1,259 test cases as (case, ambiguous) for the truthful answerer: the 994
+    unambiguous commands with their block's colour and position (``unambiguous_case``),
+    then the 265 ambiguous simulator cases."""
+    return ([(unambiguous_case(ds, c), False) for c in ds.test_commands()]
+            + [(c, True) for c in ds.simulator_cases()])
+
+
+@dataclass
+class TruthfulRow:
+    """A policy played with the truthful answerer on unambiguous and ambiguous cases."""
+    system: str
+    cases: str
+    n: int
+    success: int
+    n_ambiguous: int
+    questions_ambiguous: float  #: mean questions asked on the ambiguous cases
+    asked_unambiguous: int      #: unambiguous cases where the robot asked (needless)
+    n_unambiguous: int
+    refused_commands: int = 0   #: cases whose command the robot refused
+
+    @property
+    def accuracy(self) -> float:
+        return 100.0 * self.success / max(1, self.n)
+
+    @property
+    def needless_rate(self) -> float:
+        return self.asked_unambiguous / max(1, self.n_unambiguous)
+
+
+def truthful_policies(fq: FQChooser, grounded: GroundedChooser, tau: float,
+                      refusal_tau: float | None = None) -> list[tuple[str, str, Policy]]:
+    """(system, dialogue, policy) of the truthful rows, all with F_T x grounded: one question
+    (the paper's protocol), multi-turn (at most 3, stopping when ask-or-act would act at
+    ``tau``) and ask-or-act at ``tau`` refusing impossible commands (the shipped policy;
+    ``refusal_tau`` default the shipped threshold)."""
+    combined = CombinedChooser(fq, grounded)
+    aoa = ask_or_act(combined, grounded, tau)
+    return [("it2p-combined", "one question", one_question(combined)),
+            ("it2p-combined", "multi-turn", multi_turn(combined, aoa.stop)),
+            ("shipped", "ask-or-act", with_refusal(aoa, refusal_tau))]
+
+
+def truthful_rows(ds: D.Dataset, robot, policies, cases=None) -> list[TruthfulRow]:
+    """Each of ``policies`` (``truthful_policies``) played with the truthful answerer on
+    ``cases`` (default ``truthful_cases``: all 1,259)."""
+    cases = truthful_cases(ds) if cases is None else cases
+    rows = []
+    for name, which, policy in policies:
+        eps = [(play(robot, ds, c, policy, mode="truthful"), amb) for c, amb in cases]
+        amb_q = [len(e.questions) for e, a in eps if a]
+        rows.append(TruthfulRow(
+            name, which, len(eps), sum(e.success for e, _ in eps), len(amb_q),
+            float(np.mean(amb_q)) if amb_q else 0.0,
+            sum(bool(e.questions) for e, a in eps if not a), sum(not a for _, a in eps),
+            sum(e.refused_command for e, _ in eps)))
+    return rows
+
+
+TRUTHFUL_NAMES = {("it2p-combined", "one question"): "Truthful: F_Q x grounded, one question",
+                  ("it2p-combined", "multi-turn"): "Truthful: F_Q x grounded, <=3 questions",
+                  ("shipped", "ask-or-act"): "Truthful: ask or act (shipped policy)"}
+
+
+def format_truthful(rows: list[TruthfulRow]) -> str:
+    """The truthful rows: success on all cases, mean questions per ambiguous case, needless
+    questions (share of the unambiguous cases asked), commands refused."""
+    lines = [f"{'system (truthful answerer)':40s} {'cases':28s} {'ours':>8s}  {'q/amb':>6s}  "
+             f"{'needless':>8s}  {'refused':>7s}"]
+    for r in rows:
+        lines.append(f"{TRUTHFUL_NAMES.get((r.system, r.cases), r.system + ', ' + r.cases):40s} "
+                     f"{f'all {r.n} ({r.n_ambiguous} ambiguous)':28s} {r.accuracy:7.2f}%  "
+                     f"{r.questions_ambiguous:6.2f}  {100 * r.needless_rate:7.2f}%  "
+                     f"{r.refused_commands:7d}")
+    return "\n".join(lines)

@@ -25,25 +25,35 @@ class Episode:
     point: tuple[float, float] = (np.nan, np.nan)
     success: bool = False
     refused: bool = False  #: the simulator refused a question (``Answer.refused``)
+    refused_command: bool = False  #: the robot refused the command (``Decision``: "refuse")
+    said: str = ""  #: the robot's last sentence (``Decision.say``)
 
 
 def play(robot, ds: D.Dataset, case: D.SimulatorCase, policy: Policy,
-         valid: list[str] | None = None) -> Episode:
-    """IT2P on one case under ``policy``. "This one?" ends the case ("yes" = success, "no"
-    or refused = failure), as does a refused question. ``valid``: the questions the
-    simulator accepts (default: the case's list in ``question_ambiguous``)."""
-    if valid is None:  # the simulator's secret, never shown to the robot
+         valid: list[str] | None = None, mode: str = "paper") -> Episode:
+    """IT2P on one case under ``policy`` (each step ``Policy.decide``). "This one?" ends
+    the case ("yes" = success, "no" or refused = failure), as does a refused question, or
+    the robot refusing the command. ``valid``: the questions the paper's simulator accepts
+    (default: the case's list in ``question_ambiguous``); ``mode``: the simulator's mode
+    (``simulator.MODES``; "truthful" refuses no question)."""
+    if mode == "paper" and valid is None:  # the simulator's secret, never shown to the robot
         valid = ds.questions("ambiguous", case.image).get(case.text, [])
     robot.look(ds.image(case.image))
     ep = Episode(case, command=case.text)
     m_p, m_u = robot.heatmaps(ep.command)
-    while not policy.wants_to_stop(robot, ep.command, m_p, m_u, ep.questions):
-        q = policy.next_question(robot, ep.command, m_p, m_u, asked=ep.questions)
-        if q is None:
+    while True:
+        d = policy.decide(robot, ep.command, m_p, m_u, asked=ep.questions)
+        ep.said = d.say
+        if d.action == "refuse":
+            ep.refused_command = True
+            return ep
+        if d.action == "pick":
             break
+        q = d.question
         ep.questions.append(q)
         pointed = robot.point(m_p)
-        ans = answer(case, q, ep.command, valid, pointed=pointed, vocabulary=robot.vocabulary)
+        ans = answer(case, q, ep.command, valid, pointed=pointed, vocabulary=robot.vocabulary,
+                     mode=mode)
         ep.answers.append(ans)
         if not ans.ok or ans.done:
             ep.refused = ans.refused
@@ -64,7 +74,9 @@ def transcript(ep: Episode) -> str:
     for q, a in zip(ep.questions, ep.answers):
         said = a.text if a.text else f"(refuses: {a.reason})"
         lines.append(f"   Robot: {question_text(q):18s} Human: {said}")
-    if ep.answers and (ep.answers[-1].done or not ep.answers[-1].ok):
+    if ep.refused_command:
+        lines.append(f"   Robot: {ep.said}   -> the robot refuses the command")
+    elif ep.answers and (ep.answers[-1].done or not ep.answers[-1].ok):
         lines.append(f"   -> the case ends: {'success' if ep.success else 'failure'}")
     else:
         verdict = "the intended block" if ep.success else "another block"

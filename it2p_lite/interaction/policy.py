@@ -6,22 +6,26 @@ When it may not ask (the limit is reached or no question is left) it picks M_p's
 
 ``shipped_policy()`` is the default: F_Q x grounded (``CombinedChooser``), asking at most
 one question, and only when ask-or-act's calibrated rule says the command does not name
-one block (``ask_or_act.CalibratedStop`` with the threshold shipped beside the chooser).
+one block (``ask_or_act.CalibratedStop`` with the threshold shipped beside the chooser);
+it refuses a command naming a colour it sees no block of (``impossible``, the threshold of
+``weights/refusal.json``). ``Policy.decide`` says what the robot does next: pick, ask or
+refuse, and the sentence it says.
 
 Introduced in lesson 06 (``notebooks/06_interactive_loop.ipynb``).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
 from ..vocabulary import PAPER, Vocabulary
-from ..weights import act_threshold
+from ..weights import act_threshold, refusal_threshold
 from .ask_or_act import CalibratedStop
 from .choosers import CombinedChooser, FQChooser, GroundedChooser
+from .impossible import RefuseAbsentColour, refusal_text
 from .maps import command_kinds, peak_share
-from .simulator import repeats
+from .simulator import question_text, repeats
 
 # The confident stopping rule, read from ``lookahead.calibrate()`` on 46 training images:
 # M_p's peak holds >= CONFIDENT_SHARE of what an ideal one-block map holds, and max M_u <=
@@ -67,17 +71,36 @@ def known_kinds(command: str, answered=(), vocabulary: Vocabulary = PAPER) -> se
     return known | {"position" for q in answered if q in vocabulary.positions}
 
 
+ACTIONS = ("pick", "ask", "refuse")
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the robot does next (``Policy.decide``): ``action`` is "pick", "ask" or
+    "refuse"; ``question`` the label asked (else None); ``say`` the robot's sentence;
+    ``point`` the pixel picked (column, row; else None); ``colour`` the colour it sees no
+    block of (refusals only)."""
+    action: str
+    question: str | None
+    say: str
+    point: tuple[float, float] | None = None
+    colour: str | None = None
+
+
 @dataclass
 class Policy:
     """How the robot acts on a command: ``chooser`` (``choosers``) ranks the questions,
     ``stop(robot, command, M_p, M_u)`` says when to stop asking, at most ``max_questions``
     are asked, "This one?" only with ``confirm``, and with ``skip_known`` no question of a
-    kind whose answer is known (``known_kinds``). When it may not ask, it picks M_p's argmax."""
+    kind whose answer is known (``known_kinds``). With ``refuse`` (an
+    ``impossible.RefuseAbsentColour``) it refuses a command naming a colour it sees no
+    block of. When it may not ask, it picks M_p's argmax."""
     chooser: object
     stop: object = NeverStop()
     max_questions: int = 1
     confirm: bool = True
     skip_known: bool = False
+    refuse: object = None
 
     def __post_init__(self):
         if not hasattr(self.chooser, "rank"):
@@ -85,6 +108,9 @@ class Policy:
                             f"{type(self.chooser).__name__}")
         if not isinstance(self.max_questions, int) or self.max_questions < 0:
             raise ValueError(f"max_questions must be a whole number >= 0, got {self.max_questions!r}")
+        if self.refuse is not None and not hasattr(self.refuse, "absent"):
+            raise TypeError(f"a policy's refuse must have an absent() method (see impossible), "
+                            f"got {type(self.refuse).__name__}")
 
     @property
     def name(self) -> str:
@@ -118,6 +144,25 @@ class Policy:
         return None
 
 
+    def decide(self, robot, command: str, m_p, m_u, asked=()) -> Decision:
+        """The next step on ``command`` (M_p, M_u its maps on the robot's image), after
+        the questions ``asked``: refuse the person's command (only before any question) if
+        it names a colour the robot sees no block of; else ask ``next_question`` unless the
+        policy stops (``wants_to_stop``); else pick M_p's argmax."""
+        if not isinstance(command, str) or not command.strip():
+            raise ValueError(f"a command must be a non-empty str, got {command!r}")
+        if self.refuse is not None and not asked:
+            colour = self.refuse.absent(robot, command)
+            if colour is not None:
+                return Decision("refuse", None, refusal_text(colour), colour=colour)
+        if not self.wants_to_stop(robot, command, m_p, m_u, asked):
+            q = self.next_question(robot, command, m_p, m_u, asked=asked)
+            if q is not None:
+                return Decision("ask", q, question_text(q, robot.vocabulary))
+        x, y = robot.point(m_p)
+        return Decision("pick", None, f"Picking the block at ({x:.0f}, {y:.0f}).", point=(x, y))
+
+
 def one_question(chooser) -> Policy:
     """The paper's protocol: one question ("This one?" included), whatever the maps say."""
     return Policy(chooser, NeverStop(), max_questions=1, confirm=True, skip_known=False)
@@ -136,9 +181,17 @@ def ask_or_act(chooser, grounded: GroundedChooser, tau: float) -> Policy:
                   skip_known=False)
 
 
+def with_refusal(policy: Policy, tau: float | None = None) -> Policy:
+    """``policy`` that also refuses impossible commands (``impossible``), at ``tau``
+    (default the shipped threshold, ``weights.refusal_threshold``)."""
+    tau = refusal_threshold()["tau"] if tau is None else tau
+    return replace(policy, refuse=RefuseAbsentColour(tau))
+
+
 def shipped_policy(fq: FQChooser | None = None, grounded: GroundedChooser | None = None) -> Policy:
     """The default policy, the best measured (README's table): F_Q x grounded with
-    calibrated ask-or-act at the shipped threshold (level 0.98)."""
+    calibrated ask-or-act at the shipped threshold (level 0.98), refusing commands that
+    name a colour it sees no block of (the shipped refusal threshold)."""
     grounded = grounded if grounded is not None else GroundedChooser()
     chooser = CombinedChooser(fq if fq is not None else FQChooser(), grounded)
-    return ask_or_act(chooser, grounded, act_threshold()["tau"])
+    return with_refusal(ask_or_act(chooser, grounded, act_threshold()["tau"]))

@@ -2,6 +2,13 @@
 human for the 265 ambiguous test cases: it answers the robot's question about the block
 it meant, and its answer's words are appended to the command.
 
+A second mode, ``"truthful"`` (past the paper), answers every question about the block
+the person meant, refusing none: the paper's simulator fails a case whose question is not
+on the dataset's list for the command or repeats one of its words; the truthful one
+answers it (its colour; "yes", or its position word). A wrong "This one?" still fails.
+``unambiguous_case`` gives the 994 unambiguous commands the colour and position words it
+needs (``block_position``).
+
 Introduced in lesson 06 (``notebooks/06_interactive_loop.ipynb``).
 """
 from __future__ import annotations
@@ -40,18 +47,28 @@ class Answer:
         return not self.ok and not self.text
 
 
-def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str],
-           pointed: tuple[float, float] | None = None, vocabulary: Vocabulary = PAPER) -> Answer:
+MODES = ("paper", "truthful")  #: the simulator's modes (module docstring)
+
+
+def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str] | None,
+           pointed: tuple[float, float] | None = None, vocabulary: Vocabulary = PAPER,
+           mode: str = "paper") -> Answer:
     """Answer ``question`` for ``case`` given the current ``command`` and the questions
-    ``valid`` for the original command (``question_ambiguous``). ``pointed`` is the pixel
-    the robot would pick now (needed for "This one?")."""
+    ``valid`` for the original command (``question_ambiguous``; not read in the
+    ``"truthful"`` mode). ``pointed`` is the pixel the robot would pick now (needed for
+    "This one?")."""
+    if mode not in MODES:
+        raise ValueError(f"unknown simulator mode {mode!r} (known: {', '.join(MODES)})")
     if question not in vocabulary:
         raise ValueError(f"unknown question {question!r}")
-    if question not in valid:
-        return Answer(question, [], "", False, True, "not a question that resolves this command")
     qwords = vocabulary.words(question)
-    if repeats(question, command, vocabulary):
-        return Answer(question, [], "", False, True, "repeats what the command already says")
+    if mode == "paper":
+        if valid is None:
+            raise ValueError("the paper's simulator needs the questions valid for the command")
+        if question not in valid:
+            return Answer(question, [], "", False, True, "not a question that resolves this command")
+        if repeats(question, command, vocabulary):
+            return Answer(question, [], "", False, True, "repeats what the command already says")
     if question == "this":
         if pointed is None:
             raise ValueError("'This one?' needs the pixel the robot points at")
@@ -59,9 +76,15 @@ def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str],
         return Answer(question, [], "yes" if hit else "no", hit, True,
                       "" if hit else "the robot pointed at another block")
     if vocabulary.kind(question) == "colour":
+        if not case.colour:
+            raise ValueError(f"case {case.text!r} of image {case.image} has no colour to answer "
+                             "with (see unambiguous_case)")
         said = "yes" if question == case.colour else case.colour
         return Answer(question, [case.colour], said, True)
     positions = case.position.split()
+    if not positions or not case.colour:
+        raise ValueError(f"case {case.text!r} of image {case.image} has no colour or position "
+                         "word to answer with (see unambiguous_case)")
     if question in positions:
         return Answer(question, list(qwords), "yes", True)
     words = vocabulary.words(positions[0])
@@ -71,3 +94,62 @@ def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str],
 def extend_command(command: str, ans: Answer) -> str:
     """The command with the answer's words appended (the paper's C + answer)."""
     return " ".join([command.strip(), *ans.words]) if ans.words else command.strip()
+
+
+#: Words of the dataset's commands that place a block, as position labels.
+_PLACE = {"upper": "upper", "top": "upper", "lower": "lower", "bottom": "lower",
+          "left": "left", "leftmost": "left", "right": "right", "rightmost": "right",
+          "middle": "middle", "center": "middle", "centre": "middle"}
+#: Words of commands that describe a block through other blocks (skipped).
+_RELATIONAL = {"between", "among", "next", "below", "beneath", "others"}
+
+
+def _place_labels(text: str) -> list[str]:
+    """Position labels a command gives its target, when it places it on the table alone
+    ("the upper left red block", "the red block at the bottom"): [] for commands that
+    place it through other blocks ("between the red block and ...")."""
+    words = tokenize(text)
+    if sum(w.startswith("block") for w in words) != 1 or _RELATIONAL & set(words):
+        return []
+    placed = {_PLACE[w] for w in words if w in _PLACE}
+    v = next((p for p in ("upper", "lower") if p in placed), "")
+    h = next((p for p in ("left", "right") if p in placed), "")
+    if v and h:
+        return [v + h]
+    return [p for p in (v, h) if p] + (["middle"] if "middle" in placed else [])
+
+
+def block_position(ds: D.Dataset, image: int, x: float, y: float) -> str:
+    """The position words of the block at (x, y) of ``image``, as ``SimulatorCase.position``
+    holds them (labels, the one said first): the labels the dataset's own commands about
+    that block give it (``train_script`` lines with its centre that place it alone on the
+    table), most used first. A block no such command places gets its place among the
+    image's blocks: left/right, upper/lower of their bounding box's middle third, else middle."""
+    from collections import Counter
+    votes = Counter()
+    for c in ds.commands.get(image, []):
+        if (c.x, c.y) == (x, y):
+            votes.update(_place_labels(c.text))
+    if votes:
+        return " ".join(label for label, _ in votes.most_common())
+    blocks = ds.blocks(image)
+    if not blocks:
+        raise ValueError(f"image {image} has no blocks in its train_script")
+    xs, ys = [b.x for b in blocks], [b.y for b in blocks]
+    def third(v, lo, hi, low, high):
+        span = hi - lo
+        return "" if span <= 0 or abs(v - (lo + hi) / 2) <= span / 6 else (low if v < (lo + hi) / 2 else high)
+    v = third(y, min(ys), max(ys), "upper", "lower")
+    h = third(x, min(xs), max(xs), "left", "right")
+    return (v + h) if v and h else (v or h or "middle")
+
+
+def unambiguous_case(ds: D.Dataset, command: D.Command) -> D.SimulatorCase:
+    """An unambiguous command as a case the truthful simulator can answer: its target
+    block's colour (the nearest block of ``Dataset.blocks``) and ``block_position``."""
+    blocks = ds.blocks(command.image)
+    if not blocks:
+        raise ValueError(f"image {command.image} has no blocks in its train_script")
+    b = min(blocks, key=lambda b: (b.x - command.x) ** 2 + (b.y - command.y) ** 2)
+    return D.SimulatorCase(command.image, command.text, command.x, command.y, b.colour,
+                           block_position(ds, command.image, b.x, b.y))

@@ -11,6 +11,7 @@ import torch
 
 from .. import data as D
 from ..interaction.ask_or_act import AMBIGUOUS_SHARE, Calibration, act_score
+from ..interaction import impossible as I
 from .map_cache import feature_cache, heatmap_cache
 
 #: Every CALIBRATION_EVERY-th training image is kept out of the chooser's training: ask-or-act
@@ -55,3 +56,32 @@ def calibration_set(ds: D.Dataset, t2p, grounded_net, images=None, seed: int = 0
         hit = not is_amb and D.is_success(*D.heatmap_argmax(m_p.numpy()), *targets[(i, c)])
         wrong.append(not hit)
     return Calibration(np.array(scores), np.array(wrong), amb)
+
+
+@torch.no_grad()
+def refusal_calibration(ds: D.Dataset, t2p, images=None, progress: bool = True) -> dict:
+    """The impossible-command threshold (``interaction.impossible``) from training images
+    (default all 455): the colour scores of each image, the ``command_score`` of its
+    ``train_script`` commands (possible) and of the commands made from them with a colour
+    swapped for one the image lacks (impossible, ``image_impossible_commands``; F_T never
+    saw these), and tau = ``refusal_threshold``. Returns tau and the counts."""
+    from ..interaction.robot import Robot
+    ids = list(ds.train_ids) if images is None else list(images)
+    if set(ids) & set(ds.test_ids):
+        raise ValueError("calibration must use training images only")
+    robot = Robot(t2p, samples=1)
+    possible, impossible = [], []
+    for k, i in enumerate(ids):
+        robot.look(ds.image(i))
+        scores = I.colour_scores(robot)
+        possible += [I.command_score(c.text, scores) for c in ds.commands.get(i, [])]
+        impossible += [I.command_score(t, scores) for t, _ in I.image_impossible_commands(ds, i)]
+        if progress and (k + 1) % 50 == 0:
+            print(f"  refusal calibration: {k + 1} of {len(ids)} images", flush=True)
+    possible, impossible = np.array(possible), np.array(impossible)
+    tau = I.refusal_threshold(possible, impossible)
+    named = np.isfinite(possible)
+    return {"tau": tau, "images": len(ids), "possible_commands": int(named.sum()),
+            "impossible_commands": len(impossible),
+            "possible_refused": int((possible[named] < tau).sum()),
+            "impossible_not_refused": int((impossible >= tau).sum())}
