@@ -1,5 +1,6 @@
 """The interactive half, lessons 06 (the paper's loop) and 07 (beyond it), in layers:
-``simulator`` (the paper's answering human), ``maps`` (what F_T's maps say), ``robot`` (F_T on one scene), ``lookahead`` and
+``simulator`` (the paper's answering human, and a truthful one), ``maps`` (what F_T's maps say), ``robot`` (F_T on one scene), ``lookahead`` and
 ``grounded`` (two question choosers' inner workings), ``choosers`` (every chooser as an
-object), ``ask_or_act`` (calibrated acting), ``policy`` (the robot's one policy), ``loop``
+object), ``ask_or_act`` (calibrated acting), ``impossible`` (refusing a colour
+no block has), ``policy`` (the robot's one policy), ``loop``
 (a case played out), ``evaluation`` (the table's rows) and ``panel`` (a person drives it)."""
