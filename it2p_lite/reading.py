@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .language import tokenize
+from .language import MAX_WORDS, tokenize
 from .vocabulary import PAPER
 
 #: Every word of the dataset's training commands (``tests/test_reading.py`` checks the list).
@@ -119,6 +119,8 @@ def read_command(typed: str) -> Reading:
     """``typed`` as the robot reads it (the module's four steps); raises ``ValueError`` for
     a command with no word left."""
     words = tokenize(typed)
+    if len(words) > MAX_WORDS:
+        raise ValueError(f"the command has {len(words)} words; at most {MAX_WORDS} are allowed")
     words = _strip(_strip(words, LEADING, True), TRAILING, False)
     out, corrected, k = [], [], 0
     while k < len(words):
@@ -147,9 +149,12 @@ def read_command(typed: str) -> Reading:
 
 
 def _fill_slots(words: list[str], corrected: list) -> None:
-    """A word never seen in training where the dataset's commands have their verb (the
-    first of several words, when no "pick" follows) or their object (the first unknown word after
-    "the", when no "block" is named) is read as "pick up" or "block"."""
+    """In a command with some of the training words, a word never seen in training where
+    the dataset's commands have their verb (the first of several words, when no "pick"
+    follows) or their object (the first unknown word after "the", when no "block" is
+    named) is read as "pick up" or "block"."""
+    if not KNOWN.intersection(words):
+        return  # not the dataset's language at all: nothing to place the words by
     if len(words) > 1 and words[0] not in KNOWN and "pick" not in words:
         corrected.append((words[0], "pick up"))
         words[0:1] = ["pick", "up"]

@@ -2,6 +2,7 @@ import json
 
 import pytest
 
+from it2p_lite import data as D
 from it2p_lite.app import fetch
 from it2p_lite.app.predict import CasesError, Predictor, predict_cases
 
@@ -177,3 +178,70 @@ def test_the_parser_bounds_samples_as_the_networks_do():
     from it2p_lite import uncertainty
     from it2p_lite.app import cli
     assert cli.MAX_SAMPLES == uncertainty.MAX_SAMPLES
+
+
+def _predict_lines(tmp_path, lines, *options):
+    cases, out = tmp_path / "cases.jsonl", tmp_path / "out.jsonl"
+    cases.write_text("".join(json.dumps(line) + "\n" for line in lines))
+    r = run_cli("predict", "--cases", str(cases), "--out", str(out), *options)
+    assert r.returncode == 0, r.stderr
+    return [json.loads(l) for l in out.read_text().splitlines()]
+
+
+def test_predict_says_what_the_robot_does_and_plays_a_dialogue(dataset, tmp_path):
+    """A dialogue through the command line: the robot asks, the person's answer is appended
+    to the command (with the question in "asked"), and the robot picks the meant block; an
+    impossible command is refused; a typed one is read and the robot says how."""
+    image = str(dataset.image_path(15))
+    meant = next(c for c in dataset.simulator[15] if c.text == "pick up the upper block"
+                 and c.colour == "purple")
+    assert "red" not in {b.colour for b in dataset.blocks(15)}
+    first, refused, typed = _predict_lines(tmp_path, [
+        {"image": image, "command": meant.text},
+        {"image": image, "command": "pick up the red block"},
+        {"image": image, "command": "Could you pick up the bule block, please?"}])
+    assert first["action"] == "ask" and first["question"] in first["questions"]
+    assert first["say"].endswith("one?") and first["read"] == meant.text
+    assert first["question"] != "this", "the upper block is ambiguous: a colour or a place"
+    # the person answers truthfully about the purple block
+    from it2p_lite.interaction import simulator
+    ans = simulator.answer(meant, first["question"], meant.text, [first["question"]],
+                           pointed=(first["x"], first["y"]), mode="truthful")
+    second, = _predict_lines(tmp_path, [{"image": image, "asked": [first["question"]],
+                                         "command": simulator.extend_command(meant.text, ans)}])
+    assert second["action"] == "pick" and second["question"] is None
+    assert D.is_success(second["x"], second["y"], meant.x, meant.y)
+    assert second["say"] == f"Picking the block at ({second['x']:.0f}, {second['y']:.0f})."
+    assert refused["action"] == "refuse" and refused["say"] == "I see no red block."
+    assert refused["question"] is None
+    assert typed["read"] == "pick up the blue block" and typed["action"] == "pick"
+    assert typed["say"].startswith("I read 'bule' as blue. Picking the block at (")
+    blue = next(b for b in dataset.blocks(15) if b.colour == "blue")
+    assert D.is_success(typed["x"], typed["y"], blue.x, blue.y)
+
+
+def test_predict_policy_option(dataset, tmp_path):
+    image = str(dataset.image_path(15))
+    line = [{"image": image, "command": "pick up the upper block"},
+            {"image": image, "command": "pick up the red block"}]
+    act = _predict_lines(tmp_path, line, "--policy", "act")
+    assert [r["action"] for r in act] == ["pick", "pick"]      # never asks, never refuses
+    fq = _predict_lines(tmp_path, line, "--policy", "fq")
+    assert [r["action"] for r in fq] == ["ask", "ask"]         # the paper's protocol asks always
+    r = run_cli("predict", "--cases", "x", "--out", "y", "--policy", "polite")
+    assert r.returncode == 2 and "invalid choice: 'polite'" in r.stderr
+
+
+def test_predict_refuses_a_bad_asked_list(dataset, tmp_path):
+    cases, out = tmp_path / "cases.jsonl", tmp_path / "out.jsonl"
+    cases.write_text(json.dumps({"image": str(dataset.image_path(15)), "command": "pick up the red block",
+                                 "asked": ["sideways"]}) + "\n")
+    r = run_cli("predict", "--cases", str(cases), "--out", str(out))
+    assert r.returncode == 2 and "cases.jsonl:1" in r.stderr and "'sideways'" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_the_clis_policy_names_are_the_packages():
+    from it2p_lite.app.cli import PREDICT_POLICIES
+    from it2p_lite.interaction.policy import POLICY_NAMES
+    assert PREDICT_POLICIES == POLICY_NAMES

@@ -91,3 +91,13 @@ def test_a_typed_command_is_read_and_the_robot_says_what_it_guessed():
     assert c.turns[0].command == "pick up the blue block"
     with pytest.raises(ConversationError, match="no words"):
         c.command("?!")
+
+
+def test_the_shipped_policy_refuses_a_colour_the_image_has_not(dataset):
+    from it2p_lite.interaction.robot import Robot
+    c = Conversation(Robot(samples=10))
+    c.look(15, dataset)
+    assert "red" not in {b.colour for b in dataset.blocks(15)}
+    assert c.command("pick up the red block") == "I see no red block." and c.done
+    with pytest.raises(ConversationError, match="not asking"):
+        c.answer("yes")

@@ -1,7 +1,7 @@
 """The panel as a student uses it: JupyterLab runs headless on 127.0.0.1, headless Chromium
 driven by Playwright opens a notebook that builds the lesson's panel, types a command into
 its text box, presses "Go", clicks an answer button and reads what the robot says and where
-it picks. What is clicked is compared with the same dialogue played through the Python calls
+it picks; then types a command naming a colour the image has no block of. What is clicked is compared with the same dialogue played through the Python calls
 (``Conversation``), and the pick with the block the person meant."""
 import json
 import os
@@ -130,6 +130,16 @@ def test_typing_a_command_and_clicking_an_answer_picks_the_meant_block(lab, data
             assert said.splitlines()[-2:] == [f"You: {answer}", f"Robot: {picked}"], said
             # the maps are drawn beside the transcript (one picture: image + pick, M_p, M_u)
             assert page.locator(".jp-OutputArea-output img").count() >= 1
+            # a colour the image has no block of: the robot says so instead of picking
+            assert "red" not in {b.colour for b in dataset.blocks(IMAGE)}
+            box.fill("Pick up the red block, please.")
+            page.locator("button.jupyter-button", has_text="Go").click()
+            page.wait_for_function(
+                """() => Array.from(document.querySelectorAll('.jp-OutputArea-output pre'))
+                        .some(e => e.textContent.includes('Robot: I see no red block.'))""",
+                timeout=WAIT_MS)
+            assert not page.locator("button.jupyter-button").filter(
+                has_text=re.compile("^yes$")).is_enabled(), "nothing to answer after a refusal"
             page.screenshot(path=str(tmp_path / "panel.png"), full_page=True)
         finally:
             browser.close()

@@ -15,6 +15,9 @@ from .. import data as D
 from ..printable import printable
 from .fetch import UPSTREAM, fetch_data
 
+#: ``interaction.policy.POLICY_NAMES``, written out so that parsing imports no torch
+PREDICT_POLICIES = ("shipped", "multi-turn", "one-question", "fq", "act")
+
 # The commands' modules are imported when a command runs: check-data, fetch-data and
 # bench --ik load no torch.
 
@@ -156,7 +159,10 @@ def _calibrate(args) -> int:
 
 def _predict(args) -> int:
     from .predict import predict_cases
-    n = predict_cases(args.cases, args.out, samples=args.samples)
+    from ..interaction.policy import named_policy
+    from .predict import Predictor
+    n = predict_cases(args.cases, args.out,
+                      predictor=Predictor(samples=args.samples, policy=named_policy(args.policy)))
     print(f"wrote {n} predictions to {printable(args.out)}")
     return 0
 
@@ -301,6 +307,9 @@ def parser() -> argparse.ArgumentParser:
     pr.add_argument("--cases", required=True)
     pr.add_argument("--out", required=True)
     pr.add_argument("--samples", type=int, default=100)
+    pr.add_argument("--policy", choices=PREDICT_POLICIES, default="shipped",
+                    help="the robot's policy (default: shipped, calibrated ask-or-act that "
+                         "refuses impossible commands; see README)")
     pr.set_defaults(fn=_predict)
 
     b = sub.add_parser("bench", help="time one interaction turn")

@@ -25,6 +25,7 @@ import torch
 
 from .. import data as D
 from ..printable import printable
+from ..reading import read_command
 from ..interaction.policy import Policy, shipped_policy
 from ..interaction.quick import QuickStop
 from ..interaction.robot import Robot
@@ -98,8 +99,14 @@ class Predictor:
             im = self._read(image) if isinstance(image, (str, os.PathLike)) else D.to_rgb_uint8(image)
         except (D.DataError, TypeError, ValueError):
             return
+        read = []
+        for c in commands:
+            try:
+                read.append(read_command(c).text)
+            except (TypeError, ValueError):
+                pass  # its own predict call says what is wrong with it
         self.robot.look(im)
-        self.robot.prepare(commands)
+        self.robot.prepare(read)
 
     def _read(self, path) -> "np.ndarray":
         """The image file decoded, the last one kept (keyed by its path, size and time)."""
@@ -125,15 +132,38 @@ class Predictor:
             raise ValueError("rank_questions ranks the maps of the last heatmaps() call: call it first")
         return self.policy.ranking(self.robot, self._last, *self._tensors(m_p, m_u))
 
-    def predict(self, image, command: str) -> dict:
-        """``{"x", "y", "questions"}`` for one image and command (x, y in its own pixels)."""
-        m_p, m_u, size = self.heatmaps(image, command)
-        x, y = D.heatmap_argmax(m_p, size)
-        return {"x": round(float(x), 2), "y": round(float(y), 2),
-                "questions": self.rank_questions(m_p, m_u)}
+    @torch.no_grad()
+    def predict(self, image, command: str, asked=()) -> dict:
+        """What the robot does on one image and command (``reading.read_command`` reads it
+        first), after the questions ``asked`` in this dialogue: ``{"x", "y", "questions",
+        "action", "question", "say", "read"}`` — its best guess (x, y in the image's own
+        pixels), the questions ranked, ``"pick"``, ``"ask"`` or ``"refuse"``
+        (``Policy.decide``), the label asked (else None), its sentence, the command as read."""
+        reading = read_command(command)
+        asked = _check_asked(asked, self.robot.vocabulary)
+        m_p, m_u, size = self.heatmaps(image, reading.text)
+        x, y = (round(float(v), 2) for v in D.heatmap_argmax(m_p, size))
+        pick = {"action": "pick", "question": None, "say": f"Picking the block at ({x:.0f}, {y:.0f})."}
+        if self.policy is not None:
+            d = self.policy.decide(self.robot, reading.text, *self._tensors(m_p, m_u), asked=asked)
+            if d.action != "pick":
+                pick = {"action": d.action, "question": d.question, "say": d.say}
+        return {"x": x, "y": y, "questions": self.rank_questions(m_p, m_u), **pick,
+                "say": " ".join([*reading.notes, pick["say"]]), "read": reading.text}
 
 
-def _parse_case(line: str, where: str, base: str) -> tuple[str, str]:
+def _check_asked(asked, vocabulary: Vocabulary) -> tuple[str, ...]:
+    """The question labels asked so far in a dialogue, checked."""
+    if isinstance(asked, str) or not isinstance(asked, (list, tuple)):
+        raise ValueError(f"'asked' must be a list of question labels, got {type(asked).__name__}")
+    for q in asked:
+        if not isinstance(q, str) or q not in vocabulary:
+            raise ValueError(f"'asked' holds {printable(repr(q))}, not a question label (one of "
+                             f"{', '.join(q.label for q in vocabulary)})")
+    return tuple(asked)
+
+
+def _parse_case(line: str, where: str, base: str) -> tuple[str, str, list]:
     try:
         case = json.loads(line)
     except json.JSONDecodeError as e:
@@ -152,7 +182,7 @@ def _parse_case(line: str, where: str, base: str) -> tuple[str, str]:
             raise CasesError(f"{where}: '{key}' must be a string, got "
                              f"{type(case[key]).__name__}")
     # os.path, not pathlib: pathlib interns every part of every path it parses
-    return os.path.join(base, case["image"]), case["command"]
+    return os.path.join(base, case["image"]), case["command"], case.get("asked", [])
 
 
 def _lines(fin, name: str):
@@ -289,10 +319,11 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
                     while stop < len(batch) and batch[stop][1] == batch[start][1]:
                         stop += 1
                     if prepare is not None:  # a predictor of one line at a time has none
-                        prepare(batch[start][1], [c for _, _, c in batch[start:stop]])
-                    for where, image, command in batch[start:stop]:
+                        prepare(batch[start][1], [c for _, _, c, _ in batch[start:stop]])
+                    for where, image, command, asked in batch[start:stop]:
                         try:
-                            result = predictor.predict(image, command)
+                            result = (predictor.predict(image, command, asked) if asked
+                                      else predictor.predict(image, command))
                         except (D.DataError, ValueError) as e:
                             raise CasesError(f"{where}: {printable(e)}") from None
                         fout.write_line(json.dumps(result), where)

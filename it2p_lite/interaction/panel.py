@@ -36,7 +36,8 @@ class Turn:
 class Conversation:
     """Robot + one image + one command, turn by turn, under ``policy`` (default
     ``policy.shipped_policy()``): its chooser picks the questions, its stopping rule and
-    question limit say when the robot picks."""
+    question limit say when the robot picks, and ``Policy.decide`` whether it refuses a
+    command naming a colour it sees no block of ("I see no red block.")."""
     robot: object
     policy: Policy | None = None
     turns: list[Turn] = field(default_factory=list)
@@ -103,6 +104,11 @@ class Conversation:
         m_p, m_u = self.robot.heatmaps(command)
         self._maps = (m_p, m_u)
         self.turns.append(Turn(command, self.robot.point(m_p)))
+        if len(self.turns) == 1 and self.policy.refuse is not None:  # the person's own command
+            decision = self.policy.decide(self.robot, command, m_p, m_u)
+            if decision.action == "refuse":
+                self.done = True
+                return decision.say
         if self.policy.stop(self.robot, command, m_p, m_u):
             return self._pick()
         return self._ask(command, m_p, m_u)

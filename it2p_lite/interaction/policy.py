@@ -195,3 +195,28 @@ def shipped_policy(fq: FQChooser | None = None, grounded: GroundedChooser | None
     grounded = grounded if grounded is not None else GroundedChooser()
     chooser = CombinedChooser(fq if fq is not None else FQChooser(), grounded)
     return with_refusal(ask_or_act(chooser, grounded, act_threshold()["tau"]))
+
+
+#: The policies ``predict --policy`` offers, by name (``named_policy``).
+POLICY_NAMES = ("shipped", "multi-turn", "one-question", "fq", "act")
+
+
+def named_policy(name: str) -> Policy:
+    """``shipped``: the default (``shipped_policy``); ``multi-turn``: F_Q x grounded, up to
+    ``MAX_QUESTIONS`` questions until ask-or-act would act, refusing impossible commands;
+    ``one-question``: the paper's protocol with F_Q x grounded (always one question);
+    ``fq``: the paper's protocol with F_Q alone; ``act``: never asks, never refuses (T2P)."""
+    if name not in POLICY_NAMES:
+        raise ValueError(f"unknown policy {name!r} (choose {', '.join(POLICY_NAMES)})")
+    if name == "shipped":
+        return shipped_policy()
+    if name == "fq":
+        return one_question(FQChooser())
+    grounded = GroundedChooser()
+    combined = CombinedChooser(FQChooser(), grounded)
+    if name == "one-question":
+        return one_question(combined)
+    if name == "act":
+        return Policy(combined, max_questions=0)
+    stop = CalibratedStop(grounded, act_threshold()["tau"])
+    return with_refusal(multi_turn(combined, stop))
