@@ -143,7 +143,7 @@ def read_command(typed: str) -> Reading:
                 out.append(w)
             k += 1
     if not out:
-        raise ValueError(f"no words to read in the command {typed!r}")
+        raise ValueError(f"the command {typed[:60]!r} has no words")
     _fill_slots(out, corrected)
     return Reading(typed, " ".join(out), corrected)
 

@@ -194,3 +194,27 @@ def test_curve_point_passes_on_reference(passes):
 def test_curve_point_fails_on_planted_errors(wrong, hint):
     with pytest.raises(AssertionError, match=hint):
         lesson07.check_curve_point(wrong)
+
+
+# ---- the colour a command names that the image has no block of
+def _my_absent_colour(command, scores, tau):
+    for w in command.split():
+        if w in D.COLOURS and scores[w] < tau:
+            return w
+    return None
+
+
+def test_absent_colour_passes_on_reference(dataset, passes):
+    passes(lesson07.check_absent_colour, _my_absent_colour, dataset)
+
+
+@pytest.mark.parametrize("wrong, hint", [
+    (lambda c, s, tau: next((w for w in c.split() if w in D.COLOURS and s[w] <= tau), None), "not at it"),
+    (lambda c, s, tau: (lambda col: col if col and s[col] < tau else None)(D.command_colour(c)),
+     "several colours"),
+    (lambda c, s, tau: next((w for w in reversed(c.split()) if w in D.COLOURS and s[w] < tau), None),
+     "the first one below tau"),
+])
+def test_absent_colour_fails_on_planted_errors(dataset, wrong, hint):
+    with pytest.raises(AssertionError, match=hint):
+        lesson07.check_absent_colour(wrong, dataset)

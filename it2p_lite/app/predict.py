@@ -1,10 +1,12 @@
 """Batch prediction, the stable interface other tools call:
-``python -m it2p_lite predict --cases IN.jsonl --out OUT.jsonl [--samples T]``.
+``python -m it2p_lite predict --cases IN.jsonl --out OUT.jsonl [--samples T] [--policy NAME]``.
 
-Each input line ``{"image": PATH, "command": TEXT}`` gives one output line, in order,
-``{"x": column, "y": row, "questions": [labels, best first]}`` in the input image's own
-pixels (argmax of M_p mapped back); the questions are ranked by the robot's policy
-(``interaction.policy.shipped_policy``), so the first is the one the demo asks. M_p and M_u
+Each input line ``{"image": PATH, "command": TEXT}`` (in a dialogue also ``"asked": [labels]``)
+gives one output line, in order: ``{"x": column, "y": row, "questions": [labels, best first],
+"action": "pick" | "ask" | "refuse", "question": label or null, "say": the robot's sentence,
+"read": the command as read}``, x and y in the input image's own pixels (argmax of M_p mapped
+back); the robot's policy (``interaction.policy.shipped_policy`` by default) ranks the
+questions and decides (``Policy.decide``). M_p and M_u
 come from the first of the T samples when they settle the pick, act-or-ask and the question
 (``interaction.quick``; ``quick=False``: always all T). Lines are read (at most
 ``MAX_LINE_BYTES`` each) in micro-batches of ``BATCH_LINES`` and written in order; lines of

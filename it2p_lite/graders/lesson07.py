@@ -291,3 +291,43 @@ def check_curve_point(fn) -> None:
             hint = " (each case succeeds as the robot plays it: act_ok where it acts, ask_ok where it asks)"
         raise AssertionError(f"tau = {tau}: got {got}, expected {want}{hint}")
     passed("curve_point counts successes, questions, needless questions and over-steps at 6 thresholds")
+
+
+def check_absent_colour(fn, ds) -> None:
+    """``fn(command, scores, tau)`` -> the first colour ``command`` names, in the order said,
+    whose colour score (``scores[colour]``, the peak of F_T's map for "pick up the <colour>
+    block") is below ``tau``, or None: ``impossible.RefuseAbsentColour``'s rule."""
+    from ..interaction.impossible import RefuseAbsentColour, command_score, named_colours
+    fn = refuse_shortcuts(fn, RefuseAbsentColour.absent, command_score)
+    rng = np.random.default_rng(9)
+    texts = sorted({c.text for i in ds.test_ids for c in ds.commands[i]})[::7]
+    texts += ["pick up the block between the red block and the blue block",
+              "pick up the block which color is green", "pick up the upper block"]
+    fixed = {"red": 0.1, "yellow": 0.9, "green": 0.95, "blue": 0.2, "purple": 0.9}
+    cases = [("pick up the block between the red block and the blue block", fixed, 0.5),
+             ("pick up the block between the blue block and the red block", fixed, 0.5),
+             ("pick up the yellow block next to the red block", fixed, 0.5)]
+    for k, text in enumerate(texts):
+        scores = {c: float(v) for c, v in zip(PAPER.colours, np.round(rng.random(5), 1))}
+        tau = float(rng.choice([0.3, 0.5, 0.7]))
+        if k % 5 == 0 and named_colours(text):  # a score exactly at tau
+            scores[named_colours(text)[0]] = tau
+        cases.append((text, scores, tau))
+    for text, scores, tau in cases:
+        want = next((c for c in named_colours(text) if scores[c] < tau), None)
+        got = fn(text, dict(scores), tau)
+        if got == want:
+            continue
+        hint = ""
+        named = named_colours(text)
+        if len(named) > 1 and got in named:
+            hint = (" (check the colours in the order the command says them, and return the "
+                    "first one below tau)")
+        elif want is None and got in named and scores[got] == tau:
+            hint = " (a colour is absent when its score is below tau, not at it)"
+        elif len(named) > 1 and got is None:
+            hint = (" (a command can name several colours — 'the block between the red block "
+                    "and the blue block' —: check each, not only the target's)")
+        raise AssertionError(f"{text!r}, scores {scores}, tau {tau}: got {got!r}, expected "
+                             f"{want!r}{hint}")
+    passed(f"absent_colour finds the colour the robot sees no block of on {len(cases)} commands")
