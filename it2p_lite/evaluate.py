@@ -235,8 +235,8 @@ def typed_variants(commands: list[str], kind: str, seed: int = 0) -> list[str | 
             words[k] = _slip(words[k], rng)
             out.append(" ".join(words))
         else:
-            verb, noun = (KNOWN_SYNONYMS if kind == "synonym" else UNSEEN_SYNONYMS)[
-                rng.integers(len(KNOWN_SYNONYMS if kind == "synonym" else UNSEEN_SYNONYMS))]
+            pairs = KNOWN_SYNONYMS if kind == "synonym" else UNSEEN_SYNONYMS
+            verb, noun = pairs[rng.integers(len(pairs))]
             if not c.startswith("pick up ") or " block" not in c:
                 out.append(None)
                 continue
