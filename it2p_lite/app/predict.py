@@ -28,7 +28,7 @@ import torch
 from .. import data as D
 from ..printable import printable
 from ..reading import read_command
-from ..interaction.policy import Policy, shipped_policy
+from ..interaction.policy import Policy, pick_text, shipped_policy
 from ..interaction.quick import QuickStop
 from ..interaction.robot import Robot
 from ..uncertainty import MAX_SAMPLES, T_SAMPLES
@@ -145,7 +145,7 @@ class Predictor:
         asked = _check_asked(asked, self.robot.vocabulary)
         m_p, m_u, size = self.heatmaps(image, reading.text)
         x, y = (round(float(v), 2) for v in D.heatmap_argmax(m_p, size))
-        pick = {"action": "pick", "question": None, "say": f"Picking the block at ({x:.0f}, {y:.0f})."}
+        pick = {"action": "pick", "question": None, "say": pick_text(x, y)}
         if self.policy is not None:
             d = self.policy.decide(self.robot, reading.text, *self._tensors(m_p, m_u), asked=asked)
             if d.action != "pick":

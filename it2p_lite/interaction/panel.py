@@ -14,7 +14,7 @@ import torch
 from .. import data as D
 from ..reading import read_command
 from ..vocabulary import PAPER
-from .policy import Policy, shipped_policy
+from .policy import Policy, pick_text, shipped_policy
 
 #: The answers a person can click: yes / no, a colour, or a position.
 ANSWERS = ["yes", "no", *PAPER.colours, *PAPER.positions]
@@ -104,11 +104,10 @@ class Conversation:
         m_p, m_u = self.robot.heatmaps(command)
         self._maps = (m_p, m_u)
         self.turns.append(Turn(command, self.robot.point(m_p)))
-        if len(self.turns) == 1 and self.policy.refuse is not None:  # the person's own command
-            decision = self.policy.decide(self.robot, command, m_p, m_u)
-            if decision.action == "refuse":
-                self.done = True
-                return decision.say
+        refused = self.policy.refusal(self.robot, command) if len(self.turns) == 1 else None
+        if refused is not None:  # the person's own command names a colour it sees no block of
+            self.done = True
+            return refused.say
         if self.policy.stop(self.robot, command, m_p, m_u):
             return self._pick()
         return self._ask(command, m_p, m_u)
@@ -126,8 +125,7 @@ class Conversation:
 
     def _pick(self) -> str:
         self.done = True
-        x, y = self.turns[-1].point
-        return f"Picking the block at ({x:.0f}, {y:.0f})."
+        return pick_text(*self.turns[-1].point)
 
     @property
     def maps(self):

@@ -151,16 +151,26 @@ class Policy:
         policy stops (``wants_to_stop``); else pick M_p's argmax."""
         if not isinstance(command, str) or not command.strip():
             raise ValueError(f"a command must be a non-empty str, got {command!r}")
-        if self.refuse is not None and not asked:
-            colour = self.refuse.absent(robot, command)
-            if colour is not None:
-                return Decision("refuse", None, refusal_text(colour), colour=colour)
+        refused = self.refusal(robot, command) if not asked else None
+        if refused is not None:
+            return refused
         if not self.wants_to_stop(robot, command, m_p, m_u, asked):
             q = self.next_question(robot, command, m_p, m_u, asked=asked)
             if q is not None:
                 return Decision("ask", q, question_text(q, robot.vocabulary))
         x, y = robot.point(m_p)
-        return Decision("pick", None, f"Picking the block at ({x:.0f}, {y:.0f}).", point=(x, y))
+        return Decision("pick", None, pick_text(x, y), point=(x, y))
+
+    def refusal(self, robot, command: str) -> Decision | None:
+        """The refusal of ``command`` if the policy refuses and it names a colour the robot
+        sees no block of (``impossible``), else None."""
+        colour = self.refuse.absent(robot, command) if self.refuse is not None else None
+        return Decision("refuse", None, refusal_text(colour), colour=colour) if colour else None
+
+
+def pick_text(x: float, y: float) -> str:
+    """What the robot says when it picks: ``"Picking the block at (37, 99)."``."""
+    return f"Picking the block at ({x:.0f}, {y:.0f})."
 
 
 def one_question(chooser) -> Policy:
