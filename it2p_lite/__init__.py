@@ -21,7 +21,7 @@ LAYERS = (
     "uncertainty", "baseline", "evaluate",  # 04: MC dropout, the baseline, the paper's table
     "questions",                        # 05: F_Q
     "weights",                          # the shipped networks
-    "interaction.simulator", "interaction.maps", "interaction.robot",  # 06-07
+    "interaction.simulator", "interaction.maps", "interaction.fused", "interaction.robot",  # 06-07
     "interaction.lookahead", "interaction.grounded", "interaction.choosers",
     "interaction.ask_or_act", "interaction.impossible", "interaction.policy", "interaction.quick",
     "interaction.loop",

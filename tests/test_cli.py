@@ -245,3 +245,9 @@ def test_the_clis_policy_names_are_the_packages():
     from it2p_lite.app.cli import PREDICT_POLICIES
     from it2p_lite.interaction.policy import POLICY_NAMES
     assert PREDICT_POLICIES == POLICY_NAMES
+
+
+def test_the_fused_choices_are_the_decoders():
+    from it2p_lite.app.cli import FUSED
+    from it2p_lite.interaction import fused
+    assert FUSED == fused.FUSED

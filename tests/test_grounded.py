@@ -75,3 +75,41 @@ def test_shipped_chooser_asks_about_the_candidates(dataset):
         assert q in ("purple", "yellow", "left", "right")
     cmd = "pick up the purple block"  # unambiguous: point and confirm
     assert one_question(combined).next_question(robot, cmd, *robot.heatmaps(cmd)) == "this"
+
+
+def test_canonical_features_follow_an_in_place_change_and_allowed_is_a_copy():
+    m_p, m_u = two_blocks(), torch.zeros(64, 64)
+    one = torch.from_numpy(D.gaussian_heatmap(60, 60))
+    flat = torch.full((64, 64), 0.1)
+    aug = torch.stack([m_p] + [flat for _ in LABELS])
+    canon = torch.stack([flat for _ in LABELS])
+    col = G.PER_QUESTION.index("exists")
+    before, _ = G.question_features("pick up the upper block", m_p, m_u, aug, canon)
+    canon[LABELS.index("red")] = one  # the same tensor, changed in place: no stale features
+    after, _ = G.question_features("pick up the upper block", m_p, m_u, aug, canon)
+    red = 1 + LABELS.index("red")
+    assert before[red, col] < 0.5 < after[red, col]
+    want = G.allowed("pick up the upper block")
+    assert int(want.sum()) == 12  # not "upper", "upper right", "upper left"
+    ok = G.allowed("pick up the upper block")
+    ok[:] = False  # a caller's change does not reach the next call
+    assert torch.equal(G.allowed("pick up the upper block"), want)
+
+
+def test_choosers_keep_the_scores_of_several_commands():
+    """The quick stop scores every command of an image first, predict then asks again."""
+    robot = Robot(samples=4)
+    robot.look(D.read_image(D.find_data_root() / "train_img" / "0015.jpg"))
+    chooser = GroundedChooser()
+    commands = ["pick up the upper block", "pick up the red block", "pick up the left block"]
+    maps = {c: robot.heatmaps(c) for c in commands}
+    first = {c: chooser.scores(robot, c, *maps[c]) for c in commands}
+    calls = []
+    net_forward = chooser.net.forward
+    chooser.net.forward = lambda *a, **k: calls.append(1) or net_forward(*a, **k)
+    for c in commands:
+        assert chooser.scores(robot, c, *maps[c]) is first[c]
+    assert not calls
+    m_p, m_u = maps[commands[0]]
+    chooser.scores(robot, commands[0], m_p.clone(), m_u)  # other maps: scored anew
+    assert calls == [1]

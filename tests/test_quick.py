@@ -144,7 +144,7 @@ def test_bench_agreement_and_predict_cli(dataset):
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got["cases"] == 2 and 0 <= got["question"] <= 100
-    r = run_cli("bench", "--predict", "4", "--samples", "10", "--json")
+    r = run_cli("bench", "--predict", "4", "--json")  # T = 100, as predict runs
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got["lines"] == 4 and got["cases_per_s"] > 0 and got["same_pick_and_question"] == 4

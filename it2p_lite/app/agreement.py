@@ -1,5 +1,6 @@
 """``python -m it2p_lite bench --agreement``: do the fast turn's decisions (``interaction.quick``:
-fewer MC samples when they settle the turn, F_T's top-down rows in shared batches) agree
+fewer MC samples when they settle the turn, F_T's top-down rows in shared batches, folded
+``interaction.fused``, in float32 or bfloat16) agree
 with the lessons' path (all T = 100 samples, float32, ``uncertainty.mc_dropout_heatmaps``)?
 
 On the 1,259 test cases (994 unambiguous commands, 265 ambiguous simulator cases) it compares
@@ -40,14 +41,15 @@ def _percent(k: int, n: int) -> float:
 
 
 def agreement(ds: D.Dataset | None = None, cases=None, first: int = FIRST_SAMPLES,
-              rows: bool = True, t2p=None) -> dict:
+              rows: bool = True, t2p=None, fused: str | None = "float32") -> dict:
     """Agreement (%) of the fast turn with the T = 100 float32 path on ``cases`` (default
-    all 1,259), the rows both ways (points) and their change; ``first``: the rule's K."""
+    all 1,259), the rows both ways (points) and their change; ``first``: the rule's K;
+    ``fused``: the fast turn's top-down path (``Robot``'s, as ``predict`` runs it)."""
     ds = ds or D.load_dataset()
     cases = ask_or_act_cases(ds) if cases is None else cases
     ref_policy, fast_policy = shipped_policy(), shipped_policy()
     reference = Robot(t2p)
-    fast = Robot(reference.t2p, early_stop=QuickStop(fast_policy, first=first))
+    fast = Robot(reference.t2p, early_stop=QuickStop(fast_policy, first=first), fused=fused)
     t0 = time.perf_counter()
     ref = decisions(reference, ref_policy, ds, cases)
     t_ref = time.perf_counter() - t0
@@ -55,7 +57,7 @@ def agreement(ds: D.Dataset | None = None, cases=None, first: int = FIRST_SAMPLE
     t_fast = time.perf_counter() - t0 - t_ref
     n = len(cases)
     same_px = sum(np.hypot(a["x"] - b["x"], a["y"] - b["y"]) <= 1 for a, b in zip(ref, got))
-    out = {"cases": n, "first": first,
+    out = {"cases": n, "first": first, "fused": fused,
            "pixel_within_1px": _percent(same_px, n),
            "same_success": _percent(sum(a["success"] == b["success"] for a, b in zip(ref, got)), n),
            "action": _percent(sum(a["act"] == b["act"] for a, b in zip(ref, got)), n),

@@ -42,13 +42,16 @@ def _torch_build(torch) -> str:
             + (f", {omp}" if omp else ""))
 
 
-def _timed(fn, repeats: int, warmup: int) -> list[float]:
-    times = []
+def _timed(fns: dict, repeats: int, warmup: int) -> dict[str, list[float]]:
+    """Milliseconds of each of ``fns`` over ``repeats`` rounds after ``warmup``; each round
+    runs every one of them once, so that a busy spell of the machine falls on all alike."""
+    times = {name: [] for name in fns}
     for k in range(warmup + repeats):
-        t0 = time.perf_counter()
-        fn()
-        if k >= warmup:
-            times.append(1000 * (time.perf_counter() - t0))
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            if k >= warmup:
+                times[name].append(1000 * (time.perf_counter() - t0))
     return times
 
 
@@ -60,11 +63,13 @@ def _p(times, q: int) -> float:
 
 
 def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
-              threads: int = 2, image: int = 15, command: str = "pick up the left yellow block"):
-    """p50 and p90 (ms) over ``repeats`` timed runs after ``warmup`` untimed ones, all in one
-    run: the paper's way (T full forward passes of F_T one after another, dropout on, then
-    M_p's argmax), our turn (M_p and M_u of eqs. 3-5 and the argmax; ``interaction.quick``'s
-    early stop, F_T's top-down rows batched) and our turn with the policy's question (act or
+              threads: int = 2, image: int = 15, command: str = "pick up the left yellow block",
+              fused: str = "float32"):
+    """p50 and p90 (ms) over ``repeats`` timed rounds after ``warmup`` untimed ones, all in one
+    run, each round timing each of: the paper's way (T full forward passes of F_T one after
+    another, dropout on, then M_p's argmax), our turn (M_p and M_u of eqs. 3-5 and the argmax;
+    ``interaction.quick``'s early stop, F_T's top-down rows batched and folded,
+    ``interaction.fused`` in ``fused``) and our turn with the policy's question (act or
     ask, and the question ranking of F_Q x grounded), and both of ours on the lessons' path
     (all T samples, ``mc_dropout_heatmaps``). Our turns are on a scene already seen (its
     bottom-up features and canonical maps kept, as in a dialogue); ``first_turn_*`` on a new one."""
@@ -74,7 +79,7 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
     from .predict import Predictor
     torch.set_num_threads(threads)
     im = D.read_image(D.find_data_root() / "train_img" / f"{image:04d}.jpg")
-    fast, exact = Predictor(samples=samples), Predictor(samples=samples, quick=False)
+    fast, exact = Predictor(samples=samples, fused=fused), Predictor(samples=samples, quick=False)
     model = fast.model
     fast.robot.look(im)
     x, (w, n) = fast.robot.image_tensor(model.config.input_size), fast.robot.words(command)
@@ -92,7 +97,7 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
         if new_image:
             r.image_id = None
         for ch in (pred.policy.chooser.fq, pred.policy.chooser.grounded):
-            ch._last = None
+            ch.kept.clear()
 
     def turn(pred, question: bool, new_image: bool = False):
         def run():
@@ -108,12 +113,11 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
         pred.heatmaps(im, command)
         pred.robot.canonical_maps()
         pred.robot.states(canonical_commands(pred.robot.vocabulary))
-    t = {"paper_way": _timed(paper_way, repeats, warmup)}
-    t["turn"] = _timed(turn(fast, False), repeats, warmup)
-    t["turn_with_question"] = _timed(turn(fast, True), repeats, warmup)
-    t["first_turn_with_question"] = _timed(turn(fast, True, new_image=True), repeats, warmup)
-    t["t100_turn"] = _timed(turn(exact, False), repeats, warmup)
-    t["t100_turn_with_question"] = _timed(turn(exact, True), repeats, warmup)
+    t = _timed({"paper_way": paper_way, "turn": turn(fast, False),
+                "turn_with_question": turn(fast, True),
+                "first_turn_with_question": turn(fast, True, new_image=True),
+                "t100_turn": turn(exact, False), "t100_turn_with_question": turn(exact, True)},
+               repeats, warmup)
     out = {}
     for k, v in t.items():
         out[f"{k}_ms"], out[f"{k}_p90_ms"] = _p(v, 50), _p(v, 90)
@@ -123,13 +127,14 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
     out.update({"samples_used": fast.robot.samples_used, "samples": samples, "repeats": repeats,
                 "warmup": warmup, "threads": threads, "cpu": _cpu_model(),
                 "torch": _torch_build(torch), "input_size": model.config.input_size,
-                "policy": fast.policy.name if fast.policy is not None else None,
+                "policy": fast.policy.name if fast.policy is not None else None, "fused": fused,
                 "image": image, "command": command,
                 "load_average": [round(v, 2) for v in os.getloadavg()]})
     return out
 
 
-def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2) -> dict:
+def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2,
+                 fused: str = "float32") -> dict:
     """Cases a second of ``predict_cases`` on the first ``lines`` unambiguous test commands
     (a temporary cases file, in the dataset's order: lines of an image together), the fast
     way (``Predictor()``: early stop, the image decoded and encoded once) and today's one at
@@ -149,7 +154,7 @@ def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2) -
         with open(src, "w") as f:
             for image, text, _x, _y in cases:
                 f.write(json.dumps({"image": str(ds.image_path(image)), "command": text}) + "\n")
-        fast = Predictor(samples=samples)
+        fast = Predictor(samples=samples, fused=fused)
         fast.predict(str(ds.image_path(cases[0][0])), cases[0][1])  # warm up
         t0 = time.perf_counter()
         n = predict_cases(src, out, predictor=fast)
@@ -168,7 +173,7 @@ def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2) -
     rate, old_rate = n / wall, len(old) / old_wall
     return {"lines": n, "cases_per_s": round(rate, 1), "old_cases_per_s": round(old_rate, 1),
             "speedup": round(rate / old_rate, 2), "same_pick_and_question": same,
-            "samples": samples, "threads": threads, "cpu": _cpu_model(),
+            "samples": samples, "threads": threads, "fused": fused, "cpu": _cpu_model(),
             "load_average": [round(v, 2) for v in os.getloadavg()]}
 
 
@@ -265,20 +270,20 @@ def main(args) -> int:
             every = ask_or_act_cases(ds)
             cases = ([c for c in every if not c[2]][:args.agreement]
                      + [c for c in every if c[2]][:args.agreement])
-        r = agreement(ds, cases)
+        r = agreement(ds, cases, fused=args.fused)
         if not args.json:
             print(format_agreement(r))
         print(json.dumps(r))
         return 0
     if args.predict:
-        r = predict_rate(args.predict, args.samples, args.threads)
+        r = predict_rate(args.predict, args.samples, args.threads, args.fused)
         if not args.json:
             print(f"predict on {r['lines']} test commands (T={r['samples']}, {r['threads']} threads): "
                   f"{r['cases_per_s']} cases/s, today's one at a time {r['old_cases_per_s']} "
                   f"({r['speedup']}x); same pick and first question on {r['same_pick_and_question']}")
         print(json.dumps(r))
         return 0
-    r = time_turn(args.samples, args.repeats, threads=args.threads)
+    r = time_turn(args.samples, args.repeats, threads=args.threads, fused=args.fused)
     if not args.json:
         print(f"the paper's way (T={r['samples']} forward passes, {r['threads']} threads): "
               f"p50 {r['paper_way_ms']} ms, p90 {r['paper_way_p90_ms']}\n"

@@ -46,11 +46,14 @@ class CasesError(ValueError):
 class Predictor:
     """The robot on single images: ``Predictor().predict(image, command)``; ``policy``
     ranks the questions (default: the shipped policy; None: no questions). ``quick``: stop
-    MC sampling early when the policy's decisions are settled (``interaction.quick``)."""
+    MC sampling early when the policy's decisions are settled (``interaction.quick``), and
+    run the top-down rows folded (``interaction.fused``; ``fused``: ``"float32"``, the
+    same maps, or ``"bfloat16"``, faster where the CPU has it, ``bench --agreement`` says
+    how close)."""
 
     def __init__(self, model=None, samples: int = T_SAMPLES, seed: int = 0,
                  policy: Policy | None | str = "shipped", vocabulary: Vocabulary = PAPER,
-                 quick: bool = True):
+                 quick: bool = True, fused: str = "float32"):
         if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
             raise ValueError(f"samples must be a positive integer, got {samples!r}")
         if samples > MAX_SAMPLES:
@@ -58,7 +61,8 @@ class Predictor:
         self.policy = shipped_policy() if policy == "shipped" else policy
         early = QuickStop(self.policy) if quick and self.policy is not None else None
         self.robot = Robot(model, samples=samples, seed=seed, vocabulary=vocabulary,
-                           maps_kept=BATCH_LINES, early_stop=early)
+                           maps_kept=BATCH_LINES, early_stop=early,
+                           fused=fused if quick else None)
         self.model = self.robot.t2p
         self.samples, self.seed = samples, seed
         self._last = None  # the command of the last ``heatmaps`` call

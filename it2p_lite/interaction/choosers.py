@@ -13,6 +13,8 @@ Introduced in lessons 06 (``FQChooser``) and 07 (the others; ``notebooks/07_beyo
 """
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import torch
 
 from ..questions import question_values, rank_questions
@@ -20,6 +22,32 @@ from ..uncertainty import BETA
 from ..weights import load_network, load_qgn
 from .grounded import GroundedNet, combined_scores, question_features
 from .lookahead import SAME_KIND, lookahead
+
+
+SCORES_KEPT = 64  #: the scores of the last maps a chooser scored, kept (predict's batch)
+
+
+class _Kept:
+    """The scores of the last ``SCORES_KEPT`` (key, M_p, M_u), the maps checked by identity:
+    ask-or-act's stopping rule, the quick stop and the question then asked score the same
+    maps, sometimes with other commands' maps scored in between."""
+
+    def __init__(self):
+        self._items: OrderedDict = OrderedDict()
+
+    def get(self, key, m_p, m_u):
+        hit = self._items.get((key, id(m_p), id(m_u)))
+        if hit is not None and hit[0] is m_p and hit[1] is m_u:
+            return hit[2]
+        return None
+
+    def put(self, key, m_p, m_u, scores) -> None:
+        self._items[(key, id(m_p), id(m_u))] = (m_p, m_u, scores)  # the maps held: ids stay theirs
+        while len(self._items) > SCORES_KEPT:
+            self._items.popitem(last=False)
+
+    def clear(self) -> None:
+        self._items.clear()
 
 
 def load_grounded(name: str = "chooser", directory=None) -> GroundedNet:
@@ -34,20 +62,20 @@ class FQChooser:
     def __init__(self, qgn=None, beta: float = BETA):
         self.qgn = qgn if qgn is not None else load_qgn()
         self.beta = beta
-        self._last = None  # the last result, as GroundedChooser keeps it
+        self.kept = _Kept()  # the last results, as GroundedChooser keeps them
 
     @torch.no_grad()
     def scores(self, robot, command: str, m_p, m_u) -> torch.Tensor:
         key = (id(robot), robot.image_id, command, self.beta, id(self.qgn), self.qgn.training,
                sum(p._version for p in self.qgn.parameters()))  # the same F_Q, unchanged
-        last = self._last
-        if last and last[0] == key and last[1] is m_p and last[2] is m_u:
-            return last[3]
+        kept = self.kept.get(key, m_p, m_u)
+        if kept is not None:
+            return kept
         self.qgn.eval()
         w, n = robot.words(command)
         v = question_values(self.qgn, robot.image_tensor(self.qgn.heatmap_size), m_p, m_u,
                             w, n, self.beta)
-        self._last = (key, m_p, m_u, v)
+        self.kept.put(key, m_p, m_u, v)
         return v
 
     def rank(self, robot, command: str, m_p, m_u) -> list[str]:
@@ -57,25 +85,25 @@ class FQChooser:
 class GroundedChooser:
     """The grounded chooser's logits (n_q,): F_T's maps of the command with each question's
     words (one batch) and of the canonical commands (once per image) turned into features
-    (``grounded.question_features``) and scored by ``GroundedNet``. The last result is
-    kept: ask-or-act's stopping rule and the question it then asks score the same maps."""
+    (``grounded.question_features``) and scored by ``GroundedNet``. The last results are
+    kept (``_Kept``)."""
     name = "grounded"
 
     def __init__(self, net=None):
         self.net = net if net is not None else load_grounded()
-        self._last = None
+        self.kept = _Kept()
 
     @torch.no_grad()
     def scores(self, robot, command: str, m_p, m_u) -> torch.Tensor:
         key = (id(robot), robot.image_id, command)
-        last = self._last
-        if last and last[0] == key and last[1] is m_p and last[2] is m_u:
-            return last[3]
+        kept = self.kept.get(key, m_p, m_u)
+        if kept is not None:
+            return kept
         f, g = question_features(command, m_p, m_u, robot.augmented_maps(command),
                                  robot.canonical_maps(), robot.vocabulary)
         self.net.eval()
         scores = self.net(f[None], g[None])[0]
-        self._last = (key, m_p, m_u, scores)
+        self.kept.put(key, m_p, m_u, scores)
         return scores
 
     def rank(self, robot, command: str, m_p, m_u) -> list[str]:

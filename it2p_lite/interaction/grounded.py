@@ -26,6 +26,8 @@ Introduced in lesson 07 (``notebooks/07_beyond_the_paper.ipynb``).
 """
 from __future__ import annotations
 
+import functools
+
 import torch
 from torch import nn
 
@@ -53,14 +55,28 @@ def question_features(command: str, m_p, m_u, augmented, canonical, vocabulary: 
     f[0, 0] = share_now
     f[1:, 0] = peak_share(aug)
     f[1:, 1] = (near_peak(aug) * now).sum(1).float()
-    f[1:, 2] = peak_share(canonical)
-    f[1:, 3] = (near_peak(canonical) * now).sum(1).float()
-    for k, q in enumerate(question_labels(vocabulary), start=1):
+    share, near = _canonical_features(canonical)
+    f[1:, 2] = share
+    f[1:, 3] = (near * now).sum(1).float()
+    on_axis, same_kind = [], []
+    for q in question_labels(vocabulary):
         colour = vocabulary.kind(q) == "colour"
-        f[k, 4] = float(not colour and q in axis)
-        f[k, 5] = float(names_colour if colour else names_position)
+        on_axis.append(float(not colour and q in axis))
+        same_kind.append(float(names_colour if colour else names_position))
+    f[1:, 4], f[1:, 5] = torch.tensor(on_axis), torch.tensor(same_kind)
     g = torch.tensor([share_now, float(m_u.max()), float(names_colour), float(names_position)])
     return f, g
+
+
+_CANONICAL: list = [None, -1, None]  # the canonical maps last seen, their version, features
+
+
+def _canonical_features(canonical: torch.Tensor):
+    """peak_share and near_peak of an image's canonical maps (kept for the same tensor,
+    unchanged: its in-place version counter is checked too)."""
+    if _CANONICAL[0] is not canonical or _CANONICAL[1] != canonical._version:
+        _CANONICAL[:] = [canonical, canonical._version, (peak_share(canonical), near_peak(canonical))]
+    return _CANONICAL[2]
 
 
 def combined_scores(v_q: torch.Tensor, grounded: torch.Tensor, command: str,
@@ -74,6 +90,11 @@ def combined_scores(v_q: torch.Tensor, grounded: torch.Tensor, command: str,
 
 def allowed(command: str, vocabulary: Vocabulary = PAPER) -> torch.Tensor:
     """(n_q,) bool: the questions that do not repeat a word of ``command``."""
+    return _allowed(command, vocabulary).clone()
+
+
+@functools.lru_cache(maxsize=4096)
+def _allowed(command: str, vocabulary: Vocabulary) -> torch.Tensor:
     return torch.tensor([not repeats(q, command, vocabulary) for q in vocabulary.labels])
 
 

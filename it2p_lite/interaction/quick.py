@@ -43,8 +43,10 @@ def pixel_z(heat: torch.Tensor, samples: int) -> float:
     flat = heat.flatten(1).double()
     top = int(flat.mean(0).argmax())
     diff = flat[:, top:top + 1] - flat                       # (k, cells)
-    se = diff.std(0) * math.sqrt(1 / k - 1 / samples)
-    z = diff.mean(0) / se.clamp_min(1e-12)
+    mean = diff.mean(0)
+    std = ((diff - mean) ** 2).sum(0).div_(k - 1).sqrt_()   # = diff.std(0), several times faster
+    se = std * math.sqrt(1 / k - 1 / samples)
+    z = mean / se.clamp_min(1e-12)
     z[top] = math.inf
     return float(z.min())
 

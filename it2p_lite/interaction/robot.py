@@ -17,11 +17,13 @@ from ..language import CommandBank
 from ..uncertainty import T_SAMPLES, dropout_masks, mc_dropout_heatmaps, mean_and_std
 from ..vocabulary import PAPER, Vocabulary
 from ..weights import load_t2p
+from .fused import FusedDecoder, fused_decoder
 from .maps import augmented_commands, augmented_heatmaps, canonical_commands
 
 
 MAPS_KEPT = 1024  #: (M_p, M_u) pairs kept (32 KB each): the table's games share them
 CHUNK = 32  #: rows of F_T's top-down path per pass in ``sample_heat`` (their features stay in cache)
+FUSED_CHUNK = 64  #: the same with ``fused`` (its rows take less memory on the way)
 STATES_KEPT = 4096  #: LSTM states h of commands kept (1 KB each)
 AUGMENTED_KEPT = 64  #: commands whose augmented maps are kept for the image (240 KB each)
 
@@ -33,11 +35,19 @@ class Robot:
     rule ``early_stop(robot, command, M_p, M_u, samples)`` -> bool (``samples``: the first
     samples' heatmaps) with an int ``first``: M_p and
     M_u come from the first ``first`` samples when it says the policy's decisions would not
-    change with all T (``quick.QuickStop``), else from all T, in ``sample_heat``'s batches."""
+    change with all T (``quick.QuickStop``), else from all T, in ``sample_heat``'s batches.
+
+    ``fused``: ``sample_heat`` runs the top-down rows through ``fused.fused_decoder``:
+    ``"float32"`` or ``"bfloat16"`` (None: ``t2p.decode``)."""
 
     def __init__(self, t2p=None, samples: int = T_SAMPLES, seed: int = 0,
-                 vocabulary: Vocabulary = PAPER, maps_kept: int = MAPS_KEPT, early_stop=None):
+                 vocabulary: Vocabulary = PAPER, maps_kept: int = MAPS_KEPT, early_stop=None,
+                 fused: str | None = None):
         self.t2p = t2p if t2p is not None else load_t2p()
+        self.decoder = None if fused is None else fused_decoder(self.t2p, fused)
+        #: the float32 decoder of the maps an early-stop rule sent back for all T samples
+        self.exact_decoder = None if self.decoder is None or self.decoder.dtype == torch.float32 \
+            else FusedDecoder(self.t2p)
         self.maps_kept = maps_kept
         self.early_stop = early_stop
         self.samples_used = None  #: how many MC samples the last computed maps took
@@ -107,7 +117,10 @@ class Robot:
         heat = self.sample_heat(command, 0, k)
         maps = mean_and_std(heat)
         if k < self.samples and not self.early_stop(self, command, *maps, heat):
-            heat = torch.cat([heat, self.sample_heat(command, k)])
+            if self.exact_decoder is not None:  # a close call: all T samples in float32
+                heat = self.sample_heats([command], 0, exact=True)[0]
+            else:
+                heat = torch.cat([heat, self.sample_heat(command, k)])
             maps, k = mean_and_std(heat), self.samples
         self.samples_used = k
         return maps
@@ -152,8 +165,10 @@ class Robot:
         return self.sample_heats([command], start, stop)[0]
 
     @torch.no_grad()
-    def sample_heats(self, commands: list[str], start: int = 0, stop: int | None = None):
-        """``sample_heat`` of several commands on the current image, in one batched pass."""
+    def sample_heats(self, commands: list[str], start: int = 0, stop: int | None = None,
+                     exact: bool = False):
+        """``sample_heat`` of several commands on the current image, in one batched pass
+        (``exact``: through the float32 decoder, where ``fused`` is bfloat16)."""
         masks = self.masks()
         stop = self.samples if stop is None else stop
         if not 0 <= start < stop <= self.samples:
@@ -173,9 +188,13 @@ class Robot:
         ones = torch.ones(len(texts), masks[0].shape[1], 1, 1)
         masks = [torch.cat([m[start:stop].repeat(len(commands), 1, 1, 1), ones]) for m in masks]
         feats = self.features()
-        heat = torch.cat([self.t2p.decode(feats, rows[i:i + CHUNK], masks=[m[i:i + CHUNK] for m in masks])
-                          for i in range(0, len(rows), CHUNK)])
-        at = k * len(commands)
+        decode = self.exact_decoder if exact and self.exact_decoder is not None else self.decoder
+        if decode is None:
+            decode = lambda f, h, masks: self.t2p.decode(f, h, masks=masks)  # noqa: E731
+        chunk = CHUNK if self.decoder is None else FUSED_CHUNK
+        at = k * len(commands)  # the MC rows, then the rows without dropout: never one chunk
+        heat = torch.cat([decode(feats, rows[i:min(i + chunk, end)], [m[i:min(i + chunk, end)] for m in masks])
+                          for begin, end in ((0, at), (at, len(rows))) for i in range(begin, end, chunk)])
         for c, aug in extra:
             self._augmented[(self.image_id, c)] = heat[at:at + len(aug)].clone()
             at += len(aug)
@@ -212,7 +231,10 @@ class Robot:
                 done[c] = maps
             else:
                 rest.append((c, heat))
-        if rest:
+        if rest and self.exact_decoder is not None:  # close calls: all T samples in float32
+            for (c, _), heat in zip(rest, self.sample_heats([c for c, _ in rest], 0, exact=True)):
+                done[c] = mean_and_std(heat)
+        elif rest:
             more = self.sample_heats([c for c, _ in rest], k)
             for (c, heat), tail in zip(rest, more):
                 done[c] = mean_and_std(torch.cat([heat, tail]))
