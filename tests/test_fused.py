@@ -117,3 +117,19 @@ def test_bad_choices_get_one_line():
         FusedDecoder(random_net(True), torch.float16)
     with pytest.raises(ValueError, match="fused must be"):
         Robot(random_net(True), fused="auto")
+
+
+@torch.no_grad()
+def test_the_one_call_convolution_and_its_fallback_agree(monkeypatch):
+    from it2p_lite.interaction import fused
+    g = torch.Generator().manual_seed(4)
+    cl = torch.channels_last
+    x = torch.randn(6, 32, 8, 8, generator=g).to(torch.bfloat16).contiguous(memory_format=cl)
+    other = torch.randn(1, 32, 8, 8, generator=g).to(torch.bfloat16).contiguous(memory_format=cl)
+    w = (0.1 * torch.randn(32, 32, 3, 3, generator=g)).to(torch.bfloat16).contiguous(memory_format=cl)
+    got = fused._conv_add(x, other.expand(6, -1, -1, -1), w, 1, relu=True)
+    monkeypatch.setattr(fused, "_FUSED_CONV", None)
+    plain = fused._conv_add(x, other.expand(6, -1, -1, -1), w, 1, relu=True)
+    want = (torch.nn.functional.conv2d(x.float(), w.float(), padding=1) + other.float()).clamp_min(0)
+    assert (plain.float() - want).abs().max() < 0.05 and (got.float() - want).abs().max() < 0.05
+    assert float(got.float().min()) >= 0

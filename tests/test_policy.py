@@ -31,3 +31,17 @@ def test_predicts_first_question_is_the_one_the_demo_asks(dataset, tmp_path, k):
     else:
         assert result.question == first["questions"][0]
         assert any(line.startswith("Robot: ") and line.endswith("one?") for line in said)
+
+
+def test_the_demo_refuses_a_colour_it_sees_no_block_of(dataset, tmp_path):
+    """The demo plays the same policy as predict and the panel: image 15 has no red block."""
+    said = []
+    def listen(prompt):
+        raise AssertionError(f"the robot asked: {prompt}")
+
+    result = demo.run(15, "pick up the red block", ask=True, samples=10, figures=tmp_path,
+                      browser=False, ds=dataset, say=said.append, listen=listen)
+    assert "Robot: I see no red block." in said, said
+    assert result.question is None and result.arm is None and result.block is None
+    assert not any(line.startswith("Robot: picking") for line in said)
+    assert [p.name for p in result.figures] == ["demo_heatmaps.png"]

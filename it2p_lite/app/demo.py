@@ -45,7 +45,7 @@ class DemoResult:
     answer: str
     pixel: tuple             #: the pixel F_T chose (x column, y row)
     point: np.ndarray        #: its table point (m)
-    arm: str
+    arm: str | None          #: None: it refused the command
     block: int | None        #: index into ds.blocks(image) of the block picked, if any
     success: bool | None     #: the intended block was picked (None: nobody said which)
     figures: list
@@ -180,8 +180,17 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     say(f"(image {image}: {', '.join(f'{b.colour} at ({b.x:.0f}, {b.y:.0f})' for b in blocks)})")
     say(f"User: {printable(command)}")
     m_p, m_u = robot.heatmaps(command)
-    question = (None if policy.wants_to_stop(robot, command, m_p, m_u)
-                else policy.next_question(robot, command, m_p, m_u))
+    step = policy.decide(robot, command, m_p, m_u)  # refuse, ask or pick, as predict and the panel
+    if step.action == "refuse":  # a colour it sees no block of: no question, no pick
+        say(f"Robot: {step.say}")
+        pixel = robot.point(m_p)
+        with _staged(figures) as stage:
+            plot_heatmaps(im, (m_p, m_u), (m_p, m_u), command, command, pixel,
+                          stage / "demo_heatmaps.png")
+            written = [figures / name for name in OUTPUTS if (stage / name).exists()]
+        return DemoResult(image, command, None, "", pixel, R.Camera().pixel_to_table(*pixel),
+                          None, None, None, written)
+    question = step.question if step.action == "ask" else None
     new_command, ok, reply = command, True, ""
     if question is not None:
         say(f"Robot: {question_text(question)}")

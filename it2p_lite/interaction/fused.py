@@ -193,6 +193,11 @@ def _conv_add(x: torch.Tensor, other: torch.Tensor, w: torch.Tensor, padding: in
 
 
 def _pointwise_conv():
+    """oneDNN's convolution with a fused addition (the op torch.compile's CPU backend calls),
+    where this torch has it and the CPU has bfloat16 kernels; else None (then ``_conv_add``
+    runs ``F.conv2d`` and adds: the same result, slower)."""
+    if not bfloat16_is_fast():
+        return None
     try:
         return torch.ops.mkldnn._convolution_pointwise.binary
     except (AttributeError, RuntimeError):
