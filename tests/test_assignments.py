@@ -127,7 +127,8 @@ def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_pla
     submit(path, tmp_path, "alice")
     submit(path, tmp_path, "bob", function, body)
     grades = A.grade(tmp_path / "submitted", "notebooks", tmp_path / "grades.csv",
-                     tmp_path / "feedback", only=[lesson])
+                     tmp_path / "feedback", only=[lesson],
+                     jobs=2 if lesson == "00" else 1)  # both at once (00: light on torch), or in turn
     by_hand = {g.exercise for g in grades if g.by_hand}
     nb = json.loads(path.read_text())
     assert by_hand == {meta["grade_id"] for _, meta in investigations(nb)}  # left to the teacher
@@ -150,6 +151,8 @@ def test_bad_assignment_input_gets_one_line(tmp_path):
         A.release("notebooks", tmp_path, only=["42"])
     with pytest.raises(A.AssignmentError, match="no such folder"):
         A.grade(tmp_path / "nope", "notebooks", tmp_path / "g.csv", tmp_path / "fb", only=["00"])
+    with pytest.raises(A.AssignmentError, match="jobs must be a whole number of at least 1, got 0"):
+        A.grade(tmp_path / "nope", "notebooks", tmp_path / "g.csv", tmp_path / "fb", jobs=0)
 
 
 def test_grade_command_totals_leave_written_answers_to_the_teacher(monkeypatch, tmp_path, capsys):

@@ -21,6 +21,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -120,35 +121,57 @@ def _submissions(submitted: Path, ids: list[str]) -> list[tuple[str, str, Path]]
 
 def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
           csv_path: str | os.PathLike = "grades.csv", feedback: str | os.PathLike = "feedback",
-          only=None) -> list[Grade]:
+          only=None, jobs: int = 1) -> list[Grade]:
     """Autograde every submission against the source lessons; write the points to
     ``csv_path`` (student, lesson, exercise, points, max_points) and each student's
-    feedback to ``feedback/STUDENT/LESSON.html``."""
-    grades = []
+    feedback to ``feedback/STUDENT/LESSON.html``. ``jobs``: how many students are graded
+    at once (each group of students in a course folder of its own, copied from one)."""
+    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
+        raise AssignmentError(f"jobs must be a whole number of at least 1, got {jobs!r}")
+    found: dict[tuple[str, str], list[Grade]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        root = Path(tmp)
-        ids = _course(root, _chosen(source, only))
+        course = Path(tmp) / "course"
+        ids = _course(course, _chosen(source, only))
         subs = _submissions(Path(submitted), ids)
-        for student, lesson, nb in subs:
-            dest = root / "submitted" / student / lesson
-            dest.mkdir(parents=True, exist_ok=True)
-            shutil.copy(nb, dest / f"{lesson}.ipynb")
-        for lesson in sorted({lesson for _, lesson, _ in subs}):
-            _nbgrader(root, "autograde", lesson)
-            _nbgrader(root, "generate_feedback", lesson)
-        with Gradebook(f"sqlite:///{root / 'gradebook.db'}") as gb:
-            for student, lesson, _ in subs:
-                sub = gb.find_submission(lesson, student)
-                for nb in sub.notebooks:
-                    for g in sorted(nb.grades, key=lambda g: g.name):
-                        hand = g.auto_score is None and g.manual_score is None  # a written answer
-                        grades.append(Grade(student, lesson, g.name, None if hand else float(g.score),
-                                            float(g.max_score)))
-        for student, lesson, _ in subs:
-            html = root / "feedback" / student / lesson / f"{lesson}.html"
-            if html.exists():
-                (Path(feedback) / student).mkdir(parents=True, exist_ok=True)
-                shutil.copy(html, Path(feedback) / student / f"{lesson}.html")
+        students = sorted({student for student, _, _ in subs})
+        groups = [students[k::jobs] for k in range(min(jobs, len(students)))]
+        roots = []
+        for k, group in enumerate(groups):
+            root = Path(tmp) / f"grading{k}"
+            shutil.copytree(course, root)
+            for student, lesson, nb in subs:
+                if student in group:
+                    dest = root / "submitted" / student / lesson
+                    dest.mkdir(parents=True, exist_ok=True)
+                    shutil.copy(nb, dest / f"{lesson}.ipynb")
+            roots.append((root, sorted({lesson for st, lesson, _ in subs if st in group})))
+
+        def autograde(root_and_lessons) -> None:
+            root, their_lessons = root_and_lessons
+            for lesson in their_lessons:
+                _nbgrader(root, "autograde", lesson)
+                _nbgrader(root, "generate_feedback", lesson)
+
+        with ThreadPoolExecutor(len(roots)) as pool:  # each runs nbgrader in processes of its own
+            list(pool.map(autograde, roots))
+        for (root, _), group in zip(roots, groups):
+            with Gradebook(f"sqlite:///{root / 'gradebook.db'}") as gb:
+                for student, lesson, _ in subs:
+                    if student not in group:
+                        continue
+                    rows = found.setdefault((student, lesson), [])
+                    for nb in gb.find_submission(lesson, student).notebooks:
+                        for g in sorted(nb.grades, key=lambda g: g.name):
+                            hand = g.auto_score is None and g.manual_score is None  # a written answer
+                            rows.append(Grade(student, lesson, g.name,
+                                              None if hand else float(g.score), float(g.max_score)))
+            for student in group:
+                for lesson in ids:
+                    html = root / "feedback" / student / lesson / f"{lesson}.html"
+                    if html.exists():
+                        (Path(feedback) / student).mkdir(parents=True, exist_ok=True)
+                        shutil.copy(html, Path(feedback) / student / f"{lesson}.html")
+    grades = [g for student, lesson, _ in subs for g in found[(student, lesson)]]
     with open(csv_path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["student", "lesson", "exercise", "points", "max_points", "graded"])

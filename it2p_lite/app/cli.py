@@ -199,7 +199,7 @@ def _release(args) -> int:
 
 def _grade(args) -> int:
     from .assignments import grade
-    grades = grade(args.submitted, args.source, args.csv, args.feedback, args.lessons)
+    grades = grade(args.submitted, args.source, args.csv, args.feedback, args.lessons, jobs=args.jobs)
     totals: dict = {}
     for g in grades:
         got, most, by_hand = totals.get((g.student, g.lesson), (0.0, 0.0, 0.0))
@@ -346,6 +346,9 @@ def parser() -> argparse.ArgumentParser:
     gr.add_argument("--csv", default="grades.csv")
     gr.add_argument("--feedback", default="feedback")
     gr.add_argument("--lessons", nargs="*", default=None, metavar="NN", help="only these lessons")
+    gr.add_argument("--jobs", type=positive_int, default=1,
+                    help="students graded at once (default 1; each runs its notebooks in kernels of "
+                         "its own, and each lesson sets torch to 2 threads: keep 2 x N within the cores)")
     gr.set_defaults(fn=_grade)
 
     tl = sub.add_parser("time-lessons", help="run every lesson as CI does and print how long each takes")
