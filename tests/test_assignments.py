@@ -51,8 +51,14 @@ def test_every_exercise_of_the_source_is_marked_and_carries_points(path):
     assert len(set(ids)) == len(ids)
 
 
-def test_the_release_has_stubs_locked_graders_and_no_outputs(tmp_path):
-    written = A.release("notebooks", tmp_path)
+@pytest.fixture(scope="module")
+def released(tmp_path_factory) -> list:
+    """Every lesson's student version, released once for the tests below."""
+    return A.release("notebooks", tmp_path_factory.mktemp("release"))
+
+
+def test_the_release_has_stubs_locked_graders_and_no_outputs(released):
+    written = released
     assert [p.name for p in written] == [p.name for p in LESSONS]
     for src_path, rel_path in zip(LESSONS, written):
         src, rel = json.loads(src_path.read_text()), json.loads(rel_path.read_text())
@@ -79,8 +85,8 @@ def execute(path, cwd):
 
 
 @pytest.mark.parametrize("path", LESSONS, ids=lambda p: p.stem[:2])
-def test_a_release_runs_top_to_bottom_with_only_its_graders_failing(tmp_path, path):
-    rel, = A.release("notebooks", tmp_path, only=[path.stem[:2]])
+def test_a_release_runs_top_to_bottom_with_only_its_graders_failing(released, tmp_path, path):
+    rel, = (p for p in released if p.name == path.name)
     nb = execute(rel, tmp_path)
     failed = {k for k, c in enumerate(nb.cells) if c.cell_type == "code"
               and any(o.get("output_type") == "error" for o in c.outputs)}
@@ -144,6 +150,11 @@ def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_pla
                                                     else ("autograded", False)), r
     for student in ("alice", "bob"):
         assert (tmp_path / "feedback" / student / f"{path.stem}.html").stat().st_size > 1000
+
+
+def test_a_release_of_one_lesson_writes_that_lesson_only(released, tmp_path):
+    one, = A.release("notebooks", tmp_path, only=["00"])
+    assert one.name == LESSONS[0].name and one.read_text() == released[0].read_text()
 
 
 def test_bad_assignment_input_gets_one_line(tmp_path):

@@ -3,18 +3,19 @@ eqs. 3-5 and the question-extended commands of a turn): the same function as
 ``Text2Pickup.decode(feats, h, masks=...)`` in eval mode, computed with fewer passes.
 
 - batch norm in eval mode is a per-channel affine map: the one after each first
-  convolution is folded into that convolution's weights, the one before it merged with
-  the dropout mask and FiLM (all per-row, per-channel scalings) into one multiply-add;
+  convolution and the head's are folded into convolution weights, the one before it merged
+  with the dropout mask and FiLM (per-row, per-channel scalings) into one multiply-add;
 - the command's map h -> s x s is one input channel of each fuser (the concatenation of
-  ``decode``); its share of the 3x3 and 1x1 convolutions is computed once per run of equal
-  rows (the MC samples of one command share it) instead of once per row;
-- features stay channels-last, and with ``dtype=torch.bfloat16`` the convolutions and the
-  stream between them run in bfloat16 (oneDNN's AMX / AVX-512-BF16 kernels, several times
-  faster than float32 where the CPU has them); the heatmap logits come back in float32.
+  ``decode``); its share of the 3x3 and 1x1 convolutions is computed once for the rows
+  that share a command (the MC samples of eq. 3) and broadcast;
+- the stream between convolutions is kept as (n, s, s, c) float32, which the convolutions
+  read as channels-last; in bfloat16 (``dtype``) the convolutions run in oneDNN's bfloat16
+  kernels (AMX / AVX-512-BF16, several times faster where the CPU has them) with their
+  addition and ReLU in the same call; the heatmap logits come back in float32.
 
 In float32 it agrees with ``decode`` to rounding; in bfloat16 to about 1e-2 on logits of
-order 1 (``tests/test_fused.py``), and ``bench --agreement`` checks that the robot's
-decisions do not change.
+order 1 (``tests/test_fused.py``); ``bench --agreement`` counts the robot's decisions that
+change.
 """
 from __future__ import annotations
 
