@@ -103,15 +103,27 @@ class FusedDecoder:
         self.model, self.dtype = model, dtype
         self.single_dtype = dtype if single_dtype is None else single_dtype
         self._folded = {dt: _fold(model, dt) for dt in {self.dtype, self.single_dtype}}
-        self._feats_id, self._feats = None, None
+        self._image = {"feats": None, "skips": None}  # the image's skip features, converted once
+
+    def float32(self) -> "FusedDecoder":
+        """This decoder with every row in float32: the float32 weights folded once and the
+        image's converted features shared with it (itself when it is all float32)."""
+        if self.dtype == self.single_dtype == torch.float32:
+            return self
+        twin = FusedDecoder.__new__(FusedDecoder)
+        twin.model, twin.dtype, twin.single_dtype = self.model, torch.float32, torch.float32
+        folded = self._folded.get(torch.float32)
+        twin._folded = {torch.float32: folded if folded is not None else _fold(self.model, torch.float32)}
+        twin._image = self._image
+        return twin
 
     def _features(self, feats):
         """The image's skip features as (1, s, 2, s, 2, c) float32 (once per image)."""
-        if self._feats_id is not feats:
-            self._feats_id = feats
-            self._feats = [_nhwc(f).view(1, f.shape[2] // 2, 2, f.shape[3] // 2, 2, -1)
-                           for f in feats[1:]]  # (1, s, 2, s, 2, c): added to the upsampled
-        return self._feats
+        if self._image["feats"] is not feats:
+            self._image["feats"] = feats
+            self._image["skips"] = [_nhwc(f).view(1, f.shape[2] // 2, 2, f.shape[3] // 2, 2, -1)
+                                    for f in feats[1:]]  # (1, s, 2, s, 2, c): added to the upsampled
+        return self._image["skips"]
 
     @torch.no_grad()
     def __call__(self, feats, h: torch.Tensor, masks) -> torch.Tensor:

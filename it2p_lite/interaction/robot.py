@@ -17,7 +17,7 @@ from ..language import CommandBank
 from ..uncertainty import T_SAMPLES, dropout_masks, mc_dropout_heatmaps, mean_and_std
 from ..vocabulary import PAPER, Vocabulary
 from ..weights import load_t2p
-from .fused import FusedDecoder, fused_decoder
+from .fused import fused_decoder
 from .maps import augmented_commands, augmented_heatmaps, canonical_commands
 
 
@@ -47,7 +47,7 @@ class Robot:
         self.decoder = None if fused is None else fused_decoder(self.t2p, fused)
         #: the float32 decoder of the maps an early-stop rule sent back for all T samples
         self.exact_decoder = None if self.decoder is None or self.decoder.dtype == torch.float32 \
-            else FusedDecoder(self.t2p)
+            else self.decoder.float32()
         self.maps_kept = maps_kept
         self.early_stop = early_stop
         self.samples_used = None  #: how many MC samples the last computed maps took
