@@ -14,6 +14,7 @@ import time
 import urllib.request
 
 import pytest
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 from playwright.sync_api import sync_playwright
 
 from it2p_lite import data as D
@@ -111,14 +112,27 @@ def test_typing_a_command_and_clicking_an_answer_picks_the_meant_block(lab, data
             page.goto(lab, timeout=WAIT_MS)
             page.wait_for_function("window.jupyterapp && document.querySelector('.jp-Notebook')",
                                    timeout=WAIT_MS)
-            page.wait_for_function(
-                "window.jupyterapp.shell.currentWidget && window.jupyterapp.shell.currentWidget"
-                ".sessionContext && window.jupyterapp.shell.currentWidget.sessionContext.session"
-                " && window.jupyterapp.shell.currentWidget.sessionContext.session.kernel",
-                timeout=WAIT_MS)
-            page.evaluate("window.jupyterapp.commands.execute('notebook:run-all-cells')")
             box = page.locator(".widget-text input")
-            box.wait_for(timeout=WAIT_MS)
+            for attempt in range(3):  # a run sent while the kernel still connects can be lost
+                page.wait_for_function(
+                    "window.jupyterapp.shell.currentWidget && window.jupyterapp.shell.currentWidget"
+                    ".sessionContext && window.jupyterapp.shell.currentWidget.sessionContext.session"
+                    " && window.jupyterapp.shell.currentWidget.sessionContext.session.kernel"
+                    " && window.jupyterapp.shell.currentWidget.sessionContext.session.kernel.status"
+                    " === 'idle'", timeout=WAIT_MS)
+                # not awaited: the command's promise ends only when the cell has run
+                page.evaluate("() => { window.jupyterapp.commands.execute('notebook:run-all-cells'); }")
+                try:
+                    box.wait_for(timeout=WAIT_MS if attempt == 2 else 60_000)
+                    break
+                except PlaywrightTimeout:
+                    status = page.evaluate("() => window.jupyterapp.shell.currentWidget"
+                                           ".sessionContext.session.kernel.status")
+                    if attempt == 2:
+                        raise
+                    if status == "busy":  # it is running the cell: wait, do not send it again
+                        box.wait_for(timeout=WAIT_MS)
+                        break
             assert not page.locator("button.jupyter-button", has_text=answer).first.is_enabled(), \
                 "the answer buttons are off before the robot asks"
             box.fill(case.text)
