@@ -37,3 +37,46 @@ def test_this_one_succeeds_only_on_the_intended_block():
     assert answer(CASE, "this", CASE.text, VALID, pointed=(40, 98)).ok
     miss = answer(CASE, "this", CASE.text, VALID, pointed=(217, 81))
     assert not miss.ok and miss.done
+
+
+def test_answered_variants_are_shorter_commands_with_the_answer_at_the_end():
+    from it2p_lite.interaction.simulator import answered_variants
+    assert answered_variants("pick up the upper left green block") == [
+        "pick up the upper left block green", "pick up the green block upper left",
+        "pick up the left green block upper", "pick up the upper green block left"]
+    assert answered_variants("pick up the upper left block which color is green")[:2] == [
+        "pick up the upper left block green", "pick up the block which color is green upper left"]
+    # a place phrase goes whole ("at the ... corner"), its words as the answer says them
+    assert answered_variants("pick up the green block at the top right corner")[1] == \
+        "pick up the green block upper right"
+    # the form the simulator makes: an ambiguous test command + the answer's words
+    a = answer(CASE, "yellow", CASE.text, VALID)
+    assert extend_command(CASE.text, a) in answered_variants("pick up the upper purple block")
+    for nothing in ("pick up the red block", "pick up the block on the upper left",
+                    "pick up the red block between the green block and the blue block"):
+        assert answered_variants(nothing) == []
+
+
+def test_pickup_task_trains_the_share_answered_of_commands_as_variants(dataset):
+    import numpy as np
+    from it2p_lite.interaction.simulator import answered_variants
+    from it2p_lite.training.configs import TrainConfig, check_config
+    from it2p_lite.training.tasks import PickupTask, build_model
+
+    def texts(answered):
+        cfg = TrainConfig(max_train_images=4, commands_per_image=64, flip=False, answered=answered)
+        task = PickupTask(cfg, dataset, build_model(cfg))
+        rng = np.random.default_rng(0)
+        task.start_epoch(rng)
+        return task, task.examples(0, rng)[1]
+    task, plain = texts(0.0)
+    originals = {c.text for i in task.ids for c in dataset.commands[i]}
+    assert set(plain) <= originals
+    _, moved = texts(1.0)
+    variants = {v for t in originals for v in answered_variants(t)}
+    assert sum(t in variants for t in moved) > len(moved) / 2
+    assert set(moved) <= originals | variants
+    with pytest.raises(ValueError, match="answered"):
+        check_config(TrainConfig(answered=1.5))
+    with pytest.raises(ValueError, match="only t2p"):
+        check_config(TrainConfig(model="qgn", answered=0.3))

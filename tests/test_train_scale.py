@@ -24,6 +24,18 @@ def test_config_paper_is_the_papers_network_and_training(monkeypatch):
     assert (cfg.epochs, cfg.lr, cfg.amp, cfg.images_per_batch) == (2, 3e-4, "off", 8)
     lite = train_config(parser().parse_args(["train", "t2p"]))
     assert (lite.size, lite.images_per_batch, lite.commands_per_image) == ("lite", 4, 16)
+    assert lite.answered == 0.0
+    shipped = train_config(parser().parse_args(["train", "t2p", "--answered", "0.3"]))
+    assert shipped.answered == 0.3
+
+
+@pytest.mark.parametrize("bad", ["1.5", "-0.1", "nan", "some"])
+def test_answered_takes_a_share(bad, capsys, tmp_path):
+    with pytest.raises(SystemExit) as e:
+        main(["train", "t2p", "--run-dir", str(tmp_path), "--answered", bad])
+    assert e.value.code == 2
+    assert_cli_error(capsys.readouterr().err, "--answered")
+    assert not any(tmp_path.iterdir())
 
 
 def test_paper_size_network_takes_a_training_step_in_bf16_on_the_cpu(dataset, tmp_path, monkeypatch):

@@ -65,6 +65,17 @@ def level(text: str) -> float:
     return value
 
 
+def share(text: str) -> float:
+    """argparse type: a share from 0 to 1."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and 0 <= value <= 1):
+        raise argparse.ArgumentTypeError(f"expected a share from 0 to 1 (0.3: 30%), got {text}")
+    return value
+
+
 def writable_folder(text: str) -> str:
     """argparse type: a folder that is or can be made and written (checked, not made)."""
     path = Path(text)
@@ -95,7 +106,8 @@ def train_config(args):
     training for ``t2p --config paper``), then the flags given."""
     from ..training.configs import PAPER_TRAINING, TrainConfig, fast_mode
     cfg = TrainConfig(model=args.model, size=args.config, seed=args.seed, device=args.device,
-                      threads=args.threads, question_loss=args.question_loss, amp=args.amp)
+                      threads=args.threads, question_loss=args.question_loss, amp=args.amp,
+                      answered=args.answered)
     if args.config == "paper" and args.model == "t2p":
         for key, value in PAPER_TRAINING.items():
             setattr(cfg, key, value)
@@ -291,6 +303,10 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--question-loss", default="pairs", choices=["pairs", "any-valid"],
                    help="F_Q's loss: one cross-entropy per valid question (the paper's), or "
                         "the log of the total probability of the valid questions")
+    t.add_argument("--answered", type=share, default=0.0, metavar="P",
+                   help="t2p: train this share of the commands as a shorter command with the "
+                        "answer's words at its end, as the robot runs them after a question "
+                        "(the shipped F_T: 0.3)")
     t.set_defaults(fn=_train)
 
     ca = sub.add_parser("calibrate", help="ask-or-act's threshold for the shipped chooser, "

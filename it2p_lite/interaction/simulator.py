@@ -153,3 +153,44 @@ def unambiguous_case(ds: D.Dataset, command: D.Command) -> D.SimulatorCase:
     b = min(blocks, key=lambda b: (b.x - command.x) ** 2 + (b.y - command.y) ** 2)
     return D.SimulatorCase(command.image, command.text, command.x, command.y, b.colour,
                            block_position(ds, command.image, b.x, b.y))
+
+
+#: Words that lead into a place phrase ("on the left", "at the upper right corner").
+_PLACE_LEAD = {"on", "at", "in", "near"}
+
+
+def answered_variants(command: str, vocabulary: Vocabulary = PAPER) -> list[str]:
+    """The same block's command as a shorter command extended by an answer: the colour, or
+    the place, moved from inside the command to its end as the answer's words
+    (``extend_command``'s form), e.g. "pick up the upper left green block" ->
+    "pick up the upper left block green", "pick up the green block upper left",
+    "pick up the upper green block left". [] when the command names no colour and place
+    of its block alone (relational commands, "pick up the red block"). F_T trains on
+    these (``TrainConfig.answered``): the commands the robot runs after an answer."""
+    words = tokenize(command)
+    colours = [k for k, w in enumerate(words) if w in vocabulary.colours]
+    places = [k for k, w in enumerate(words) if w in _PLACE]
+    if sum(w.startswith("block") for w in words) != 1 or _RELATIONAL & set(words) \
+            or len(colours) > 1 or not places:
+        return []
+    labels = sorted({_PLACE[words[k]] for k in places}, key=["upper", "lower", "left", "right",
+                                                             "middle"].index)
+    out = []
+    if colours:  # the colour as the answer: "... which color is C" or the word C goes
+        c = colours[0]
+        drop = {c - 3, c - 2, c - 1, c} if words[c - 3:c] == ["which", "color", "is"] else {c}
+        out.append([w for k, w in enumerate(words) if k not in drop] + [words[c]])
+        # the place as the answer: its words, and "on the"/"at the" before them, "corner" after
+        drop = set(places)
+        first, last = places[0], places[-1]
+        if first >= 2 and words[first - 1] == "the" and words[first - 2] in _PLACE_LEAD:
+            drop |= {first - 2, first - 1}
+        if last + 1 < len(words) and words[last + 1] == "corner":
+            drop.add(last + 1)
+        out.append([w for k, w in enumerate(words) if k not in drop] + labels)
+    # one of two place words before "block" as the answer ("upper left block" -> "upper block left")
+    block = next(k for k, w in enumerate(words) if w.startswith("block"))
+    before = [k for k in places if k < block]
+    if len(before) == 2 and len(labels) == 2:
+        out += [[w for j, w in enumerate(words) if j != k] + [_PLACE[words[k]]] for k in before]
+    return [" ".join(v) for v in out]

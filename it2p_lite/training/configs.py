@@ -44,6 +44,7 @@ class TrainConfig:
     eval_every: int = 1              #: test accuracy every N epochs and after the last (0: never)
     question_loss: str = "pairs"     #: F_Q: "pairs" (the paper's) or "any-valid"
     amp: str = "auto"                #: mixed precision: "auto" (bf16 or fp16 on CUDA, off on CPU), "off", "bf16", "fp16"
+    answered: float = 0.0            #: F_T: share of commands trained as a shorter command + its answer
 
     @property
     def model_config(self):
@@ -70,6 +71,10 @@ def check_config(cfg: TrainConfig):
         raise ValueError(f"eval_every must be 0 (never) or more, got {cfg.eval_every!r}")
     if not (isinstance(cfg.lr, (int, float)) and math.isfinite(cfg.lr) and cfg.lr > 0):
         raise ValueError(f"lr must be a positive number, got {cfg.lr!r}")
+    if not (isinstance(cfg.answered, (int, float)) and 0 <= cfg.answered <= 1):
+        raise ValueError(f"answered must be a share between 0 and 1, got {cfg.answered!r}")
+    if cfg.answered and cfg.model != "t2p":
+        raise ValueError("answered: only t2p trains on commands extended by an answer")
     dev = cfg.device
     if dev != "cpu" and not (dev == "cuda" or (dev.startswith("cuda:") and dev[5:].isdigit())):
         raise ValueError(f"--device {dev}: expected cpu, cuda or cuda:N")

@@ -22,6 +22,7 @@ from ..baseline import Baseline, summed_word_vectors
 from ..evaluate import unambiguous_accuracy
 from ..hourglass import Text2Pickup, images_to_tensor
 from ..interaction.grounded import GroundedNet, allowed
+from ..interaction.simulator import answered_variants
 from ..language import CommandBank
 from ..questions import QuestionNet
 from ..uncertainty import ucb_map
@@ -54,7 +55,9 @@ def build_model(cfg: TrainConfig, vocabulary: Vocabulary = PAPER):
 # ---------------------------------------------------------------- the loop
 class PickupTask:
     """Batches and loss for Text2Pickup (eq. 2) and the baseline: a batch holds a few
-    images, each with several of its commands, so the image half runs once per image."""
+    images, each with several of its commands, so the image half runs once per image.
+    With ``cfg.answered`` > 0 that share of the commands that can be is trained in one of
+    their ``answered_variants`` (an answer's words at the end), the same target."""
 
     def __init__(self, cfg: TrainConfig, ds: D.Dataset, model, device: str = "cpu"):
         self.cfg, self.ds, self.model, self.device = cfg, ds, model, device
@@ -62,14 +65,15 @@ class PickupTask:
         self.ids = [i for i in ids if ds.commands.get(i)]
         self.images = load_images(ds, self.ids, cfg.model_config.input_size).to(device)
         self.bank = CommandBank()
+        self.variants: dict[str, list[str]] = {}  # command -> its answered_variants
         self.steps_per_epoch = math.ceil(len(self.ids) / cfg.images_per_batch)
 
     def start_epoch(self, rng):
         self.order = rng.permutation(len(self.ids))
 
-    def batch(self, step: int, rng):
-        """Step ``step``'s batch of the epoch: (images (B, 3, n_i, n_i), words, lengths,
-        index (N,): each command's image, xs, ys: its target in 250 px), mirrored at random."""
+    def examples(self, step: int, rng):
+        """Step ``step``'s examples of the epoch, mirrored at random: (images (B, 3, n_i, n_i),
+        texts, xs, ys: each command's target in 250 px, index: each command's image)."""
         cfg = self.cfg
         sel = self.order[step * cfg.images_per_batch:(step + 1) * cfg.images_per_batch]
         ims, texts, xs, ys, index = [], [], [], [], []
@@ -87,12 +91,22 @@ class PickupTask:
                               replace=len(cmds) < cfg.commands_per_image)
             for p in pick:
                 c = cmds[p]
-                texts.append(L.mirror_command(c.text, hflip, vflip) if (hflip or vflip) else c.text)
+                text = L.mirror_command(c.text, hflip, vflip) if (hflip or vflip) else c.text
+                if cfg.answered and rng.random() < cfg.answered:
+                    variants = self.variants.setdefault(text, answered_variants(text))
+                    if variants:
+                        text = variants[rng.integers(len(variants))]
+                texts.append(text)
                 xs.append(D.IMAGE_SIZE - 1 - c.x if hflip else c.x)
                 ys.append(D.IMAGE_SIZE - 1 - c.y if vflip else c.y)
                 index.append(k)
+        return torch.stack(ims), texts, xs, ys, index
+
+    def batch(self, step: int, rng):
+        """Step ``step``'s batch: (images, words, lengths, index (N,), xs, ys) (``examples``)."""
+        ims, texts, xs, ys, index = self.examples(step, rng)
         w, n = self.bank.batch(texts)
-        return torch.stack(ims), w.to(self.device), n, torch.tensor(index, device=self.device), xs, ys
+        return ims, w.to(self.device), n, torch.tensor(index, device=self.device), xs, ys
 
     def loss(self, step: int, rng) -> torch.Tensor:
         ims, w, n, index, xs, ys = self.batch(step, rng)
