@@ -157,8 +157,8 @@ def check_mc_dropout_heatmaps(fn) -> None:
     as it was), then the mean (eq. 4) and the standard deviation dividing by T (eq. 5).
 
     Compared with the reference under the same seed: the same masks give the same samples, so
-    M_p agrees to float rounding (1e-5) and M_u to 1e-4 (E[M^2] - M_p^2 and torch.std round
-    differently)."""
+    M_p agrees to float rounding (1e-5) and M_u's square to 1e-6 (E[M^2] - M_p^2 and
+    torch.std round differently; the square root would magnify that where M_u is near 0)."""
     fn = refuse_shortcuts(fn, mc_dropout_heatmaps)
     g = torch.Generator().manual_seed(40)
     cases = [(0, 20, 3, 1), (1, 7, 5, 2), (2, 2, 2, 3), (3, 30, 4, 4)]  # (net seed, T, words, mask seed)
@@ -210,11 +210,14 @@ def check_mc_dropout_heatmaps(fn) -> None:
                 hint = " (draw the masks right after torch.manual_seed(seed), in the one batched call)"
             raise AssertionError(f"{where}: M_p differs from the reference by up to "
                                  f"{float((gp - ref_p).abs().max()):.2e}{hint}")
-        if not torch.allclose(gu, ref_u, atol=1e-4):
+        # compared as variances: where the T samples nearly agree, the square root turns a
+        # rounding difference of 1e-8 in the variance into 1e-4 in M_u
+        var, ref_var = gu * gu, ref_u * ref_u
+        if not torch.allclose(var, ref_var, atol=1e-6):
             hint = ""
-            if torch.allclose(gu, ref_u * (T / (T - 1)) ** 0.5, atol=1e-4):
+            if torch.allclose(var, ref_var * T / (T - 1), atol=1e-6):
                 hint = " (that is the unbiased std, divided by T - 1: eq. 5 divides by T)"
-            elif torch.allclose(gu, ref_u ** 2, atol=1e-4):
+            elif torch.allclose(gu, ref_var, atol=1e-5):
                 hint = " (that is the variance: M_u is its square root)"
             raise AssertionError(f"{where}: M_u differs from the reference by up to "
                                  f"{float((gu - ref_u).abs().max()):.2e}{hint}")
