@@ -73,9 +73,10 @@ def test_demo_ask_asks_again_until_an_answer_names_a_known_word(dataset, tmp_pat
                        capture_output=True, timeout=TIMEOUT)
     out = r.stdout.decode("utf-8", "surrogateescape")
     assert r.returncode == 0, r.stderr
+    asked = next(l for l in out.splitlines() if l.startswith("Robot: ") and l.endswith(" one?"))
     sorry = ("Robot: Sorry, I understand yes, no, a colour (red, yellow, green, blue, purple) or a "
-             "place (upper, right, lower, left, middle). Purple one?")
-    assert out.splitlines().count(sorry) == 3, out
+             "place (upper, right, lower, left, middle). " + asked[len("Robot: "):])
+    assert out.splitlines().count(sorry) == 3, out  # the same question, asked again each time
     assert "Robot: picking up the purple block" in out
     assert not set(out) & {"\x1b", "\x00", "\x07"}
 

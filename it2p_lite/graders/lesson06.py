@@ -109,12 +109,13 @@ def check_simulator_answer(fn) -> None:
 
 
 #: Simulator cases (indices into ``ds.simulator_cases()``) that show every way a case ends
-#: under the paper's protocol with the shipped F_Q: a position "yes" (0) and a position
-#: answer (48), a colour "yes" (8) and a colour answer (80), a refused question (64, and 63
-#: where M_p's argmax was on the intended block), "This one?" answered "yes" (10) and "no"
-#: (11), and an answer after which F_T still picks another block (192). Most are cases that
-#: lesson 06 plays before its exercises.
-PLAY_CASES = (0, 48, 8, 80, 64, 63, 10, 11, 192)
+#: under the paper's protocol with the shipped F_Q: a position "yes" (5) and a position
+#: answer (48), a colour "yes" (64) and a colour answer (0), a refused question (2, and 6
+#: where M_p's argmax was on the intended block), "This one?" answered "no" (10), and an
+#: answer after which F_T still picks another block (52). "This one?" answered "yes" and a
+#: repeated word come from choosers that rank those first (``_RepeatFirst``, cases 3 and 0).
+#: Lesson 06 plays 0, 48, 2 and 52 before its exercises.
+PLAY_CASES = (5, 48, 64, 0, 2, 6, 10, 52)
 
 
 def _episode_fields(ep) -> dict:
@@ -167,7 +168,7 @@ def _play_hint(got: dict, ref: dict, case, first_pick, looked_elsewhere: bool) -
 
 
 class _RepeatFirst:
-    """A chooser whose ranking puts ``label`` (a word the command repeats) first."""
+    """A chooser whose ranking puts ``label`` first (a word the command repeats, or "this")."""
 
     def __init__(self, chooser, label):
         self.chooser, self.label, self.name = chooser, label, getattr(chooser, "name", "chooser")
@@ -179,11 +180,13 @@ class _RepeatFirst:
 def check_play_one_question(fn, robot, ds, chooser) -> None:
     """``fn(robot, ds, case, chooser)`` -> the ``loop.Episode`` of the paper's protocol on one
     simulator case (one question, its answer, the extended command, F_T once more), compared
-    with ``loop.play(robot, ds, case, policy.one_question(chooser))`` on the 9 cases of
-    ``PLAY_CASES``, and on case 0 with a chooser that ranks a repeated word first."""
+    with ``loop.play(robot, ds, case, policy.one_question(chooser))`` on the 8 cases of
+    ``PLAY_CASES``, on case 0 with a chooser that ranks a repeated word first and on case 3
+    with one that asks "This one?" first (M_p's argmax is on the intended block there)."""
     fn = refuse_shortcuts(fn, play, Policy.next_question)
     cases = ds.simulator_cases()
-    trials = [(k, chooser) for k in PLAY_CASES] + [(0, _RepeatFirst(chooser, "upper"))]
+    trials = [(k, chooser) for k in PLAY_CASES] + [(0, _RepeatFirst(chooser, "upper")),
+                                                   (3, _RepeatFirst(chooser, "this"))]
     refs = [_episode_fields(play(robot, ds, cases[k], one_question(c))) for k, c in trials]
     firsts = []
     for k, _ in trials:
@@ -201,7 +204,7 @@ def check_play_one_question(fn, robot, ds, chooser) -> None:
         hint = _play_hint(got, ref, case, firsts[j], looked_elsewhere=again == ref)
         shown = {key: v for key, v in got.items() if v != ref[key]}
         want = {key: ref[key] for key in shown}
-        chooser_said = " with a chooser that ranks 'upper' first" if ranker is not chooser else ""
+        chooser_said = f" with a chooser that ranks {ranker.label!r} first" if ranker is not chooser else ""
         raise AssertionError(f"case {k} (image {case.image}, {case.text!r}, meant: the {case.colour} "
                              f"block){chooser_said}: got {shown}, expected {want}{hint}")
     ends = sum(r["refused"] for r in refs), sum(r["questions"] == ["this"] for r in refs)
