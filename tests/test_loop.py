@@ -37,10 +37,14 @@ def test_lookahead_prefers_this_on_an_unambiguous_command(dataset, robot):
     assert la.ranked()[0] == "this" and confident(*robot.heatmaps(case.text))
 
 
-def test_lookahead_asks_on_an_ambiguous_command(dataset, robot):
+def test_lookahead_asks_about_the_other_kind_on_an_ambiguous_command(dataset, robot):
     robot.look(dataset.image(15))  # "the upper block": a purple one on the left, a yellow one on the right
-    ranked = G.lookahead(robot, "pick up the upper block").ranked()
-    assert ranked[0] in ("purple", "yellow")
+    la = G.lookahead(robot, "pick up the upper block")
+    questions = [q for q in la.ranked() if q != "this"]
+    # the command names a place, so its best question is a colour, one of the two candidates'
+    assert questions[0] in ("purple", "yellow")
+    # and acting now is far from sure: U(now) is near that of two blocks (0.5), not of one (0)
+    assert la.expected["this"] + G.QUESTION_MARGIN > 0.3
 
 
 def test_batched_lookahead_pass_equals_one_pass_per_command(dataset, robot):

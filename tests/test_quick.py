@@ -64,8 +64,10 @@ def test_sample_heat_gives_the_lessons_maps(t2p, image):
         r.look(image)
     a, b = exact.heatmaps(COMMAND), never.heatmaps(COMMAND)
     assert never.samples_used == 30 and never.early_stop.calls == 1
-    for x, y in zip(a, b):
-        assert torch.allclose(x, y, atol=1e-6)
+    # the same maps to float rounding: M_p to 1e-6; M_u, a square root of E[M^2] - M_p^2 (its
+    # batch holds other rows here, so other kernels round differently), to 1e-5
+    for x, y, tol in zip(a, b, (1e-6, 1e-5)):
+        assert torch.allclose(x, y, atol=tol)
     # the augmented and canonical maps ran in the same batch, and match their own pass
     assert torch.allclose(never.augmented_maps(COMMAND), exact.augmented_maps(COMMAND), atol=1e-5)
     assert torch.allclose(never.canonical_maps(), exact.canonical_maps(), atol=1e-5)
