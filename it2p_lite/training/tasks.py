@@ -93,7 +93,9 @@ class PickupTask:
                 c = cmds[p]
                 text = L.mirror_command(c.text, hflip, vflip) if (hflip or vflip) else c.text
                 if cfg.answered and rng.random() < cfg.answered:
-                    variants = self.variants.setdefault(text, answered_variants(text))
+                    variants = self.variants.get(text)
+                    if variants is None:  # once a command (setdefault would work it out each time)
+                        variants = self.variants[text] = answered_variants(text)
                     if variants:
                         text = variants[rng.integers(len(variants))]
                 texts.append(text)
