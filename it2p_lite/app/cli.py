@@ -53,12 +53,17 @@ def mc_samples_or_zero(text: str) -> int:
     return whole_number(text, 0, MAX_SAMPLES)
 
 
-def level(text: str) -> float:
-    """argparse type: a success level strictly between 0 and 1."""
+def _number(text: str) -> float:
+    """A command-line number, or argparse's one-line error."""
     try:
-        value = float(text)
+        return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def level(text: str) -> float:
+    """argparse type: a success level strictly between 0 and 1."""
+    value = _number(text)
     if not (math.isfinite(value) and 0 < value < 1):
         raise argparse.ArgumentTypeError(f"expected a level strictly between 0 and 1 "
                                          f"(0.98: 98%), got {text}")
@@ -67,10 +72,7 @@ def level(text: str) -> float:
 
 def share(text: str) -> float:
     """argparse type: a share from 0 to 1."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    value = _number(text)
     if not (math.isfinite(value) and 0 <= value <= 1):
         raise argparse.ArgumentTypeError(f"expected a share from 0 to 1 (0.3: 30%), got {text}")
     return value
