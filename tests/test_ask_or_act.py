@@ -79,6 +79,20 @@ def test_calibration_uses_training_images_in_the_test_mixture(dataset):
     assert np.mean(cal.scores[cal.ambiguous]) > np.mean(cal.scores[~cal.ambiguous])
 
 
+def test_held_out_choices_count_valid_best_questions_on_training_images(dataset):
+    from it2p_lite.training.calibration import held_out_choices
+    from it2p_lite.weights import load_qgn
+    with pytest.raises(ValueError, match="training images only"):
+        held_out_choices(dataset, load_t2p(), load_grounded(), {}, images=[dataset.test_ids[0]])
+    ids = split_train_images(dataset)[1][:6]
+    qgn = load_qgn()
+    got = held_out_choices(dataset, load_t2p(), load_grounded(), {"a": qgn, "b": qgn},
+                           images=ids, progress=False)
+    assert got["commands"] == sum(len(dataset.questions("ambiguous", i)) for i in ids) > 5
+    assert got["a"] == got["b"]  # the same network scores the same
+    assert 0.5 < got["a"]["fq"] <= 1 and 0.5 < got["a"]["combined"] <= 1
+
+
 def test_all_test_cases_and_what_the_simulator_accepts(dataset):
     cases = ask_or_act_cases(dataset)
     assert len(cases) == 1259 and sum(a for _, _, a in cases) == 265

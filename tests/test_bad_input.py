@@ -21,6 +21,7 @@ from it2p_lite.app import cli, demo
 from it2p_lite import data as D
 from it2p_lite.app.predict import MAX_LINE_BYTES, CasesError, Predictor, predict_cases
 from it2p_lite.uncertainty import ucb_map
+from it2p_lite.weights import WEIGHTS_DIR
 
 from helpers import assert_cli_error, assert_one_line_error, run_cli
 
@@ -429,6 +430,11 @@ CLI_ERRORS = [
     row("predict: a cases path holding ANSI escapes",
         lambda c: ["predict", "--cases", c.file("\x1b]0;owned\x07\x1b[2J.jsonl"), "--out", c.file("o.jsonl")],
         "\\x1b]0;owned\\x07\\x1b[2J.jsonl: cannot read the cases file"),
+    row("calibrate --compare-qgn: a folder with no weights",
+        lambda c: ["calibrate", "--compare-qgn", str(c.tmp), "--no-progress"], "no weights/manifest.json"),
+    row("calibrate --compare-qgn: an F_Q fitted on the calibration images",
+        lambda c: ["calibrate", "--compare-qgn", str(WEIGHTS_DIR),
+                   "--no-progress"], "its F_Q was trained on the calibration images too"),
     row("check-data: a folder name holding a newline",
         lambda c: ["check-data", c.file("gone\nerror: forged")], "gone\\nerror: forged"),
 ]

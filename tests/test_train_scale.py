@@ -69,7 +69,8 @@ def test_paper_size_network_takes_a_training_step_in_bf16_on_the_cpu(dataset, tm
     (["--eval-every", "-1"], "eval_every must be 0"),
     (["--lr", "nan"], "lr must be a positive number"),
     (["--epochs", "0"], None),  # argparse: "expected at least 1"
-], ids=["fp16-on-cpu", "negative-eval-every", "nan-lr", "zero-epochs"])
+    (["--held-out"], "held_out: only qgn has the choice"),
+], ids=["fp16-on-cpu", "negative-eval-every", "nan-lr", "zero-epochs", "held-out-t2p"])
 def test_bad_training_settings_get_a_one_line_error_before_any_work(argv, message, capsys, tmp_path):
     if message is None:
         with pytest.raises(SystemExit) as e:
@@ -84,3 +85,28 @@ def test_bad_training_settings_get_a_one_line_error_before_any_work(argv, messag
 def test_question_networks_train_on_the_cpu_only(capsys, tmp_path):
     assert main(["train", "qgn", "--device", "cuda", "--run-dir", str(tmp_path), "--no-ship"]) == 2
     assert "qgn trains on the CPU" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value, expected", [("", 2), ("1", 1), (" 3 ", 3), ("0", None),
+                                             ("two", None), ("-1", None)])
+def test_lesson_threads_read_it2p_threads(monkeypatch, value, expected):
+    from it2p_lite.training.configs import TrainConfig, lesson_threads
+    monkeypatch.setenv("IT2P_THREADS", value)
+    if expected is None:
+        with pytest.raises(ValueError, match="IT2P_THREADS must be a whole number of at least 1"):
+            lesson_threads()
+        return
+    assert lesson_threads() == expected == TrainConfig().threads
+
+
+def test_training_gives_the_callers_torch_threads_back(dataset, tmp_path):
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        cfg = T.TrainConfig(epochs=1, max_train_images=2, eval_every=0, threads=2)
+        seen = []
+        T.train(cfg, tmp_path, dataset, progress=False, log=lambda s: seen.append(torch.get_num_threads()))
+        assert 2 in seen  # it trained with its own
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)

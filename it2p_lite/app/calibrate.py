@@ -1,7 +1,8 @@
 """``python -m it2p_lite calibrate``: ask-or-act's threshold for the shipped grounded chooser
 (``training.calibration``), written beside it in the weights' manifest, where the default
 policy (``interaction.policy.shipped_policy``) reads it; ``--refusal``: the
-impossible-command threshold of the shipped F_T, written to ``weights/refusal.json``."""
+impossible-command threshold of the shipped F_T, written to ``weights/refusal.json``;
+``--compare-qgn RUN ...``: F_Q runs trained ``--held-out``, compared on the calibration images."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,9 +13,9 @@ from ..interaction.choosers import load_grounded
 import json
 import os
 
-from ..training.calibration import calibration_set, refusal_calibration
+from ..training.calibration import calibration_set, held_out_choices, refusal_calibration
 from ..training.loop import write_manifest
-from ..weights import REFUSAL, WEIGHTS_DIR, load_t2p, manifest
+from ..weights import REFUSAL, WEIGHTS_DIR, WeightsError, load_qgn, load_t2p, manifest
 
 
 def calibrate(ds: D.Dataset, directory=WEIGHTS_DIR, level: float = LEVEL,
@@ -46,3 +47,23 @@ def calibrate_refusal(ds: D.Dataset, directory=WEIGHTS_DIR, progress: bool = Tru
     tmp.write_text(json.dumps(entry, indent=1) + "\n")
     os.replace(tmp, path)
     return entry
+
+
+def compare_qgn(ds: D.Dataset, runs, progress: bool = True) -> dict:
+    """``held_out_choices`` of the F_Q of each run folder (its ``weights`` folder, or the
+    folder itself), with the shipped F_T and grounded chooser. Each F_Q must have been
+    trained ``--held-out``: one fitted on the calibration images would be judged on them."""
+    qgns = {}
+    for run in runs:
+        run = Path(run)
+        folder = run / "weights" if (run / "weights" / "manifest.json").exists() else run
+        if not (folder / "manifest.json").exists():
+            raise WeightsError(f"{run}: no weights/manifest.json (train qgn --run-dir {run})")
+        entry = manifest(folder).get("qgn")
+        if entry is None:
+            raise WeightsError(f"{folder / 'manifest.json'}: holds no qgn")
+        if not entry.get("config", {}).get("held_out"):
+            raise WeightsError(f"{run}: its F_Q was trained on the calibration images too "
+                               "(train qgn --held-out): it cannot be compared on them")
+        qgns[str(run)] = load_qgn(directory=folder)
+    return held_out_choices(ds, load_t2p(), load_grounded(), qgns, progress=progress)

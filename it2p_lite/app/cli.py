@@ -109,7 +109,7 @@ def train_config(args):
     from ..training.configs import PAPER_TRAINING, TrainConfig, fast_mode
     cfg = TrainConfig(model=args.model, size=args.config, seed=args.seed, device=args.device,
                       threads=args.threads, question_loss=args.question_loss, amp=args.amp,
-                      answered=args.answered)
+                      answered=args.answered, held_out=args.held_out)
     if args.config == "paper" and args.model == "t2p":
         for key, value in PAPER_TRAINING.items():
             setattr(cfg, key, value)
@@ -159,6 +159,15 @@ def _calibrate(args) -> int:
     from ..weights import WEIGHTS_DIR
     from .calibrate import calibrate, calibrate_refusal
     folder = WEIGHTS_DIR if args.weights == "package" else Path(args.weights)
+    if args.compare_qgn:
+        from .calibrate import compare_qgn
+        result = compare_qgn(D.load_dataset(args.data), args.compare_qgn,
+                             progress=not args.no_progress)
+        print(f"valid best question on the {result.pop('commands')} ambiguous commands of the "
+              "calibration images (F_Q alone / F_Q x grounded):")
+        for run, r in result.items():
+            print(f"  {run}: {100 * r['fq']:.2f}% / {100 * r['combined']:.2f}%")
+        return 0
     if args.refusal:
         e = calibrate_refusal(D.load_dataset(args.data), folder, progress=not args.no_progress)
         print(f"{folder / 'refusal.json'}: refusal threshold {e['tau']:.4f} from {e['images']} "
@@ -309,6 +318,10 @@ def parser() -> argparse.ArgumentParser:
                    help="t2p: train this share of the commands as a shorter command with the "
                         "answer's words at its end, as the robot runs them after a question "
                         "(the shipped F_T: 0.3)")
+    t.add_argument("--held-out", action="store_true",
+                   help="qgn: train on the chooser's training images only, keeping its "
+                        "calibration images (every 5th) out, where `calibrate --compare-qgn` "
+                        "compares runs")
     t.set_defaults(fn=_train)
 
     ca = sub.add_parser("calibrate", help="ask-or-act's threshold for the shipped chooser, "
@@ -320,6 +333,9 @@ def parser() -> argparse.ArgumentParser:
     ca.add_argument("--no-progress", action="store_true")
     ca.add_argument("--refusal", action="store_true",
                     help="instead: the threshold for refusing impossible commands (refusal.json)")
+    ca.add_argument("--compare-qgn", nargs="+", default=None, metavar="RUN_DIR",
+                    help="instead: compare F_Q runs trained with --held-out on the calibration "
+                         "images (how often their best question is a valid one)")
     ca.set_defaults(fn=_calibrate)
 
     pr = sub.add_parser("predict", help="predict a JSONL file of {image, command} cases")
@@ -366,7 +382,7 @@ def parser() -> argparse.ArgumentParser:
     gr.add_argument("--lessons", nargs="*", default=None, metavar="NN", help="only these lessons")
     gr.add_argument("--jobs", type=positive_int, default=1,
                     help="students graded at once (default 1; each runs its notebooks in kernels of "
-                         "its own, and each lesson sets torch to 2 threads: keep 2 x N within the cores)")
+                         "its own, with the cores / N torch threads each)")
     gr.set_defaults(fn=_grade)
 
     tl = sub.add_parser("time-lessons", help="run every lesson as CI does and print how long each takes")

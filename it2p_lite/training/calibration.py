@@ -1,6 +1,8 @@
 """Ask-or-act's calibration (``interaction.ask_or_act``): the act scores of commands from
 training images that the grounded chooser was not fitted on, and whether acting on each
 would be wrong; ``python -m it2p_lite calibrate`` writes the threshold beside the chooser.
+The same held-out images compare F_Q's training settings (``held_out_choices``) and give
+the refusal threshold's counterpart data (``refusal_calibration``, on all training images).
 
 Introduced in lesson 07 (``notebooks/07_beyond_the_paper.ipynb``).
 """
@@ -10,8 +12,13 @@ import numpy as np
 import torch
 
 from .. import data as D
+from ..hourglass import images_to_tensor
 from ..interaction.ask_or_act import AMBIGUOUS_SHARE, Calibration, act_score
 from ..interaction import impossible as I
+from ..interaction.grounded import combined_scores
+from ..language import CommandBank
+from ..questions import question_values
+from ..vocabulary import PAPER
 from .map_cache import feature_cache, heatmap_cache
 
 #: Every CALIBRATION_EVERY-th training image is kept out of the chooser's training: ask-or-act
@@ -85,3 +92,38 @@ def refusal_calibration(ds: D.Dataset, t2p, images=None, progress: bool = True) 
             "impossible_commands": len(impossible),
             "possible_refused": int((possible[named] < tau).sum()),
             "impossible_not_refused": int((impossible >= tau).sum())}
+
+
+@torch.no_grad()
+def held_out_choices(ds: D.Dataset, t2p, grounded_net, qgns: dict, images=None,
+                     progress: bool = True) -> dict:
+    """How often each F_Q of ``qgns`` ({name: network}), alone and with the grounded chooser
+    (``combined_scores``), puts a valid question first on the ``question_ambiguous``
+    commands of training images that neither was fitted on (default: the calibration
+    images of ``split_train_images``; F_Q must be trained ``--held-out``). "This one?" does
+    not count as valid here: on an ambiguous command it may point at the other block.
+    Returns {name: {"fq": share, "combined": share}} and "commands": how many."""
+    ids = split_train_images(ds)[1] if images is None else list(images)
+    if set(ids) & set(ds.test_ids):
+        raise ValueError("held-out choices must use training images only")
+    rows = [(i, c, [q for q in labels if q != "this"]) for i in ids
+            for c, labels in ds.questions("ambiguous", i).items()]
+    keys = [(i, c) for i, c, _ in rows]
+    maps = heatmap_cache(t2p, ds, keys, progress=progress)
+    feats = feature_cache(t2p, ds, keys, maps, progress=progress)
+    grounded_net.eval()
+    grounded = {k: grounded_net(f[None], g[None])[0] for k, (f, g) in feats.items()}
+    bank, out = CommandBank(), {"commands": len(rows)}
+    for name, qgn in qgns.items():
+        qgn.eval()
+        pictures = {i: images_to_tensor([ds.image(i)], qgn.heatmap_size) for i in set(ids)}
+        fq = combined = 0
+        for i, c, valid in rows:
+            m_p, m_u = (m.float() for m in maps[(i, c)])
+            w, n = bank.batch([c])
+            v_q = question_values(qgn, pictures[i], m_p, m_u, w, n)
+            fq += PAPER.labels[int(v_q.argmax())] in valid
+            both = combined_scores(v_q, grounded[(i, c)], c)
+            combined += PAPER.labels[int(both.argmax())] in valid
+        out[name] = {"fq": fq / max(1, len(rows)), "combined": combined / max(1, len(rows))}
+    return out

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import os
 import random
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -25,6 +25,20 @@ def fast_mode() -> bool:
     return os.environ.get("IT2P_FAST", "") not in ("", "0")
 
 
+THREADS = 2  #: torch threads of the lessons and the tests (the 2 cores of the course's laptop)
+
+
+def lesson_threads() -> int:
+    """The torch threads a lesson or the test suite uses: ``IT2P_THREADS`` when set (the
+    suite's two parallel workers run on one each), else ``THREADS``."""
+    value = os.environ.get("IT2P_THREADS", "").strip()
+    if not value:
+        return THREADS
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"IT2P_THREADS must be a whole number of at least 1, got {value!r}")
+    return int(value)
+
+
 @dataclass
 class TrainConfig:
     """Everything that decides a training run (recorded in checkpoints and the manifest)."""
@@ -38,13 +52,14 @@ class TrainConfig:
     warmup_steps: int = 100
     flip: bool = True                #: mirror augmentation with the position words swapped
     seed: int = 0
-    threads: int = 2
+    threads: int = field(default_factory=lesson_threads)  #: torch threads while training
     device: str = "cpu"
     max_train_images: int | None = None  #: a subset, for quick runs and tests
     eval_every: int = 1              #: test accuracy every N epochs and after the last (0: never)
     question_loss: str = "pairs"     #: F_Q: "pairs" (the paper's) or "any-valid"
     amp: str = "auto"                #: mixed precision: "auto" (bf16 or fp16 on CUDA, off on CPU), "off", "bf16", "fp16"
     answered: float = 0.0            #: F_T: share of commands trained as a shorter command + its answer
+    held_out: bool = False           #: F_Q: keep the calibration images out, as the chooser does
 
     @property
     def model_config(self):
@@ -75,6 +90,9 @@ def check_config(cfg: TrainConfig):
         raise ValueError(f"answered must be a share between 0 and 1, got {cfg.answered!r}")
     if cfg.answered and cfg.model != "t2p":
         raise ValueError("answered: only t2p trains on commands extended by an answer")
+    if cfg.held_out and cfg.model != "qgn":
+        raise ValueError("held_out: only qgn has the choice (the chooser always keeps the "
+                         "calibration images out; t2p and baseline train on all)")
     dev = cfg.device
     if dev != "cpu" and not (dev == "cuda" or (dev.startswith("cuda:") and dev[5:].isdigit())):
         raise ValueError(f"--device {dev}: expected cpu, cuda or cuda:N")

@@ -72,6 +72,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
           progress: bool = True, log=print, vocabulary: Vocabulary = PAPER, questions=None) -> dict:
     """Train (or resume) a run in ``run_dir``; returns its summary with per-epoch history.
 
+    It trains with ``cfg.threads`` torch threads and gives the caller's number back.
     After every epoch the model, optimiser, schedule, history and random states are saved
     atomically to ``run_dir/checkpoint.pt``; the same call resumes from there. Started by
     ``torchrun``, each process trains on its share of every epoch (``distributed.py``).
@@ -79,9 +80,11 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
     (``tasks.GroundedTask``)."""
     check_config(cfg)
     group = DP.setup(cfg.device)
+    threads = torch.get_num_threads()  # the caller's, given back (a lesson's kernel keeps its own)
     try:
         return _train(cfg, Path(run_dir), ds, progress, log, group, vocabulary, questions)
     finally:
+        torch.set_num_threads(threads)
         DP.teardown(group)
 
 

@@ -156,11 +156,15 @@ class QuestionTask:
     """Batches and loss for F_Q: cross-entropy over the 15 questions for every (command,
     valid question) pair, with M_p, M_u from the shipped F_T, mirrored at random (maps,
     image, command words and position labels together). ``progress=False`` hides the bar
-    of the M_p / M_u computation (``train.train(..., progress=False)`` passes it on)."""
+    of the M_p / M_u computation (``train.train(..., progress=False)`` passes it on).
+    ``cfg.held_out``: the chooser's training images only (``split_train_images``), so
+    that F_Q's settings can be compared on the calibration images
+    (``calibration.held_out_choices``)."""
 
     def __init__(self, cfg, ds: D.Dataset, model, t2p, progress: bool = True):
         self.cfg, self.ds, self.model = cfg, ds, model
-        ids = ds.train_ids[: cfg.max_train_images] if cfg.max_train_images else ds.train_ids
+        ids = split_train_images(ds)[0] if cfg.held_out else ds.train_ids
+        ids = ids[: cfg.max_train_images] if cfg.max_train_images else ids
         self.train_examples = question_examples(ds, ids)
         test_ids = ds.test_ids[:4] if cfg.max_train_images else ds.test_ids
         self.test_examples = question_examples(ds, test_ids)
