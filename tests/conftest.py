@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from it2p_lite import data as D
+from it2p_lite.training.configs import lesson_threads
 
 # The tests never download: fetch-data refuses every non-local address (an explicit setting
 # of it2p_lite.app.fetch, not a guess from pytest's variables).
@@ -12,7 +13,7 @@ os.environ["IT2P_OFFLINE"] = "1"
 
 @pytest.fixture(scope="session", autouse=True)
 def _threads():
-    torch.set_num_threads(2)
+    torch.set_num_threads(lesson_threads())
 
 
 @pytest.fixture(scope="session")

@@ -134,7 +134,7 @@ def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_pla
     submit(path, tmp_path, "bob", function, body)
     grades = A.grade(tmp_path / "submitted", "notebooks", tmp_path / "grades.csv",
                      tmp_path / "feedback", only=[lesson],
-                     jobs=2 if lesson == "00" else 1)  # both at once (00: light on torch), or in turn
+                     jobs=2)  # both students at once, their kernels on one thread each
     by_hand = {g.exercise for g in grades if g.by_hand}
     nb = json.loads(path.read_text())
     assert by_hand == {meta["grade_id"] for _, meta in investigations(nb)}  # left to the teacher

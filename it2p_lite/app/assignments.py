@@ -55,11 +55,16 @@ def lessons(source: str | os.PathLike = "notebooks") -> list[Path]:
     return found
 
 
-def _nbgrader(root: Path, *args: str) -> None:
+def _nbgrader(root: Path, *args: str, threads: int | None = None) -> None:
+    """Run nbgrader on the course folder ``root``; ``threads``: the torch threads of the
+    lesson kernels it starts (``IT2P_THREADS``; None: the lessons' own)."""
     db = f"sqlite:///{root / 'gradebook.db'}"
     cmd = [sys.executable, "-m", "nbgrader", *args, "--force", f"--CourseDirectory.root={root}",
            f"--CourseDirectory.db_url={db}", f"--ExecutePreprocessor.timeout={CELL_TIMEOUT_S}"]
-    r = subprocess.run(cmd, capture_output=True, text=True, cwd=root)
+    env = None
+    if threads is not None:
+        env = {**os.environ, "IT2P_THREADS": str(threads), "OMP_NUM_THREADS": str(threads)}
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=root, env=env)
     if r.returncode != 0:
         tail = " | ".join(line for line in r.stderr.strip().splitlines()[-4:] if line.strip())
         raise AssignmentError(f"nbgrader {' '.join(args)} failed: {tail}")
@@ -125,7 +130,9 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
     """Autograde every submission against the source lessons; write the points to
     ``csv_path`` (student, lesson, exercise, points, max_points) and each student's
     feedback to ``feedback/STUDENT/LESSON.html``. ``jobs``: how many students are graded
-    at once (each group of students in a course folder of its own, copied from one)."""
+    at once (each group of students in a course folder of its own, copied from one; with
+    more than one, their kernels share the cores: cores / jobs torch threads each, unless
+    ``IT2P_THREADS`` says otherwise)."""
     if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
         raise AssignmentError(f"jobs must be a whole number of at least 1, got {jobs!r}")
     found: dict[tuple[str, str], list[Grade]] = {}
@@ -146,10 +153,14 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
                     shutil.copy(nb, dest / f"{lesson}.ipynb")
             roots.append((root, sorted({lesson for st, lesson, _ in subs if st in group})))
 
+        threads = None
+        if len(roots) > 1 and not os.environ.get("IT2P_THREADS"):
+            threads = max(1, len(os.sched_getaffinity(0)) // len(roots))
+
         def autograde(root_and_lessons) -> None:
             root, their_lessons = root_and_lessons
             for lesson in their_lessons:
-                _nbgrader(root, "autograde", lesson)
+                _nbgrader(root, "autograde", lesson, threads=threads)
                 _nbgrader(root, "generate_feedback", lesson)
 
         with ThreadPoolExecutor(len(roots)) as pool:  # each runs nbgrader in processes of its own
