@@ -38,7 +38,8 @@ def test_answered_takes_a_share(bad, capsys, tmp_path):
     assert not any(tmp_path.iterdir())
 
 
-def test_paper_size_network_takes_a_training_step_in_bf16_on_the_cpu(dataset, tmp_path, monkeypatch):
+def _one_step(size, amp, dataset, tmp_path, monkeypatch):
+    """One epoch on 2 images; returns the summary, the stem's output dtype and the first weights."""
     seen = {}
     build = T.build_model
 
@@ -52,16 +53,29 @@ def test_paper_size_network_takes_a_training_step_in_bf16_on_the_cpu(dataset, tm
         return model
 
     monkeypatch.setattr(T, "build_model", spy)
-    cfg = T.TrainConfig(size="paper", **{**T.PAPER_TRAINING, "epochs": 1}, max_train_images=2,
-                        amp="bf16", eval_every=0, flip=False)
+    extra = {**T.PAPER_TRAINING, "epochs": 1} if size == "paper" else {"epochs": 1}
+    cfg = T.TrainConfig(size=size, **extra, max_train_images=2, amp=amp, eval_every=0, flip=False)
     summary = T.train(cfg, tmp_path, dataset, progress=False, log=lambda s: None)
-    assert seen["dtype"] == torch.bfloat16
     loss = summary["history"][0]["loss"]
     assert math.isfinite(loss) and 0 < loss < 1
     after = summary["model"].state_dict()
     changed = [k for k in after if after[k].dtype.is_floating_point and not torch.equal(after[k], seen["init"][k])]
-    assert changed and all(after[k].dtype == torch.float32 for k in changed)  # float32 master weights
+    assert changed and all(after[k].dtype == torch.float32 for k in changed)  # float32 weights
     assert summary["test_accuracy"] is None  # --eval-every 0
+    return summary, seen["dtype"]
+
+
+def test_paper_size_network_takes_a_training_step_on_the_cpu(dataset, tmp_path, monkeypatch):
+    summary, dtype = _one_step("paper", "off", dataset, tmp_path, monkeypatch)
+    assert dtype == torch.float32
+    assert sum(p.numel() for p in summary["model"].parameters()) > 18_000_000
+
+
+def test_a_bf16_training_step_keeps_float32_master_weights(dataset, tmp_path, monkeypatch):
+    """bfloat16 autocast on the CPU (the paper-size network in bf16 takes over 3 minutes a
+    step on a CPU without bf16 instructions; the layers are the same as the lite one's)."""
+    _, dtype = _one_step("lite", "bf16", dataset, tmp_path, monkeypatch)
+    assert dtype == torch.bfloat16
 
 
 @pytest.mark.parametrize("argv, message", [
