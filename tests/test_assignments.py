@@ -2,6 +2,7 @@
 version, and grading gives the points expected (``it2p_lite.app.assignments``)."""
 import csv
 import json
+import os
 import re
 
 import nbformat
@@ -175,3 +176,30 @@ def test_grade_command_totals_leave_written_answers_to_the_teacher(monkeypatch, 
     assert cli.main(["grade", str(tmp_path), "--csv", str(tmp_path / "g.csv")]) == 0
     out = capsys.readouterr().out
     assert "alice 06_interactive_loop: 3 of 7 points, 3 more to grade by hand" in out
+
+
+@pytest.mark.parametrize("jobs, it2p_threads, expected", [(2, None, "half"), (2, "1", None)])
+def test_students_graded_at_once_share_the_cores_torch_threads(monkeypatch, tmp_path, jobs,
+                                                               it2p_threads, expected):
+    """With --jobs 2 each student's kernels get half the cores (two kernels of 2 threads on
+    2 cores wait on each other); IT2P_THREADS, when set, is what every kernel reads itself."""
+    if it2p_threads is None:
+        monkeypatch.delenv("IT2P_THREADS", raising=False)
+    else:
+        monkeypatch.setenv("IT2P_THREADS", it2p_threads)
+    seen, real = [], A._nbgrader
+
+    def spy(root, *args, threads=None):
+        if args[0] != "autograde":
+            return real(root, *args, threads=threads)
+        seen.append(threads)
+        raise A.AssignmentError("stopped by the test")
+
+    monkeypatch.setattr(A, "_nbgrader", spy)
+    for student in ("alice", "bob"):
+        submit(LESSONS[0], tmp_path, student)
+    with pytest.raises(A.AssignmentError, match="stopped by the test"):
+        A.grade(tmp_path / "submitted", "notebooks", tmp_path / "g.csv", tmp_path / "fb",
+                only=["00"], jobs=jobs)
+    half = max(1, len(os.sched_getaffinity(0)) // 2)
+    assert seen and set(seen) == {half if expected == "half" else None}
