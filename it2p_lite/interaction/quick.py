@@ -25,9 +25,11 @@ from .policy import NeverStop, Policy
 FIRST_SAMPLES = 25    #: K, the samples drawn first
 # Read from 371 training cases (3 unambiguous and 3 ambiguous commands on every 7th
 # training image from the second): with K = 20 / 30 these margins kept 57% / 62% of them
-# early with 1 / 0 decisions unlike T = 100's (K = 25 here).
+# early with 1 / 0 decisions unlike T = 100's (K = 25 here). Read again for the F_T trained
+# with answered variants (K = 25): act margin 0.1 / 0.2 / 0.3 kept 60.6% / 59.3% / 56.3%
+# early with 4 / 2 / 1 decisions unlike T = 100's.
 PIXEL_Z = 3.0         #: standard errors by which M_p's argmax must lead every other cell
-ACT_MARGIN = 0.1      #: |act_score - tau| needed to trust act-or-ask
+ACT_MARGIN = 0.3      #: |act_score - tau| needed to trust act-or-ask
 QUESTION_MARGIN = 1.0  #: lead (log-probability) of the best allowed question over the next
 
 
