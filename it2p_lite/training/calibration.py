@@ -113,15 +113,19 @@ def held_out_choices(ds: D.Dataset, t2p, grounded_net, qgns: dict, images=None,
     feats = feature_cache(t2p, ds, keys, maps, progress=progress)
     grounded_net.eval()
     grounded = {k: grounded_net(f[None], g[None])[0] for k, (f, g) in feats.items()}
-    bank, out = CommandBank(), {"commands": len(rows)}
+    bank = CommandBank()
+    words = {c: bank.batch([c]) for _, c, _ in rows}      # the same for every F_Q
+    floats = {k: tuple(m.float() for m in maps[k]) for k in keys}
+    pictures: dict = {}                                    # {(image, F_Q's size): tensor}
+    out = {"commands": len(rows)}
     for name, qgn in qgns.items():
         qgn.eval()
-        pictures = {i: images_to_tensor([ds.image(i)], qgn.heatmap_size) for i in set(ids)}
         fq = combined = 0
         for i, c, valid in rows:
-            m_p, m_u = (m.float() for m in maps[(i, c)])
-            w, n = bank.batch([c])
-            v_q = question_values(qgn, pictures[i], m_p, m_u, w, n)
+            size = qgn.heatmap_size
+            if (i, size) not in pictures:
+                pictures[(i, size)] = images_to_tensor([ds.image(i)], size)
+            v_q = question_values(qgn, pictures[(i, size)], *floats[(i, c)], *words[c])
             fq += PAPER.labels[int(v_q.argmax())] in valid
             both = combined_scores(v_q, grounded[(i, c)], c)
             combined += PAPER.labels[int(both.argmax())] in valid

@@ -29,8 +29,8 @@ THREADS = 2  #: torch threads of the lessons and the tests (the 2 cores of the c
 
 
 def lesson_threads() -> int:
-    """The torch threads a lesson or the test suite uses: ``IT2P_THREADS`` when set (the
-    suite's two parallel workers run on one each), else ``THREADS``."""
+    """The torch threads a lesson or the test suite uses: ``IT2P_THREADS`` when set
+    (``grade --jobs N`` sets it to cores / N for the kernels it starts), else ``THREADS``."""
     value = os.environ.get("IT2P_THREADS", "").strip()
     if not value:
         return THREADS
