@@ -7,7 +7,6 @@ import re
 
 import nbformat
 import pytest
-from nbclient import NotebookClient
 
 from it2p_lite.app import assignments as A
 
@@ -78,24 +77,6 @@ def test_the_release_has_stubs_locked_graders_and_no_outputs(released):
             assert rel["cells"][grader]["metadata"]["editable"] is False  # locked
 
 
-def execute(path, cwd):
-    nb = nbformat.read(path, as_version=4)
-    NotebookClient(nb, timeout=900, allow_errors=True, kernel_name="python3",
-                   resources={"metadata": {"path": str(cwd)}}).execute()
-    return nb
-
-
-@pytest.mark.parametrize("path", LESSONS, ids=lambda p: p.stem[:2])
-def test_a_release_runs_top_to_bottom_with_only_its_graders_failing(released, tmp_path, path):
-    rel, = (p for p in released if p.name == path.name)
-    nb = execute(rel, tmp_path)
-    failed = {k for k, c in enumerate(nb.cells) if c.cell_type == "code"
-              and any(o.get("output_type") == "error" for o in c.outputs)}
-    graders = {k for k, c in enumerate(nb.cells) if c.cell_type == "code"
-               and c.metadata.get("nbgrader", {}).get("grade")}
-    assert failed == graders, f"cells failing that are no grader: {sorted(failed - graders)}"
-
-
 #: One planted error a lesson: (function, its wrong body, the exercise that loses its points).
 PLANTED = {
     "00": ("my_is_success", "return abs(px - x) < 20 and abs(py - y) < 20", "ex3-is_success"),
@@ -122,20 +103,51 @@ def submit(path, tmp_path, student, function=None, body=None) -> None:
                              flags=re.S)
             assert n == 1, function
         cell["source"] = src.splitlines(keepends=True)
-    (tmp_path / "submitted" / student).mkdir(parents=True)
+    (tmp_path / "submitted" / student).mkdir(parents=True, exist_ok=True)
     (tmp_path / "submitted" / student / path.name).write_text(json.dumps(nb))
+
+
+@pytest.fixture(scope="module")
+def graded(released, tmp_path_factory):
+    """Every lesson handed in by three students and graded in one go, the three at once
+    (``grade --jobs 3``, one torch thread a kernel): alice hands in the source (the reference
+    answers), bob the source with one planted error a lesson (``PLANTED``), carol the release
+    as handed out (every stub still raising). -> (folder, grades); the executed submissions
+    are in folder/autograded/STUDENT/."""
+    tmp = tmp_path_factory.mktemp("graded")
+    for path, rel in zip(LESSONS, released):
+        function, body, _ = PLANTED[path.stem[:2]]
+        submit(path, tmp, "alice")
+        submit(path, tmp, "bob", function, body)
+        (tmp / "submitted" / "carol").mkdir(parents=True, exist_ok=True)
+        (tmp / "submitted" / "carol" / path.name).write_text(rel.read_text())
+    grades = A.grade(tmp / "submitted", "notebooks", tmp / "grades.csv", tmp / "feedback", jobs=3,
+                     autograded=tmp / "autograded")
+    return tmp, grades
+
+
+@pytest.mark.parametrize("path", LESSONS, ids=lambda p: p.stem[:2])
+def test_a_release_runs_top_to_bottom_with_only_its_graders_failing(graded, path):
+    """carol's submission is the release untouched: run top to bottom by nbgrader, the cells
+    that fail are exactly the graders, and she gets none of their points."""
+    folder, grades = graded
+    nb = nbformat.read(folder / "autograded" / "carol" / path.name, as_version=4)
+    failed = {k for k, c in enumerate(nb.cells) if c.cell_type == "code"
+              and any(o.get("output_type") == "error" for o in c.outputs)}
+    graders = {k for k, c in enumerate(nb.cells) if c.cell_type == "code"
+               and c.metadata.get("nbgrader", {}).get("grade")}
+    assert graders and failed == graders, f"cells failing that are no grader: {sorted(failed - graders)}"
+    mine = [g for g in grades if g.student == "carol" and g.lesson == path.stem and not g.by_hand]
+    assert mine and all(g.points == 0 and g.max_points > 0 for g in mine), mine
 
 
 @pytest.mark.parametrize("path", LESSONS, ids=lambda p: p.stem[:2])
 def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_planted_error(
-        tmp_path, path):
+        graded, path):
+    folder, grades = graded
     lesson = path.stem[:2]
-    function, body, loses = PLANTED[lesson]
-    submit(path, tmp_path, "alice")
-    submit(path, tmp_path, "bob", function, body)
-    grades = A.grade(tmp_path / "submitted", "notebooks", tmp_path / "grades.csv",
-                     tmp_path / "feedback", only=[lesson],
-                     jobs=2)  # both students at once, their kernels on one thread each
+    _, _, loses = PLANTED[lesson]
+    grades = [g for g in grades if g.lesson == path.stem and g.student in ("alice", "bob")]
     by_hand = {g.exercise for g in grades if g.by_hand}
     nb = json.loads(path.read_text())
     assert by_hand == {meta["grade_id"] for _, meta in investigations(nb)}  # left to the teacher
@@ -144,13 +156,16 @@ def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_pla
     assert loses in most and all(points[("alice", e)] == (m, m) for e, m in most.items()), points
     for e, m in most.items():
         assert points[("bob", e)] == ((0, m) if e == loses else (m, m)), (e, points[("bob", e)])
-    rows = list(csv.DictReader(open(tmp_path / "grades.csv")))
-    assert len(rows) == 2 * (len(most) + len(by_hand)) and {r["student"] for r in rows} == {"alice", "bob"}
-    for r in rows:
-        assert (r["graded"], r["points"] == "") == (("by hand", True) if r["exercise"] in by_hand
+    rows = [r for r in csv.DictReader(open(folder / "grades.csv")) if r["lesson"] == path.stem]
+    assert len(rows) == 3 * (len(most) + len(by_hand))
+    assert {r["student"] for r in rows} == {"alice", "bob", "carol"}
+    for r in rows:  # a written answer is the teacher's, unless left blank (nbgrader: 0 points)
+        hand = r["exercise"] in by_hand and r["student"] != "carol"
+        assert (r["graded"], r["points"] == "") == (("by hand", True) if hand
                                                     else ("autograded", False)), r
-    for student in ("alice", "bob"):
-        assert (tmp_path / "feedback" / student / f"{path.stem}.html").stat().st_size > 1000
+        assert r["student"] != "carol" or float(r["points"]) == 0, r
+    for student in ("alice", "bob", "carol"):
+        assert (folder / "feedback" / student / f"{path.stem}.html").stat().st_size > 1000
 
 
 def test_a_release_of_one_lesson_writes_that_lesson_only(released, tmp_path):

@@ -8,7 +8,8 @@ grader is locked and worth points (cell metadata).
 - ``grade``: autograde a folder of submissions (``SUBMITTED/STUDENT/NN_name.ipynb``): one CSV row
   per student and exercise (points, of how many) and each student's feedback as HTML. An
   investigation's written answer (a markdown cell worth points) is left to the teacher: its
-  row has no points and says "by hand".
+  row has no points and says "by hand" (one left as the release's "YOUR ANSWER HERE" gets 0
+  from nbgrader itself).
 
 ``python -m it2p_lite release`` and ``python -m it2p_lite grade`` run them; nbgrader's own
 commands do the work in a temporary course folder, so nothing is left behind but the output.
@@ -71,13 +72,15 @@ def _nbgrader(root: Path, *args: str, threads: int | None = None) -> None:
 
 
 def _course(root: Path, notebooks: list[Path]) -> list[str]:
-    """A course folder with each notebook as an assignment of its own name; their ids."""
+    """A course folder with each notebook as an assignment of its own name; their ids.
+    One ``generate_assignment`` call releases them all (each call starts nbgrader anew,
+    about 3 s)."""
     ids = []
     for nb in notebooks:
         (root / "source" / nb.stem).mkdir(parents=True)
         shutil.copy(nb, root / "source" / nb.stem / nb.name)
-        _nbgrader(root, "generate_assignment", nb.stem)
         ids.append(nb.stem)
+    _nbgrader(root, "generate_assignment", ids[0] if len(ids) == 1 else "*")
     return ids
 
 
@@ -126,10 +129,12 @@ def _submissions(submitted: Path, ids: list[str]) -> list[tuple[str, str, Path]]
 
 def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
           csv_path: str | os.PathLike = "grades.csv", feedback: str | os.PathLike = "feedback",
-          only=None, jobs: int = 1) -> list[Grade]:
+          only=None, jobs: int = 1, autograded: str | os.PathLike | None = None) -> list[Grade]:
     """Autograde every submission against the source lessons; write the points to
     ``csv_path`` (student, lesson, exercise, points, max_points) and each student's
-    feedback to ``feedback/STUDENT/LESSON.html``. ``jobs``: how many students are graded
+    feedback to ``feedback/STUDENT/LESSON.html`` (and, with ``autograded``, each submission
+    as nbgrader executed it to ``autograded/STUDENT/LESSON.ipynb``: its outputs and errors,
+    beside the written answers to grade by hand). ``jobs``: how many students are graded
     at once (each group of students in a course folder of its own, copied from one; with
     more than one, their kernels share the cores: cores / jobs torch threads each, unless
     ``IT2P_THREADS`` says otherwise)."""
@@ -157,11 +162,11 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
         if len(roots) > 1 and not os.environ.get("IT2P_THREADS"):
             threads = max(1, len(os.sched_getaffinity(0)) // len(roots))
 
-        def autograde(root_and_lessons) -> None:
+        def autograde(root_and_lessons) -> None:  # every lesson of the folder in one call
             root, their_lessons = root_and_lessons
-            for lesson in their_lessons:
-                _nbgrader(root, "autograde", lesson, threads=threads)
-                _nbgrader(root, "generate_feedback", lesson)
+            which = their_lessons[0] if len(their_lessons) == 1 else "*"
+            _nbgrader(root, "autograde", which, threads=threads)
+            _nbgrader(root, "generate_feedback", which)
 
         with ThreadPoolExecutor(len(roots)) as pool:  # each runs nbgrader in processes of its own
             list(pool.map(autograde, roots))
@@ -182,6 +187,10 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
                     if html.exists():
                         (Path(feedback) / student).mkdir(parents=True, exist_ok=True)
                         shutil.copy(html, Path(feedback) / student / f"{lesson}.html")
+                    ran = root / "autograded" / student / lesson / f"{lesson}.ipynb"
+                    if autograded is not None and ran.exists():
+                        (Path(autograded) / student).mkdir(parents=True, exist_ok=True)
+                        shutil.copyfile(ran, Path(autograded) / student / f"{lesson}.ipynb")
     grades = [g for student, lesson, _ in subs for g in found[(student, lesson)]]
     with open(csv_path, "w", newline="") as f:
         w = csv.writer(f)

@@ -222,7 +222,8 @@ def _release(args) -> int:
 
 def _grade(args) -> int:
     from .assignments import grade
-    grades = grade(args.submitted, args.source, args.csv, args.feedback, args.lessons, jobs=args.jobs)
+    grades = grade(args.submitted, args.source, args.csv, args.feedback, args.lessons, jobs=args.jobs,
+                   autograded=args.autograded)
     totals: dict = {}
     for g in grades:
         got, most, by_hand = totals.get((g.student, g.lesson), (0.0, 0.0, 0.0))
@@ -379,6 +380,8 @@ def parser() -> argparse.ArgumentParser:
     gr.add_argument("--source", default="notebooks", help="the lessons (default notebooks/)")
     gr.add_argument("--csv", default="grades.csv")
     gr.add_argument("--feedback", default="feedback")
+    gr.add_argument("--autograded", default=None, metavar="DIR",
+                    help="also keep each submission as executed (DIR/STUDENT/NN_name.ipynb)")
     gr.add_argument("--lessons", nargs="*", default=None, metavar="NN", help="only these lessons")
     gr.add_argument("--jobs", type=positive_int, default=1,
                     help="students graded at once (default 1; each runs its notebooks in kernels of "
