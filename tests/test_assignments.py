@@ -109,19 +109,22 @@ def submit(path, tmp_path, student, function=None, body=None) -> None:
 
 @pytest.fixture(scope="module")
 def graded(released, tmp_path_factory):
-    """Every lesson handed in by three students and graded in one go, the three at once
-    (``grade --jobs 3``, one torch thread a kernel): alice hands in the source (the reference
-    answers), bob the source with one planted error a lesson (``PLANTED``), carol the release
-    as handed out (every stub still raising). -> (folder, grades); the executed submissions
-    are in folder/autograded/STUDENT/."""
+    """The lessons handed in by three students and graded in one go, two course folders at
+    once (``grade --jobs 2``, one torch thread a kernel): bob hands in every lesson's source
+    with one planted error (``PLANTED``), carol every lesson's release as handed out (every
+    stub still raising), alice lesson 00's source (the reference answers, end to end; that
+    every other lesson's reference answers pass their graders is what nbval's run of the
+    source shows, and bob's full marks on all but the planted exercise that nbgrader gives a
+    passing grader its points). -> (folder, grades); the executed submissions are in
+    folder/autograded/STUDENT/."""
     tmp = tmp_path_factory.mktemp("graded")
+    submit(LESSONS[0], tmp, "alice")
     for path, rel in zip(LESSONS, released):
         function, body, _ = PLANTED[path.stem[:2]]
-        submit(path, tmp, "alice")
         submit(path, tmp, "bob", function, body)
         (tmp / "submitted" / "carol").mkdir(parents=True, exist_ok=True)
         (tmp / "submitted" / "carol" / path.name).write_text(rel.read_text())
-    grades = A.grade(tmp / "submitted", "notebooks", tmp / "grades.csv", tmp / "feedback", jobs=3,
+    grades = A.grade(tmp / "submitted", "notebooks", tmp / "grades.csv", tmp / "feedback", jobs=2,
                      autograded=tmp / "autograded")
     return tmp, grades
 
@@ -147,24 +150,31 @@ def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_pla
     folder, grades = graded
     lesson = path.stem[:2]
     _, _, loses = PLANTED[lesson]
+    students = ("alice", "bob", "carol") if path == LESSONS[0] else ("bob", "carol")
     grades = [g for g in grades if g.lesson == path.stem and g.student in ("alice", "bob")]
     by_hand = {g.exercise for g in grades if g.by_hand}
     nb = json.loads(path.read_text())
     assert by_hand == {meta["grade_id"] for _, meta in investigations(nb)}  # left to the teacher
     points = {(g.student, g.exercise): (g.points, g.max_points) for g in grades if not g.by_hand}
-    most = {e: m for (_, e), (_, m) in points.items()}
-    assert loses in most and all(points[("alice", e)] == (m, m) for e, m in most.items()), points
+    most = {e: m for (_, _, meta) in exercises(nb) for e, m in [(meta["grade_id"], meta["points"])]}
+    assert loses in most and {e for (_, e) in points} == set(most), points
     for e, m in most.items():
         assert points[("bob", e)] == ((0, m) if e == loses else (m, m)), (e, points[("bob", e)])
+        if "alice" in students:
+            assert points[("alice", e)] == (m, m), (e, points[("alice", e)])
+    for _, grader, _ in exercises(nb):  # the source's run that nbval repeats: every grader passed
+        outputs = nb["cells"][grader]["outputs"]
+        assert outputs and all(o["output_type"] == "stream" for o in outputs), (path.name, grader)
+        assert "".join(outputs[0]["text"]).startswith("passed: "), (path.name, grader)
     rows = [r for r in csv.DictReader(open(folder / "grades.csv")) if r["lesson"] == path.stem]
-    assert len(rows) == 3 * (len(most) + len(by_hand))
-    assert {r["student"] for r in rows} == {"alice", "bob", "carol"}
+    assert len(rows) == len(students) * (len(most) + len(by_hand))
+    assert {r["student"] for r in rows} == set(students)
     for r in rows:  # a written answer is the teacher's, unless left blank (nbgrader: 0 points)
         hand = r["exercise"] in by_hand and r["student"] != "carol"
         assert (r["graded"], r["points"] == "") == (("by hand", True) if hand
                                                     else ("autograded", False)), r
         assert r["student"] != "carol" or float(r["points"]) == 0, r
-    for student in ("alice", "bob", "carol"):
+    for student in students:
         assert (folder / "feedback" / student / f"{path.stem}.html").stat().st_size > 1000
 
 

@@ -134,8 +134,11 @@ def test_a_signal_while_chromium_runs_leaves_nothing_behind(dataset, tmp_path, s
     (figures / "demo_scene.png").write_bytes(b"the last run's")
     env = {**os.environ, "PATH": f"{bin_}:{os.environ['PATH']}", "TMPDIR": str(tmp),
            "FAKE_CHROMIUM_PIDS": str(pids)}
+    # Ctrl-C's default action even where the tests run in a background job, whose commands
+    # start with SIGINT ignored (Python then keeps ignoring it, and the demo would not stop)
     p = subprocess.Popen([sys.executable, "-m", "it2p_lite", "demo", "--samples", "10", "--figures",
-                          str(figures)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          str(figures)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     started = []
     try:
         deadline = time.monotonic() + TIMEOUT
