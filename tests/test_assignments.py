@@ -212,11 +212,11 @@ def test_students_graded_at_once_share_the_cores_torch_threads(monkeypatch, tmp_
         monkeypatch.delenv("IT2P_THREADS", raising=False)
     else:
         monkeypatch.setenv("IT2P_THREADS", it2p_threads)
-    seen, real = [], A._nbgrader
+    seen = []
 
-    def spy(root, *args, threads=None):
+    def spy(root, *args, threads=None):  # what autograde is given; nbgrader itself not started
         if args[0] != "autograde":
-            return real(root, *args, threads=threads)
+            return None
         seen.append(threads)
         raise A.AssignmentError("stopped by the test")
 

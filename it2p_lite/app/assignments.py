@@ -143,8 +143,9 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
     found: dict[tuple[str, str], list[Grade]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         course = Path(tmp) / "course"
-        ids = _course(course, _chosen(source, only))
-        subs = _submissions(Path(submitted), ids)
+        chosen = _chosen(source, only)
+        subs = _submissions(Path(submitted), [nb.stem for nb in chosen])  # before nbgrader starts
+        ids = _course(course, chosen)
         students = sorted({student for student, _, _ in subs})
         groups = [students[k::jobs] for k in range(min(jobs, len(students)))]
         roots = []
