@@ -156,7 +156,7 @@ def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_pla
     nb = json.loads(path.read_text())
     assert by_hand == {meta["grade_id"] for _, meta in investigations(nb)}  # left to the teacher
     points = {(g.student, g.exercise): (g.points, g.max_points) for g in grades if not g.by_hand}
-    most = {e: m for (_, _, meta) in exercises(nb) for e, m in [(meta["grade_id"], meta["points"])]}
+    most = {meta["grade_id"]: meta["points"] for _, _, meta in exercises(nb)}
     assert loses in most and {e for (_, e) in points} == set(most), points
     for e, m in most.items():
         assert points[("bob", e)] == ((0, m) if e == loses else (m, m)), (e, points[("bob", e)])

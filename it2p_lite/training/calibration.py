@@ -121,8 +121,8 @@ def held_out_choices(ds: D.Dataset, t2p, grounded_net, qgns: dict, images=None,
     for name, qgn in qgns.items():
         qgn.eval()
         fq = combined = 0
+        size = qgn.heatmap_size
         for i, c, valid in rows:
-            size = qgn.heatmap_size
             if (i, size) not in pictures:
                 pictures[(i, size)] = images_to_tensor([ds.image(i)], size)
             v_q = question_values(qgn, pictures[(i, size)], *floats[(i, c)], *words[c])
