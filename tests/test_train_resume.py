@@ -30,6 +30,10 @@ def test_resume_after_interruption_equals_uninterrupted_run(dataset, tmp_path):
     a, b = full["model"].state_dict(), resumed["model"].state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert resumed["history"][-1]["loss"] < resumed["history"][0]["loss"] * 1.5
+    # F_T trains channels-last (the layout oneDNN convolves fastest), a resumed run too
+    convs = [m.weight for m in resumed["model"].modules()
+             if isinstance(m, torch.nn.Conv2d) and m.kernel_size == (3, 3)]
+    assert convs and all(w.is_contiguous(memory_format=torch.channels_last) for w in convs)
 
 
 def test_resume_refuses_another_configuration(dataset, tmp_path):

@@ -99,7 +99,7 @@ def _train(cfg: TrainConfig, run_dir: Path, ds, progress, log, group, vocabulary
     set_seed(cfg.seed, threads)
     ds = ds or D.load_dataset()
     model = build_model(cfg, vocabulary).to(group.device)
-    if cfg.model == "t2p":  # channels-last: oneDNN's convolutions (and their backward) ~30% faster on a CPU
+    if cfg.model == "t2p":  # channels-last: oneDNN runs its convolutions and their gradients faster
         model = model.to(memory_format=torch.channels_last)
     # F_Q and the grounded chooser learn from the shipped F_T's maps
     t2p = load_t2p() if cfg.model in ("qgn", "chooser") else None
