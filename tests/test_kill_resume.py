@@ -12,7 +12,7 @@ CHILD = r"""
 import sys, torch
 from it2p_lite.training.loop import TrainConfig, train
 cfg = TrainConfig(epochs=3, max_train_images=8, commands_per_image=8, warmup_steps=2,
-                  images_per_batch=2, eval_every=99, threads=1)
+                  images_per_batch=2, eval_every=0, threads=1)
 out = train(cfg, sys.argv[1], progress=False, log=lambda s: print(s, flush=True))
 torch.save(out["model"].state_dict(), sys.argv[2])
 """
