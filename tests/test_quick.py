@@ -86,6 +86,48 @@ def test_early_stop_keeps_the_first_samples(t2p, image):
     assert not torch.allclose(m_p, full[0])
 
 
+def test_the_fast_turn_leaves_out_only_maps_no_decision_reads(t2p, image):
+    """``Robot(augmented_rows=grounded.rows_read)``: the command's own row and the rows of
+    the questions that repeat it are not computed (NaN), the others are the full robot's;
+    the grounded logits agree on every allowed question (-inf on the rest), so act-or-ask
+    and the ranking are the same; asking for every row fills the rest in."""
+    from it2p_lite.interaction.ask_or_act import act_score
+    from it2p_lite.interaction.choosers import CombinedChooser, GroundedChooser
+    from it2p_lite.interaction.grounded import allowed, rows_read
+    full = Robot(t2p, samples=30, early_stop=Always(False))
+    part = Robot(t2p, samples=30, early_stop=Always(False), augmented_rows=rows_read)
+    for r in (full, part):
+        r.look(image)
+        r.heatmaps(COMMAND)
+    want = rows_read(COMMAND)
+    assert not want[0] and int(want.sum()) == 10  # left, yellow, upper left, lower left out
+    kept = part._augmented[(part.image_id, COMMAND)]
+    assert torch.equal(torch.isnan(kept[:, 0, 0]), ~want)
+    a, b = full.augmented_maps(COMMAND), part.augmented_maps(COMMAND, rows=want)
+    assert b is kept and torch.allclose(a[want], b[want], atol=1e-5)
+    ok = allowed(COMMAND)
+    combined = CombinedChooser()
+    g_full, g_part = (combined.grounded.scores(r, COMMAND, *r.heatmaps(COMMAND)) for r in (full, part))
+    assert torch.allclose(g_full[ok], g_part[ok], atol=1e-4)
+    assert torch.isfinite(g_full).all() and torch.isinf(g_part[~ok]).all()
+    assert abs(act_score(g_full, COMMAND) - act_score(g_part, COMMAND)) < 1e-5
+    c_full, c_part = (combined.scores(r, COMMAND, *r.heatmaps(COMMAND)) for r in (full, part))
+    assert torch.allclose(c_full, c_part, atol=1e-4)
+    assert combined.rank(full, COMMAND, *full.heatmaps(COMMAND)) == \
+        combined.rank(part, COMMAND, *part.heatmaps(COMMAND))
+    # the look-ahead asks for every row: computed then, and kept
+    every = part.augmented_maps(COMMAND)
+    assert not torch.isnan(every).any() and torch.allclose(every, a, atol=1e-5)
+    assert part.augmented_maps(COMMAND) is every
+    assert GroundedChooser().scores(part, COMMAND, *part.heatmaps(COMMAND)).isfinite().all()
+    with pytest.raises(TypeError, match="augmented_rows must be None or a function"):
+        Robot(t2p, augmented_rows=[True] * 15)
+    short = Robot(t2p, samples=30, early_stop=Always(False), augmented_rows=lambda c, v: [True] * 3)
+    short.look(image)
+    with pytest.raises(ValueError, match=r"augmented_rows gave \(3,\) rows for .*expected \(15,\)"):
+        short.heatmaps(COMMAND)
+
+
 def test_pixel_z_reads_the_lead_of_the_peak():
     g = torch.Generator().manual_seed(1)
     heat = torch.zeros(20, 8, 8)

@@ -16,6 +16,7 @@ import numpy as np
 
 from .. import data as D
 from ..interaction.evaluation import ask_or_act_cases, ask_or_act_row
+from ..interaction.grounded import rows_read
 from ..interaction.policy import shipped_policy
 from ..interaction.quick import FIRST_SAMPLES, QuickStop
 from ..interaction.robot import Robot
@@ -49,7 +50,8 @@ def agreement(ds: D.Dataset | None = None, cases=None, first: int = FIRST_SAMPLE
     cases = ask_or_act_cases(ds) if cases is None else cases
     ref_policy, fast_policy = shipped_policy(), shipped_policy()
     reference = Robot(t2p)
-    fast = Robot(reference.t2p, early_stop=QuickStop(fast_policy, first=first), fused=fused)
+    fast = Robot(reference.t2p, early_stop=QuickStop(fast_policy, first=first), fused=fused,
+                 augmented_rows=rows_read)
     t0 = time.perf_counter()
     ref = decisions(reference, ref_policy, ds, cases)
     t_ref = time.perf_counter() - t0

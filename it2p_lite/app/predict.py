@@ -28,6 +28,7 @@ import torch
 from .. import data as D
 from ..printable import printable
 from ..reading import read_command
+from ..interaction.grounded import rows_read
 from ..interaction.policy import Policy, pick_text, shipped_policy
 from ..interaction.quick import QuickStop
 from ..interaction.robot import Robot
@@ -62,7 +63,8 @@ class Predictor:
         early = QuickStop(self.policy) if quick and self.policy is not None else None
         self.robot = Robot(model, samples=samples, seed=seed, vocabulary=vocabulary,
                            maps_kept=BATCH_LINES, early_stop=early,
-                           fused=fused if quick else None)
+                           fused=fused if quick else None,
+                           augmented_rows=rows_read if quick else None)
         self.model = self.robot.t2p
         self.samples, self.seed = samples, seed
         self._last = None  # the command of the last ``heatmaps`` call

@@ -20,7 +20,7 @@ import torch
 from ..questions import question_values, rank_questions
 from ..uncertainty import BETA
 from ..weights import load_network, load_qgn
-from .grounded import GroundedNet, combined_scores, question_features
+from .grounded import GroundedNet, combined_scores, question_features, rows_read
 from .lookahead import SAME_KIND, lookahead
 
 
@@ -85,8 +85,10 @@ class FQChooser:
 class GroundedChooser:
     """The grounded chooser's logits (n_q,): F_T's maps of the command with each question's
     words (one batch) and of the canonical commands (once per image) turned into features
-    (``grounded.question_features``) and scored by ``GroundedNet``. The last results are
-    kept (``_Kept``)."""
+    (``grounded.question_features``) and scored by ``GroundedNet``; -inf for a question
+    whose map the robot left out (``Robot(augmented_rows=grounded.rows_read)``: only
+    questions that repeat the command, which no decision reads). The last results are kept
+    (``_Kept``)."""
     name = "grounded"
 
     def __init__(self, net=None):
@@ -99,10 +101,14 @@ class GroundedChooser:
         kept = self.kept.get(key, m_p, m_u)
         if kept is not None:
             return kept
-        f, g = question_features(command, m_p, m_u, robot.augmented_maps(command),
-                                 robot.canonical_maps(), robot.vocabulary)
+        aug = robot.augmented_maps(command, rows=rows_read(command, robot.vocabulary))
+        f, g = question_features(command, m_p, m_u, aug, robot.canonical_maps(), robot.vocabulary)
         self.net.eval()
         scores = self.net(f[None], g[None])[0]
+        left_out = torch.isnan(aug[:, 0, 0])  # rows the robot did not compute (augmented_rows)
+        left_out[0] = False
+        if left_out.any():  # questions that repeat the command: no decision reads them
+            scores = scores.masked_fill(left_out, float("-inf"))
         self.kept.put(key, m_p, m_u, scores)
         return scores
 

@@ -93,6 +93,16 @@ def allowed(command: str, vocabulary: Vocabulary = PAPER) -> torch.Tensor:
     return _allowed(command, vocabulary).clone()
 
 
+def rows_read(command: str, vocabulary: Vocabulary = PAPER) -> torch.Tensor:
+    """(1 + questions,) bool: the rows of ``augmented_maps(command)`` whose features feed a
+    logit that a decision reads: those of the ``allowed`` questions (not the command's own
+    row, nor a repeating question's: every user of the logits masks those). ``Robot`` on
+    the fast turn (``augmented_rows``) computes only these."""
+    rows = allowed(command, vocabulary)
+    rows[0] = False
+    return rows
+
+
 @functools.lru_cache(maxsize=4096)
 def _allowed(command: str, vocabulary: Vocabulary) -> torch.Tensor:
     return torch.tensor([not repeats(q, command, vocabulary) for q in vocabulary.labels])

@@ -38,11 +38,20 @@ class Robot:
     change with all T (``quick.QuickStop``), else from all T, in ``sample_heat``'s batches.
 
     ``fused``: ``sample_heat`` runs the top-down rows through ``fused.fused_decoder``:
-    ``"float32"`` or ``"bfloat16"`` (None: ``t2p.decode``)."""
+    ``"float32"`` or ``"bfloat16"`` (None: ``t2p.decode``).
+
+    ``augmented_rows``: None (all), or a function ``(command, vocabulary)`` -> bool
+    (1 + questions,) of the ``augmented_maps`` rows that ``sample_heat`` computes with the MC
+    samples (e.g. ``grounded.rows_read``); the rows left out are NaN until a caller asks
+    ``augmented_maps`` for them."""
 
     def __init__(self, t2p=None, samples: int = T_SAMPLES, seed: int = 0,
                  vocabulary: Vocabulary = PAPER, maps_kept: int = MAPS_KEPT, early_stop=None,
-                 fused: str | None = None):
+                 fused: str | None = None, augmented_rows=None):
+        if augmented_rows is not None and not callable(augmented_rows):
+            raise TypeError(f"augmented_rows must be None or a function (command, vocabulary) -> "
+                            f"bool rows, got {type(augmented_rows).__name__}")
+        self.augmented_rows = augmented_rows
         self.t2p = t2p if t2p is not None else load_t2p()
         self.decoder = None if fused is None else fused_decoder(self.t2p, fused)
         #: the float32 decoder of the maps an early-stop rule sent back for all T samples
@@ -126,15 +135,22 @@ class Robot:
         return maps
 
     @torch.no_grad()
-    def augmented_maps(self, command: str) -> torch.Tensor:
+    def augmented_maps(self, command: str, rows=None) -> torch.Tensor:
         """F_T's maps (1 + questions, 64, 64) of the command and of the command with each
-        question's words appended (``maps.augmented_commands``), dropout off, one batch
-        (kept for the image when ``sample_heat`` computed them with the MC samples)."""
+        question's words appended (``maps.augmented_commands``), dropout off, one batch.
+        Kept for the image when ``sample_heat`` computed them with the MC samples; those
+        are returned if they have every row of ``rows`` (bool (1 + questions,), default
+        all; the rows ``augmented_rows`` left out are NaN), else all are computed."""
         kept = self._augmented.get((self.image_id, command))
         if kept is not None:
-            return kept
-        return augmented_heatmaps(self.t2p, self.features(), self.bank,
+            missing = torch.isnan(kept[:, 0, 0])
+            if not (missing if rows is None else missing & torch.as_tensor(rows, dtype=torch.bool)).any():
+                return kept
+        maps = augmented_heatmaps(self.t2p, self.features(), self.bank,
                                   augmented_commands(command, self.vocabulary))
+        if kept is not None:
+            self._augmented[(self.image_id, command)] = maps
+        return maps
 
     @torch.no_grad()
     def states(self, commands: list[str]) -> torch.Tensor:
@@ -175,11 +191,12 @@ class Robot:
             raise ValueError(f"samples {start}:{stop} are not within the robot's T = {self.samples}")
         k = stop - start
         h_commands = self.states(list(commands))  # a command that cannot be read raises here
-        extra = []  # (command, its augmented commands) not yet kept
+        extra = []  # (command, its augmented rows computed here) not yet kept
         for c in dict.fromkeys(commands):
             if (self.image_id, c) not in self._augmented:
-                extra.append((c, augmented_commands(c, self.vocabulary)))
-        texts = [t for _, aug in extra for t in aug]
+                extra.append((c, self._rows_computed(c)))
+        texts = [t for c, rows in extra
+                 for t, r in zip(augmented_commands(c, self.vocabulary), rows.tolist()) if r]
         n_aug = len(texts)
         if self._canonical is None:  # the image's first command: its canonical maps too
             texts += canonical_commands(self.vocabulary)
@@ -195,14 +212,27 @@ class Robot:
         at = k * len(commands)  # the MC rows, then the rows without dropout: never one chunk
         heat = torch.cat([decode(feats, rows[i:min(i + chunk, end)], [m[i:min(i + chunk, end)] for m in masks])
                           for begin, end in ((0, at), (at, len(rows))) for i in range(begin, end, chunk)])
-        for c, aug in extra:
-            self._augmented[(self.image_id, c)] = heat[at:at + len(aug)].clone()
-            at += len(aug)
+        for c, rows in extra:
+            maps = heat.new_full((len(rows), *heat.shape[1:]), float("nan"))
+            maps[rows] = heat[at:at + int(rows.sum())]
+            self._augmented[(self.image_id, c)] = maps
+            at += int(rows.sum())
         while len(self._augmented) > AUGMENTED_KEPT:
             self._augmented.popitem(last=False)
         if len(texts) > n_aug:
             self._canonical = heat[at:].clone()
         return [heat[j * k:(j + 1) * k].clone() for j in range(len(commands))]
+
+    def _rows_computed(self, command: str) -> torch.Tensor:
+        """(1 + questions,) bool: the augmented rows ``sample_heats`` computes for ``command``."""
+        n = len(self.vocabulary.labels)
+        if self.augmented_rows is None:
+            return torch.ones(n, dtype=torch.bool)
+        rows = torch.as_tensor(self.augmented_rows(command, self.vocabulary), dtype=torch.bool)
+        if rows.shape != (n,):
+            raise ValueError(f"augmented_rows gave {tuple(rows.shape)} rows for {command!r}, "
+                             f"expected ({n},)")
+        return rows
 
     @torch.no_grad()
     def prepare(self, commands: list[str]) -> None:
