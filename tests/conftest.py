@@ -10,6 +10,21 @@ from it2p_lite.training.configs import lesson_threads
 # of it2p_lite.app.fetch, not a guess from pytest's variables).
 os.environ["IT2P_OFFLINE"] = "1"
 
+# pytest-xdist's workers (pyproject's addopts: up to two) share the cores: unless
+# IT2P_THREADS says otherwise, each worker and the notebook kernels it starts use
+# cores / workers torch threads, 1 or 2 (the counts the notebooks' outputs are checked at;
+# more threads a worker on 2 cores left the suite twice as slow).
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT") or 0)
+_USERS_THREADS = os.environ.get("IT2P_THREADS") or None
+if _WORKERS > 1 and _USERS_THREADS is None:
+    os.environ["IT2P_THREADS"] = str(max(1, min(2, len(os.sched_getaffinity(0)) // _WORKERS)))
+
+
+@pytest.fixture
+def suite_workers():
+    """(pytest-xdist's workers, 0 without it; IT2P_THREADS as the user set it, or None)."""
+    return _WORKERS, _USERS_THREADS
+
 
 @pytest.fixture(scope="session", autouse=True)
 def _threads():
