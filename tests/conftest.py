@@ -26,8 +26,10 @@ def suite_workers():
     return _WORKERS, _USERS_THREADS
 
 
-@pytest.fixture(scope="session", autouse=True)
+@pytest.fixture(autouse=True)
 def _threads():
+    """Each test starts with the suite's torch threads (a command run in-process, ``bench``
+    say, sets its own and keeps them)."""
     torch.set_num_threads(lesson_threads())
 
 
