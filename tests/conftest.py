@@ -28,8 +28,7 @@ def suite_workers():
 
 @pytest.fixture(autouse=True)
 def _threads():
-    """Each test starts with the suite's torch threads (a command run in-process, ``bench``
-    say, sets its own and keeps them)."""
+    """Each test starts with the suite's torch threads, whatever the test before it set."""
     torch.set_num_threads(lesson_threads())
 
 

@@ -116,7 +116,7 @@ def test_lesson_threads_read_it2p_threads(monkeypatch, value, expected):
 def test_the_suites_workers_do_not_ask_for_more_threads_than_the_cores(suite_workers):
     """Under pytest-xdist (pyproject's addopts) the workers together use no more torch threads
     than there are cores, unless IT2P_THREADS says otherwise (conftest.py; on 2 cores, 2
-    workers of 2 threads ran the suite in 22 min, of 1 thread in under 10), and at most 2
+    workers of 2 threads ran the suite in 22 min, of 1 thread in 10-12), and at most 2
     a worker, the counts the notebooks' outputs are checked at."""
     import os
     from it2p_lite.training.configs import lesson_threads

@@ -443,6 +443,8 @@ def main(argv=None) -> int:
     args = parser().parse_args(argv)
     in_main_thread = threading.current_thread() is threading.main_thread()
     before = signal.signal(signal.SIGTERM, _terminated) if in_main_thread else None
+    torch = sys.modules.get("torch")  # not imported here: some commands load no torch
+    threads = torch.get_num_threads() if torch is not None else None
     try:
         return args.fn(args)
     except KeyboardInterrupt as e:
@@ -457,3 +459,5 @@ def main(argv=None) -> int:
     finally:
         if in_main_thread:
             signal.signal(signal.SIGTERM, signal.SIG_DFL if before is None else before)
+        if threads is not None:  # a command sets its own torch threads: the caller's come back
+            torch.set_num_threads(threads)
