@@ -10,11 +10,15 @@ commands, the grounded chooser's features), kept between runs because they take 
 - Writes go to a temporary file that is renamed over the old one, under a lock that
   also merges what another process wrote meanwhile: two processes filling one cache keep
   both's entries. A file that cannot be read counts as empty and is rewritten.
+- ``remember`` keeps one small result (a training run's history, say) under everything it
+  depends on (``package_digest``: the package's own files), computed once even when several
+  processes ask for it at the same time (a lesson graded for a class).
 """
 from __future__ import annotations
 
 import fcntl
 import hashlib
+import json
 import os
 import tempfile
 from contextlib import contextmanager
@@ -37,6 +41,18 @@ def model_digest(model: torch.nn.Module) -> str:
         t = t.detach().cpu().contiguous()
         h.update(f"{name}:{tuple(t.shape)}:{t.dtype};".encode())
         h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
+def package_digest() -> str:
+    """sha256 of this package's own files (code and shipped weights; not ``__pycache__``):
+    what a result of its code depends on, so that any change to it is a new entry."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*")):
+        if p.is_file() and "__pycache__" not in p.parts:
+            h.update(f"{p.relative_to(root).as_posix()}:{p.stat().st_size};".encode())
+            h.update(p.read_bytes())
     return h.hexdigest()
 
 
@@ -97,3 +113,71 @@ def write(path: Path, entries: dict, names: tuple[str, str]) -> None:
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
+
+
+def remember(kind: str, depends_on: dict, compute):
+    """``compute()``'s value, kept as JSON in the cache folder under ``kind`` and what it
+    ``depends_on`` (JSON too: settings, digests, versions), and read from there when asked
+    again. It is computed once, also when several processes ask at the same time: the first
+    computes under the entry's lock, the others wait and then read its file. The value comes
+    back as JSON gives it (a tuple as a list), the first time as well. A file that cannot be
+    read is computed again; where the folder cannot be written the value is computed and
+    returned, not kept."""
+    key = hashlib.sha256(json.dumps([FORMAT, kind, depends_on], sort_keys=True).encode()).hexdigest()
+    path = cache_dir() / f"{kind}-v{FORMAT}-{key[:16]}.json"
+    found = _read_json(path)
+    if found is not None:
+        return found[0]
+    with _lock_if_can(path) as locked:
+        found = _read_json(path) if locked else None  # computed by another while we waited?
+        if found is not None:
+            return found[0]
+        value = json.loads(json.dumps(compute()))  # as a later read will give it
+        if locked:
+            _write_json(path, {"kind": kind, "depends_on": depends_on, "value": value})
+        return value
+
+
+@contextmanager
+def _lock_if_can(path: Path):
+    """``_locked``, yielding True; False (and no lock) where the folder cannot be written."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(path.with_name(path.name + ".lock"), "w")
+    except OSError:
+        yield False
+        return
+    with lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield True
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _read_json(path: Path):
+    """(value,) of a ``remember`` file, or None when there is none or it is damaged."""
+    try:
+        return (json.loads(path.read_text())["value"],)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _write_json(path: Path, data: dict) -> None:
+    """Write ``data`` to a temporary name and rename it to ``path``; a full or read-only
+    disk leaves no file (the value is still returned, ``remember``)."""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    except OSError:
+        return
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps(data))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError:
+        Path(tmp).unlink(missing_ok=True)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -306,6 +306,17 @@ class Dataset:
         p = self.root / f"question_{kind}" / f"{i:04d}.npz"
         return load_question_file(p) if p.exists() else {}
 
+    def digest(self) -> str:
+        """sha256 of the dataset as this object holds it: its text (commands, ambiguous
+        commands, simulator cases) and every file of its folder (images, question lists)."""
+        h = hashlib.sha256(repr((sorted(self.commands.items()), sorted(self.ambiguous.items()),
+                                 sorted(self.simulator.items()))).encode())
+        for f in sorted(Path(self.root).rglob("*")):
+            if f.is_file():
+                h.update(f"{f.relative_to(self.root).as_posix()}:{f.stat().st_size};".encode())
+                h.update(f.read_bytes())
+        return h.hexdigest()
+
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """Read an image file of any size and channel layout as uint8 RGB (H, W, 3), the way up
