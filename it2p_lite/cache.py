@@ -84,14 +84,37 @@ def read(path: Path, names: tuple[str, str]) -> dict:
 
 
 @contextmanager
-def _locked(path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_name(path.name + ".lock"), "w") as lock:
+def _locked(path: Path, required: bool = True):
+    """Hold ``path``'s lock file (exclusive) and yield True; with ``required=False``, where
+    the folder cannot be written, yield False and hold nothing."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(path.with_name(path.name + ".lock"), "w")
+    except OSError:
+        if required:
+            raise
+        yield False
+        return
+    with lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            yield
+            yield True
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _replace(path: Path, mode: str, dump) -> None:
+    """``dump(f)`` into a temporary file beside ``path``, synced, then renamed over it."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, mode) as f:
+            dump(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def write(path: Path, entries: dict, names: tuple[str, str]) -> None:
@@ -103,16 +126,7 @@ def write(path: Path, entries: dict, names: tuple[str, str]) -> None:
         items = sorted(merged.items())
         data = {"images": [k[0] for k, _ in items], "commands": [k[1] for k, _ in items],
                 names[0]: [v[0] for _, v in items], names[1]: [v[1] for _, v in items]}
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                torch.save(data, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        _replace(path, "wb", lambda f: torch.save(data, f))
 
 
 def remember(kind: str, depends_on: dict, compute):
@@ -128,7 +142,7 @@ def remember(kind: str, depends_on: dict, compute):
     found = _read_json(path)
     if found is not None:
         return found[0]
-    with _lock_if_can(path) as locked:
+    with _locked(path, required=False) as locked:
         found = _read_json(path) if locked else None  # computed by another while we waited?
         if found is not None:
             return found[0]
@@ -136,23 +150,6 @@ def remember(kind: str, depends_on: dict, compute):
         if locked:
             _write_json(path, {"kind": kind, "depends_on": depends_on, "value": value})
         return value
-
-
-@contextmanager
-def _lock_if_can(path: Path):
-    """``_locked``, yielding True; False (and no lock) where the folder cannot be written."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        lock = open(path.with_name(path.name + ".lock"), "w")
-    except OSError:
-        yield False
-        return
-    with lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield True
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def _read_json(path: Path):
@@ -164,20 +161,9 @@ def _read_json(path: Path):
 
 
 def _write_json(path: Path, data: dict) -> None:
-    """Write ``data`` to a temporary name and rename it to ``path``; a full or read-only
-    disk leaves no file (the value is still returned, ``remember``)."""
+    """``data`` as the file ``path`` (atomically); a full or read-only disk leaves no file
+    (``remember`` still returns the value)."""
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+        _replace(path, "w", lambda f: f.write(json.dumps(data)))
     except OSError:
-        return
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(json.dumps(data))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except OSError:
-        Path(tmp).unlink(missing_ok=True)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        pass
