@@ -1,4 +1,5 @@
 import json
+import os
 
 import pytest
 
@@ -6,7 +7,7 @@ from it2p_lite import data as D
 from it2p_lite.app import fetch
 from it2p_lite.app.predict import CasesError, Predictor, predict_cases
 
-from helpers import run_cli
+from helpers import assert_one_line_error, run_cli
 
 
 def test_predict_cli_matches_api_in_each_image_own_pixels(dataset, tmp_path):
@@ -44,7 +45,9 @@ def test_predict_names_the_bad_line_and_keeps_earlier_ones(dataset, tmp_path):
 
 
 def test_bench_json_last_line(dataset):
-    r = run_cli("bench", "--json", "--samples", "10", "--repeats", "2")
+    # the threads named in the JSON are the ones IT2P_THREADS gave the command (no --threads)
+    r = run_cli("bench", "--json", "--samples", "10", "--repeats", "2",
+                env={**os.environ, "IT2P_THREADS": "1"})
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert result["turn_ms"] > 0 and result["samples"] == 10
@@ -52,7 +55,42 @@ def test_bench_json_last_line(dataset):
                 "t100_turn_with_question_ms", "threads", "cpu", "torch"):
         assert key in result, key
     assert result["ratio_vs_paper"] == round(result["paper_way_ms"] / result["turn_with_question_ms"], 1)
-    assert result["threads"] == 2 and "torch " in result["torch"]
+    assert result["threads"] == 1 and "torch " in result["torch"]
+
+
+@pytest.mark.parametrize("argv", [["demo"], ["reproduce"], ["train", "t2p"], ["bench"],
+                                  ["predict", "--cases", "in.jsonl", "--out", "out.jsonl"]],
+                         ids=lambda argv: argv[0])
+def test_a_commands_threads_are_its_flag_else_it2p_threads_else_two(argv, monkeypatch):
+    from it2p_lite.app.cli import command_threads, parser
+    monkeypatch.delenv("IT2P_THREADS", raising=False)
+    assert command_threads(parser().parse_args(argv)) == 2
+    monkeypatch.setenv("IT2P_THREADS", "1")
+    assert command_threads(parser().parse_args(argv)) == 1
+    assert command_threads(parser().parse_args(argv + ["--threads", "3"])) == 3
+    monkeypatch.setenv("IT2P_THREADS", "many")
+    with pytest.raises(ValueError, match="IT2P_THREADS"):
+        command_threads(parser().parse_args(argv))
+
+
+def test_predict_runs_on_its_threads_and_gives_the_callers_back(dataset, tmp_path, monkeypatch,
+                                                               capsys):
+    import torch
+
+    from it2p_lite.app.cli import main
+    cases, out = tmp_path / "cases.jsonl", tmp_path / "out.jsonl"
+    cases.write_text(json.dumps({"image": str(dataset.image_path(15)),
+                                 "command": "pick up the red block"}) + "\n")
+    seen, real = [], torch.set_num_threads
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: (seen.append(n), real(n))[1])
+    torch.set_num_threads(2)
+    monkeypatch.setenv("IT2P_THREADS", "1")
+    assert main(["predict", "--cases", str(cases), "--out", str(out), "--samples", "2"]) == 0
+    assert seen[1:] == [1, 2] and torch.get_num_threads() == 2  # its own, then the caller's
+    assert len(out.read_text().splitlines()) == 1
+    monkeypatch.setenv("IT2P_THREADS", "0")
+    assert main(["predict", "--cases", str(cases), "--out", str(out), "--samples", "2"]) == 2
+    assert_one_line_error(capsys.readouterr().err, "IT2P_THREADS")
 
 
 def test_fetch_verifies_resumes_and_never_leaves_bad_files(dataset, tmp_path):

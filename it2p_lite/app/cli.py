@@ -22,6 +22,7 @@ FUSED = ("float32", "bfloat16")  #: interaction.fused.FUSED (not imported: the C
 # The commands' modules are imported when a command runs: check-data, fetch-data and
 # bench --ik load no torch.
 
+THREADS_HELP = "torch threads (default: IT2P_THREADS, else 2)"
 MAX_SAMPLES = 1000  #: uncertainty.MAX_SAMPLES (not imported here: the parser loads no torch)
 
 
@@ -98,8 +99,19 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {printable(message)} (see {self.prog} --help)\n")
 
 
+def command_threads(args) -> int:
+    """The torch threads of a command: ``--threads`` as given, else ``IT2P_THREADS`` (the
+    lessons' and the test suite's setting), else 2; kept in ``args.threads``. A command sets
+    them (torch's threads are the process's); ``main`` gives the caller's back."""
+    if args.threads is None:
+        from ..training.configs import lesson_threads
+        args.threads = lesson_threads()
+    return args.threads
+
+
 def _reproduce(args) -> int:
     from .reproduce import main as reproduce_main
+    command_threads(args)
     return reproduce_main(args)
 
 
@@ -108,8 +120,8 @@ def train_config(args):
     training for ``t2p --config paper``), then the flags given."""
     from ..training.configs import PAPER_TRAINING, TrainConfig, fast_mode
     cfg = TrainConfig(model=args.model, size=args.config, seed=args.seed, device=args.device,
-                      threads=args.threads, question_loss=args.question_loss, amp=args.amp,
-                      answered=args.answered, held_out=args.held_out)
+                      threads=command_threads(args), question_loss=args.question_loss,
+                      amp=args.amp, answered=args.answered, held_out=args.held_out)
     if args.config == "paper" and args.model == "t2p":
         for key, value in PAPER_TRAINING.items():
             setattr(cfg, key, value)
@@ -182,9 +194,11 @@ def _calibrate(args) -> int:
 
 
 def _predict(args) -> int:
-    from .predict import predict_cases
+    import torch
+
     from ..interaction.policy import named_policy
-    from .predict import Predictor
+    from .predict import Predictor, predict_cases
+    torch.set_num_threads(command_threads(args))
     n = predict_cases(args.cases, args.out,
                       predictor=Predictor(samples=args.samples, policy=named_policy(args.policy)))
     print(f"wrote {n} predictions to {printable(args.out)}")
@@ -245,11 +259,14 @@ def _time_lessons(args) -> int:
 
 def _bench(args) -> int:
     from .bench import main as bench_main
+    if not args.ik:  # bench --ik loads no torch
+        command_threads(args)
     return bench_main(args)
 
 
 def _demo(args) -> int:
     from .demo import main as demo_main
+    command_threads(args)
     return demo_main(args)
 
 
@@ -268,7 +285,7 @@ def parser() -> argparse.ArgumentParser:
                    help=f"MC-dropout samples T (default 100, at most {MAX_SAMPLES})")
     d.add_argument("--figures", type=writable_folder, default="figures")
     d.add_argument("--no-scene", action="store_true", help="skip Meshcat and Chromium")
-    d.add_argument("--threads", type=positive_int, default=2)
+    d.add_argument("--threads", type=positive_int, default=None, help=THREADS_HELP)
     d.set_defaults(fn=_demo)
 
     r = sub.add_parser("reproduce", help="print the paper's table and write Fig. 7b")
@@ -277,7 +294,7 @@ def parser() -> argparse.ArgumentParser:
                         "with dropout off)")
     r.add_argument("--data", default=None, help="dataset folder (default: IT2P_DATA, data/, ../shared)")
     r.add_argument("--figures", type=writable_folder, default="figures")
-    r.add_argument("--threads", type=positive_int, default=2)
+    r.add_argument("--threads", type=positive_int, default=None, help=THREADS_HELP)
     r.add_argument("--level", type=level, default=0.98,
                    help="success level of ask-or-act's acts without a question (default 0.98)")
     r.add_argument("--through-predict", action="store_true",
@@ -304,7 +321,7 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--eval-every", type=int, default=None,
                    help="test accuracy every N epochs (default 1; always after the last; "
                         "0: never)")
-    t.add_argument("--threads", type=positive_int, default=2)
+    t.add_argument("--threads", type=positive_int, default=None, help=THREADS_HELP)
     t.add_argument("--run-dir", default=None, help="checkpoints (default runs/MODEL); resumes")
     t.add_argument("--no-ship", dest="ship", action="store_false",
                    help="do not ship the weights at all")
@@ -343,6 +360,7 @@ def parser() -> argparse.ArgumentParser:
     pr.add_argument("--cases", required=True)
     pr.add_argument("--out", required=True)
     pr.add_argument("--samples", type=int, default=100)
+    pr.add_argument("--threads", type=positive_int, default=None, help=THREADS_HELP)
     pr.add_argument("--policy", choices=PREDICT_POLICIES, default="shipped",
                     help="the robot's policy (default: shipped, calibrated ask-or-act that "
                          "refuses impossible commands; see README)")
@@ -352,7 +370,7 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="print only the JSON line")
     b.add_argument("--samples", type=mc_samples, default=100)
     b.add_argument("--repeats", type=positive_int, default=20)
-    b.add_argument("--threads", type=positive_int, default=2)
+    b.add_argument("--threads", type=positive_int, default=None, help=THREADS_HELP)
     b.add_argument("--fused", choices=FUSED, default="float32",
                    help="the fast turn's top-down path (interaction.fused; default float32: the same "
                         "maps; bfloat16: faster where the CPU has it)")
