@@ -26,6 +26,8 @@ from pathlib import Path
 
 import torch
 
+from .data import hash_folder
+
 FORMAT = 2  #: bump when what an entry holds changes
 
 
@@ -47,12 +49,8 @@ def model_digest(model: torch.nn.Module) -> str:
 def package_digest() -> str:
     """sha256 of this package's own files (code and shipped weights; not ``__pycache__``):
     what a result of its code depends on, so that any change to it is a new entry."""
-    root = Path(__file__).resolve().parent
     h = hashlib.sha256()
-    for p in sorted(root.rglob("*")):
-        if p.is_file() and "__pycache__" not in p.parts:
-            h.update(f"{p.relative_to(root).as_posix()}:{p.stat().st_size};".encode())
-            h.update(p.read_bytes())
+    hash_folder(h, Path(__file__).resolve().parent, skip=("__pycache__",))
     return h.hexdigest()
 
 

@@ -82,6 +82,17 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
+def hash_folder(h, root: str | os.PathLike, skip: tuple[str, ...] = ()) -> None:
+    """Feed every file under ``root`` to the hash ``h`` in path order: its path relative to
+    ``root``, its size and its bytes (files inside a folder named in ``skip`` left out)."""
+    root = Path(root)
+    for f in sorted(root.rglob("*")):
+        rel = f.relative_to(root)
+        if f.is_file() and not any(part in skip for part in rel.parts):
+            h.update(f"{rel.as_posix()}:{f.stat().st_size};".encode())
+            h.update(f.read_bytes())
+
+
 # ---------------------------------------------------------------- safe question files
 class _ObjectDtype:
     """numpy's ``dtype('O')`` as a question file's pickle describes it."""
@@ -311,10 +322,7 @@ class Dataset:
         commands, simulator cases) and every file of its folder (images, question lists)."""
         h = hashlib.sha256(repr((sorted(self.commands.items()), sorted(self.ambiguous.items()),
                                  sorted(self.simulator.items()))).encode())
-        for f in sorted(Path(self.root).rglob("*")):
-            if f.is_file():
-                h.update(f"{f.relative_to(self.root).as_posix()}:{f.stat().st_size};".encode())
-                h.update(f.read_bytes())
+        hash_folder(h, self.root)
         return h.hexdigest()
 
 
