@@ -18,13 +18,30 @@ def test_upsample2x_passes_on_reference(passes):
     passes(lesson03.check_upsample2x, notebook_answer("03", "my_upsample2x"))
 
 
-def test_upsample2x_passes_with_interpolate(passes):
-    passes(lesson03.check_upsample2x, lambda x: F.interpolate(x, scale_factor=2, mode="nearest"))
+def test_upsample2x_refuses_interpolate_which_the_exercise_forbids():
+    for mode in ("nearest", "bilinear"):
+        with pytest.raises(AssertionError, match="torch.nn.functional.interpolate"):
+            lesson03.check_upsample2x(lambda x: F.interpolate(x, scale_factor=2, mode=mode))
+    with pytest.raises(AssertionError, match="torch.nn.functional.interpolate"):
+        lesson03.check_upsample2x(torch.nn.Upsample(scale_factor=2))
+
+
+def _bilinear2x(x):
+    """Bilinear 2x upsampling (align_corners=False) written out: each output is 3/4 of its
+    own cell and 1/4 of the neighbour on its side, along each axis, the edges clamped."""
+    def along(t, dim):
+        n = t.size(dim)
+        before = torch.cat([t.narrow(dim, 0, 1), t.narrow(dim, 0, n - 1)], dim)
+        after = torch.cat([t.narrow(dim, 1, n - 1), t.narrow(dim, n - 1, 1)], dim)
+        return torch.stack([0.75 * t + 0.25 * before, 0.75 * t + 0.25 * after], dim + 1).flatten(dim, dim + 1)
+    return along(along(x, 2), 3)
 
 
 def test_upsample2x_fails_with_bilinear():
+    x = torch.randn(2, 3, 4, 5)
+    assert torch.allclose(_bilinear2x(x), F.interpolate(x, scale_factor=2, mode="bilinear"), atol=1e-6)
     with pytest.raises(AssertionError, match="bilinear"):
-        lesson03.check_upsample2x(lambda x: F.interpolate(x, scale_factor=2, mode="bilinear"))
+        lesson03.check_upsample2x(_bilinear2x)
 
 
 def test_upsample2x_fails_with_tiling():

@@ -177,3 +177,11 @@ def test_training_loop_fails_with_one_loss_too_few(dataset):
         return lesson03._reference_training(model, batches, lr)[:-1]
     with pytest.raises(AssertionError, match="one loss per step"):
         lesson03.check_training_loop(short, dataset)
+
+
+def test_residual_whose_forward_is_still_the_stub_gets_a_hint():
+    class Stub(_Residual):
+        def forward(self, x):
+            raise NotImplementedError()
+    with pytest.raises(AssertionError, match="Stub.forward is still the release's stub"):
+        lesson03.check_residual(Stub)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import sys
+import threading
 
 import numpy as np
 
@@ -30,23 +31,29 @@ def refuse_shortcuts(fn, *references):
     """``fn`` wrapped so that a call of one of ``references`` (the package's own answer to
     the exercise) from inside it, however it is reached (directly, a lambda, an alias under
     another name, a helper), fails the check with a message saying so."""
-    names = {r.__code__: f"{r.__module__.removeprefix('it2p_lite.')}.{r.__qualname__}"
+    names = {r.__code__: (f"the package's {r.__module__.removeprefix('it2p_lite.')}.{r.__qualname__}"
+                          if r.__module__.startswith("it2p_lite") else f"{r.__module__}.{r.__qualname__}")
              for r in (getattr(r, "__func__", r) for r in references)}
     if getattr(fn, "__func__", fn) in {getattr(r, "__func__", r) for r in references}:
-        raise AssertionError(f"this is the package's {names[getattr(fn, '__func__', fn).__code__]} "
+        raise AssertionError(f"this is {names[getattr(fn, '__func__', fn).__code__]} "
                              "itself: the exercise is to write it yourself")
 
     def shortcut(hits):
-        return AssertionError(f"your function calls the package's {hits[0]}, the answer itself: "
+        if hits[0] is _UNWATCHED:
+            return AssertionError("your function changes the grader's watch on its calls "
+                                  "(sys.setprofile or sys.settrace): the check cannot trust it")
+        return AssertionError(f"your function calls {hits[0]}, the answer itself: "
                               "the exercise is to write it yourself")
 
     @functools.wraps(fn)
     def guarded(*args, **kwargs):
-        hits = []
+        hits, running = [], [True]
 
-        def watch(frame, event, _arg):
+        def watch(frame, event, arg):
             if event == "call" and frame.f_code in names:
                 hits.append(names[frame.f_code])
+            elif event == "c_call" and running[0] and arg in _HOOKS:  # switched off or replaced
+                hits.insert(0, _UNWATCHED)
 
         previous = sys.getprofile()
         sys.setprofile(watch)
@@ -57,8 +64,18 @@ def refuse_shortcuts(fn, *references):
                 raise shortcut(hits) from None
             raise
         finally:
+            running[0] = False
+            still_watched = sys.getprofile() is watch
             sys.setprofile(previous)
+        if not still_watched:
+            hits.insert(0, _UNWATCHED)
         if hits:
             raise shortcut(hits)
         return out
     return guarded
+
+
+_UNWATCHED = object()  #: the hit of a call that changes the profile or trace hook
+_HOOKS = (sys.setprofile, sys.settrace, threading.setprofile, threading.settrace,
+          *(getattr(threading, n) for n in ("setprofile_all_threads", "settrace_all_threads")
+            if hasattr(threading, n)))

@@ -23,7 +23,7 @@ def check_upsample2x(fn) -> None:
     """``fn(x)`` -> nearest-neighbour 2x upsampling of a (N, C, H, W) tensor: every cell
     becomes a 2 x 2 block of copies, like ``hourglass.upsample2x`` and
     ``F.interpolate(x, scale_factor=2, mode="nearest")``."""
-    fn = refuse_shortcuts(fn, upsample2x)
+    fn = refuse_shortcuts(fn, upsample2x, F.interpolate)  # the lesson asks for it by hand
     g = torch.Generator().manual_seed(3)
     shapes = [(1, 1, 2, 2), (2, 3, 4, 5), (1, 32, 8, 8), (3, 2, 1, 1), (1, 1, 1, 7), (4, 1, 6, 3)]
     for shape in shapes:
@@ -206,10 +206,14 @@ def check_residual(cls) -> None:
                 want_y = ref(x.clone())
                 try:
                     got = run(mine, x.clone())
+                except NotImplementedError:
+                    raise AssertionError(f"{cls.__name__}.forward is still the release's stub (it "
+                                         "raises NotImplementedError): write the forward pass") from None
                 except RuntimeError as e:
+                    said = (str(e).splitlines() or [type(e).__name__])[0][:160]
                     raise AssertionError(f"Residual({cin}, {cout}) failed on a {tuple(x.shape)} input: "
-                                         f"{str(e).splitlines()[0][:160]} (is the skip a 1x1 "
-                                         "convolution when the channels change?)") from None
+                                         f"{said} (is the skip a 1x1 convolution when the channels "
+                                         "change?)") from None
                 if not isinstance(got, torch.Tensor) or tuple(got.shape) != tuple(want_y.shape):
                     raise AssertionError(f"Residual({cin}, {cout}): output shape "
                                          f"{tuple(getattr(got, 'shape', ()))}, expected {tuple(want_y.shape)}")
