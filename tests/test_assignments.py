@@ -9,8 +9,11 @@ import nbformat
 import pytest
 
 from it2p_lite.app import assignments as A
+from it2p_lite.app import sandbox
 
 LESSONS = A.lessons("notebooks")
+#: CI installs bubblewrap (.ci/run) and grades in it; elsewhere without it, unsandboxed
+SANDBOXED = bool(os.environ.get("CI")) or sandbox.bwrap() is not None
 
 
 def exercises(nb) -> list[tuple[int, int, dict]]:
@@ -125,7 +128,7 @@ def graded(released, tmp_path_factory):
         (tmp / "submitted" / "carol").mkdir(parents=True, exist_ok=True)
         (tmp / "submitted" / "carol" / path.name).write_text(rel.read_text())
     grades = A.grade(tmp / "submitted", "notebooks", tmp / "grades.csv", tmp / "feedback", jobs=2,
-                     autograded=tmp / "autograded")
+                     autograded=tmp / "autograded", sandboxed=SANDBOXED)
     return tmp, grades
 
 
@@ -206,25 +209,31 @@ def test_grade_command_totals_leave_written_answers_to_the_teacher(monkeypatch, 
 @pytest.mark.parametrize("jobs, it2p_threads, expected", [(2, None, "half"), (2, "1", None)])
 def test_students_graded_at_once_share_the_cores_torch_threads(monkeypatch, tmp_path, jobs,
                                                                it2p_threads, expected):
-    """With --jobs 2 each student's kernels get half the cores (two kernels of 2 threads on
-    2 cores wait on each other); IT2P_THREADS, when set, is what every kernel reads itself."""
+    """With --jobs 2 each notebook's kernel gets half the cores (two kernels of 2 threads on
+    2 cores wait on each other); IT2P_THREADS, when set, is what every kernel is given."""
     if it2p_threads is None:
         monkeypatch.delenv("IT2P_THREADS", raising=False)
     else:
         monkeypatch.setenv("IT2P_THREADS", it2p_threads)
     seen = []
 
-    def spy(root, *args, threads=None):  # what autograde is given; nbgrader itself not started
-        if args[0] != "autograde":
-            return None
-        seen.append(threads)
-        raise A.AssignmentError("stopped by the test")
+    def spy(argv, exchange, env, *args):  # what a submission's run is given; nothing started
+        seen.append(env.get("IT2P_THREADS"))
+        return sandbox.Outcome(1, 0.0, "not started by the test")
 
-    monkeypatch.setattr(A, "_nbgrader", spy)
+    monkeypatch.setattr(A.sandbox, "run", spy)
     for student in ("alice", "bob"):
         submit(LESSONS[0], tmp_path, student)
-    with pytest.raises(A.AssignmentError, match="stopped by the test"):
-        A.grade(tmp_path / "submitted", "notebooks", tmp_path / "g.csv", tmp_path / "fb",
-                only=["00"], jobs=jobs)
+    grades = A.grade(tmp_path / "submitted", "notebooks", tmp_path / "g.csv", tmp_path / "fb",
+                     only=["00"], jobs=jobs, sandboxed=SANDBOXED)
+    assert {g.student for g in grades} == {"alice", "bob"} and len(seen) == 2
     half = max(1, len(os.sched_getaffinity(0)) // 2)
-    assert seen and set(seen) == {half if expected == "half" else None}
+    assert seen and set(seen) == {str(half) if expected == "half" else it2p_threads}
+
+
+def test_release_works_with_the_interpreters_programs_off_path(monkeypatch, tmp_path):
+    """nbgrader starts ``alembic`` by name: ``release`` puts this interpreter's programs first
+    on PATH, so a venv that is not activated still releases."""
+    monkeypatch.setenv("PATH", "/usr/bin:/bin")
+    one, = A.release("notebooks", tmp_path, only=["00"])
+    assert "raise NotImplementedError()" in one.read_text()

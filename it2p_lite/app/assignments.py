@@ -6,17 +6,23 @@ grader is locked and worth points (cell metadata).
 - ``release``: the student version of every lesson, ``release/NN_name.ipynb``: the solutions
   replaced by stubs that raise ``NotImplementedError``, the grader cells locked, no outputs.
 - ``grade``: autograde a folder of submissions (``SUBMITTED/STUDENT/NN_name.ipynb``): one CSV row
-  per student and exercise (points, of how many) and each student's feedback as HTML. An
-  investigation's written answer (a markdown cell worth points) is left to the teacher: its
-  row has no points and says "by hand" (one left as the release's "YOUR ANSWER HERE" gets 0
-  from nbgrader itself).
+  per student and exercise (points, of how many, why) and each student's feedback as HTML.
+  Each notebook runs in a sandbox of its own (``sandbox``), after its locked cells are put
+  back as released and its own code read for tampering (``submissions``, ``tampering``); its
+  points are decided here, outside, from the notebook it ran. An investigation's written
+  answer (a markdown cell worth points) is left to the teacher: its row has no points and says
+  "by hand" (one left as the release's "YOUR ANSWER HERE" gets 0); points the teacher writes
+  there are kept when the class is graded again.
 
-``python -m it2p_lite release`` and ``python -m it2p_lite grade`` run them; nbgrader's own
-commands do the work in a temporary course folder, so nothing is left behind but the output.
+``python -m it2p_lite release`` and ``python -m it2p_lite grade`` run them; nbgrader's
+``generate_assignment`` makes the release in a temporary course folder, so nothing is left
+behind but the output.
 """
 from __future__ import annotations
 
 import csv
+import html
+import json
 import os
 import shutil
 import subprocess
@@ -26,9 +32,11 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from nbgrader.api import Gradebook
-
-CELL_TIMEOUT_S = 900  #: per notebook cell, when nbgrader executes a submission
+from .. import cache
+from ..data import DataError, find_data_root
+from ..printable import printable
+from . import sandbox, submissions
+from .sandbox import Limits
 
 
 class AssignmentError(RuntimeError):
@@ -42,6 +50,8 @@ class Grade:
     exercise: str
     points: float | None  #: None: an investigation that the teacher grades by hand
     max_points: float
+    note: str = ""        #: why it scored 0, or why it is held for the teacher
+    graded: str = "autograded"  #: or "by hand" (the teacher's), or "held" (0 until cleared)
 
     @property
     def by_hand(self) -> bool:
@@ -56,19 +66,20 @@ def lessons(source: str | os.PathLike = "notebooks") -> list[Path]:
     return found
 
 
-def _nbgrader(root: Path, *args: str, threads: int | None = None) -> None:
-    """Run nbgrader on the course folder ``root``; ``threads``: the torch threads of the
-    lesson kernels it starts (``IT2P_THREADS``; None: the lessons' own)."""
+def _nbgrader(root: Path, *args: str) -> None:
+    """Run nbgrader on the course folder ``root``, with this interpreter's programs first on
+    PATH (nbgrader starts ``alembic`` by name: a venv that is not activated still works)."""
     db = f"sqlite:///{root / 'gradebook.db'}"
     cmd = [sys.executable, "-m", "nbgrader", *args, "--force", f"--CourseDirectory.root={root}",
-           f"--CourseDirectory.db_url={db}", f"--ExecutePreprocessor.timeout={CELL_TIMEOUT_S}"]
-    env = None
-    if threads is not None:
-        env = {**os.environ, "IT2P_THREADS": str(threads), "OMP_NUM_THREADS": str(threads)}
+           f"--CourseDirectory.db_url={db}"]
+    env = {**os.environ, "PATH": os.pathsep.join([os.path.dirname(sys.executable),
+                                                  os.environ.get("PATH", "")])}
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=root, env=env)
     if r.returncode != 0:
-        tail = " | ".join(line for line in r.stderr.strip().splitlines()[-4:] if line.strip())
-        raise AssignmentError(f"nbgrader {' '.join(args)} failed: {tail}")
+        lines = [line.strip() for line in r.stderr.strip().splitlines() if line.strip()]
+        errors = [line for line in lines if "Error" in line or "error" in line.split(":")[0]]
+        said = " | ".join(dict.fromkeys(errors[-3:] or lines[-4:]))
+        raise AssignmentError(f"nbgrader {' '.join(args)} failed: {printable(said)[:600]}")
 
 
 def _course(root: Path, notebooks: list[Path]) -> list[str]:
@@ -110,93 +121,182 @@ def release(source: str | os.PathLike = "notebooks", out: str | os.PathLike = "r
     return written
 
 
-def _submissions(submitted: Path, ids: list[str]) -> list[tuple[str, str, Path]]:
-    """(student, lesson, notebook) for ``SUBMITTED/STUDENT/LESSON.ipynb`` (or nbgrader's
-    ``SUBMITTED/STUDENT/LESSON/LESSON.ipynb``)."""
-    if not submitted.is_dir():
-        raise AssignmentError(f"{submitted}: no such folder of submissions")
-    found = []
-    for student in sorted(p for p in submitted.iterdir() if p.is_dir()):
-        for lesson in ids:
-            for nb in (student / f"{lesson}.ipynb", student / lesson / f"{lesson}.ipynb"):
-                if nb.is_file():
-                    found.append((student.name, lesson, nb))
-                    break
-    if not found:
-        raise AssignmentError(f"{submitted}: no submissions (expected STUDENT/NN_name.ipynb)")
-    return found
+def _releases(root: Path, chosen: list[Path]) -> dict[str, dict]:
+    """{lesson: its released notebook} for the ``chosen`` lessons, made in ``root``."""
+    return {lesson: json.loads((root / "release" / lesson / f"{lesson}.ipynb").read_text())
+            for lesson in _course(root, chosen)}
+
+
+def _sandbox_env(threads: int | None, sandboxed: bool, home: str) -> tuple[dict, list, list]:
+    """(the environment of a submission's run, the folders it reads, the folders it sees as
+    throw-away overlays): the dataset read-only, the disk cache as an overlay (it reads what
+    the teacher's runs kept; what it writes is gone with it)."""
+    env = {"IT2P_FAST": os.environ.get("IT2P_FAST", ""), "IT2P_OFFLINE": "1",
+           "MPLCONFIGDIR": f"{home}/.matplotlib", "IPYTHONDIR": f"{home}/.ipython",
+           "JUPYTER_RUNTIME_DIR": f"{home}/.jupyter/runtime", "JUPYTER_PLATFORM_DIRS": "1",
+           "TMPDIR": "/tmp" if sandboxed else home}
+    threads = threads or os.environ.get("IT2P_THREADS")  # the user's, when grade chose none
+    if threads:
+        env.update(IT2P_THREADS=str(threads), OMP_NUM_THREADS=str(threads))
+    readable, overlays = [], []
+    try:
+        data = os.path.realpath(find_data_root())
+        env["IT2P_DATA"] = data
+        readable.append(data)
+    except DataError:
+        pass  # the lessons say so themselves
+    shared = os.path.realpath(cache.cache_dir())
+    if sandboxed and os.path.isdir(shared):
+        env["IT2P_CACHE"] = shared
+        overlays.append(shared)
+    elif not sandboxed:
+        env["IT2P_CACHE"] = shared
+    else:
+        env["IT2P_CACHE"] = f"{home}/.cache/it2p-lite"
+    return env, readable, overlays
+
+
+def _feedback(path: Path, hand_in, rows: list[Grade], nb) -> None:
+    """The student's feedback page: their points and each hint first, then the notebook as
+    it ran (its HTML sanitised: a submission cannot put scripts in the teacher's browser)."""
+    lines = [f"<h1>{html.escape(hand_in.lesson)}: {html.escape(hand_in.student)}</h1>",
+             "<table><tr><th>exercise</th><th>points</th><th>of</th><th>why</th></tr>"]
+    for g in rows:
+        got = "to be graded by hand" if g.by_hand else f"{g.points:g}"
+        lines.append(f"<tr><td>{html.escape(g.exercise)}</td><td>{got}</td><td>{g.max_points:g}</td>"
+                     f"<td>{html.escape(g.note)}</td></tr>")
+    lines.append("</table>")
+    body = ""
+    if nb is not None:
+        from nbconvert import HTMLExporter
+        try:
+            body, _ = HTMLExporter(sanitize_html=True).from_notebook_node(nb)
+        except Exception as e:  # a notebook nbconvert cannot draw: the table still goes out
+            body = f"<p>(the notebook could not be shown: {html.escape(type(e).__name__)})</p>"
+    head = "\n".join(lines)
+    if "<body" in body:
+        i = body.index(">", body.index("<body")) + 1
+        page = body[:i] + head + body[i:]
+    else:
+        page = f"<!DOCTYPE html><html><meta charset='utf-8'><body>{head}</body></html>"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(page, encoding="utf-8")
+
+
+def _kept_by_hand(csv_path: Path) -> dict[tuple[str, str, str], float]:
+    """Points the teacher wrote into an earlier ``grades.csv``'s "by hand" rows."""
+    kept = {}
+    try:
+        with open(csv_path, newline="", encoding="utf-8") as f:
+            for r in csv.DictReader(f):
+                if r.get("graded") == "by hand" and (r.get("points") or "").strip():
+                    try:
+                        got, most = float(r["points"]), float(r["max_points"])
+                    except (TypeError, ValueError):
+                        continue
+                    if 0 <= got <= most:
+                        kept[(r["student"], r["lesson"], r["exercise"])] = got
+    except (OSError, UnicodeDecodeError, csv.Error):
+        pass
+    return kept
 
 
 def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
           csv_path: str | os.PathLike = "grades.csv", feedback: str | os.PathLike = "feedback",
-          only=None, jobs: int = 1, autograded: str | os.PathLike | None = None) -> list[Grade]:
+          only=None, jobs: int = 1, autograded: str | os.PathLike | None = None,
+          sandboxed: bool = True, limits: Limits = Limits()) -> list[Grade]:
     """Autograde every submission against the source lessons; write the points to
-    ``csv_path`` (student, lesson, exercise, points, max_points) and each student's
-    feedback to ``feedback/STUDENT/LESSON.html`` (and, with ``autograded``, each submission
-    as nbgrader executed it to ``autograded/STUDENT/LESSON.ipynb``: its outputs and errors,
-    beside the written answers to grade by hand). ``jobs``: how many students are graded
-    at once (each group of students in a course folder of its own, copied from one; with
-    more than one, their kernels share the cores: cores / jobs torch threads each, unless
-    ``IT2P_THREADS`` says otherwise)."""
+    ``csv_path`` (student, lesson, exercise, points, max_points, graded, note) and each
+    student's feedback to ``feedback/STUDENT/LESSON.html`` (and, with ``autograded``, each
+    submission as it ran to ``autograded/STUDENT/LESSON.ipynb``). Each notebook runs in a
+    sandbox of its own under ``limits`` (``sandboxed=False``: in a plain process, where it can
+    reach the teacher's files). A hand-in that cannot be read or run gets 0 and the reason;
+    one whose code may forge its grade is held for the teacher (0, and the flags in the
+    note). ``jobs``: how many notebooks run at once (their kernels get cores / jobs torch
+    threads each, unless ``IT2P_THREADS`` says otherwise)."""
     if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
         raise AssignmentError(f"jobs must be a whole number of at least 1, got {jobs!r}")
-    found: dict[tuple[str, str], list[Grade]] = {}
+    chosen = _chosen(source, only)
+    submitted = Path(submitted)
+    if not submitted.is_dir():
+        raise AssignmentError(f"{printable(submitted)}: no such folder of submissions")
+    hand_ins = submissions.find(submitted, [nb.stem for nb in chosen])
+    if not hand_ins:
+        raise AssignmentError(f"{printable(submitted)}: no submissions (expected STUDENT/NN_name.ipynb)")
+    if sandboxed and sandbox.bwrap() is None:
+        raise AssignmentError("no sandbox here (grade runs each submission in bubblewrap: "
+                              "apt-get install bubblewrap); --unsandboxed grades without one, "
+                              "where a submission can read and change the teacher's files")
+    threads = None
+    if jobs > 1 and not os.environ.get("IT2P_THREADS"):
+        threads = max(1, len(os.sched_getaffinity(0)) // jobs)
+    kept = _kept_by_hand(Path(csv_path))
     with tempfile.TemporaryDirectory() as tmp:
-        course = Path(tmp) / "course"
-        chosen = _chosen(source, only)
-        subs = _submissions(Path(submitted), [nb.stem for nb in chosen])  # before nbgrader starts
-        ids = _course(course, chosen)
-        students = sorted({student for student, _, _ in subs})
-        groups = [students[k::jobs] for k in range(min(jobs, len(students)))]
-        roots = []
-        for k, group in enumerate(groups):
-            root = Path(tmp) / f"grading{k}"
-            shutil.copytree(course, root)
-            for student, lesson, nb in subs:
-                if student in group:
-                    dest = root / "submitted" / student / lesson
-                    dest.mkdir(parents=True, exist_ok=True)
-                    shutil.copy(nb, dest / f"{lesson}.ipynb")
-            roots.append((root, sorted({lesson for st, lesson, _ in subs if st in group})))
+        releases = _releases(Path(tmp) / "course", chosen)
 
-        threads = None
-        if len(roots) > 1 and not os.environ.get("IT2P_THREADS"):
-            threads = max(1, len(os.sched_getaffinity(0)) // len(roots))
+        def grade_one(k_and_hand_in) -> list[Grade]:
+            k, hand_in = k_and_hand_in
+            try:
+                return grade_hand_in(k, hand_in)
+            except Exception as e:  # a fault of ours on one hand-in: its rows say so, the class goes on
+                why = f"grading failed here: {type(e).__name__}: {printable(str(e))[:200]}"
+                return [Grade(hand_in.student, hand_in.lesson, ex.grade_id, 0.0, ex.points, why)
+                        for ex in submissions.exercises(releases[hand_in.lesson])]
 
-        def autograde(root_and_lessons) -> None:  # every lesson of the folder in one call
-            root, their_lessons = root_and_lessons
-            which = their_lessons[0] if len(their_lessons) == 1 else "*"
-            _nbgrader(root, "autograde", which, threads=threads)
-            _nbgrader(root, "generate_feedback", which)
+        def grade_hand_in(k, hand_in) -> list[Grade]:
+            release = releases[hand_in.lesson]
+            submissions.prepare(hand_in, release)
+            executed, why = None, ""
+            if hand_in.notebook is not None:
+                exchange = Path(tmp) / "runs" / str(k)
+                exchange.mkdir(parents=True)
+                (exchange / "in.ipynb").write_text(json.dumps(hand_in.notebook))
+                inside = sandbox.EXCHANGE if sandboxed else str(exchange)
+                home = sandbox.HOME if sandboxed else str(exchange / "home")
+                env, readable, overlays = _sandbox_env(threads, sandboxed, home)
+                run = sandbox.run([sys.executable, "-m", "it2p_lite.app.notebook_runner",
+                                   f"{inside}/in.ipynb", f"{inside}/out.ipynb", f"{limits.cell_s:g}"],
+                                  exchange, env, limits, readable, overlays, sandboxed)
+                if run.timed_out:
+                    why = f"the notebook ran past its {limits.notebook_s:g} s"
+                try:
+                    executed = submissions.read_notebook(exchange / "out.ipynb", limits.file_bytes)
+                except ValueError as e:
+                    why = why or f"the run left no notebook ({e}; {printable(run.stderr_tail)[-200:]})"
+                shutil.rmtree(exchange, ignore_errors=True)
+            rows = []
+            for ex, points, note in submissions.verdicts(hand_in, release, executed, why):
+                key = (hand_in.student, hand_in.lesson, ex.grade_id)
+                if points is None and key in kept:
+                    points, note = kept[key], "kept from the earlier grades.csv"
+                rows.append(Grade(hand_in.student, hand_in.lesson, ex.grade_id, points, ex.points,
+                                  note, "by hand" if ex.by_hand and (points is None or key in kept)
+                                  else "autograded"))
+            if hand_in.flags:
+                held = "held for the teacher: " + "; ".join(hand_in.flags[:5]) + (
+                    f" (and {len(hand_in.flags) - 5} more)" if len(hand_in.flags) > 5 else "")
+                for g in rows:
+                    if g.graded == "autograded":
+                        g.note = f"{held}; {g.points:g} if cleared" + (f"; {g.note}" if g.note else "")
+                        g.points, g.graded = 0.0, "held"
+            if hand_in.notes:
+                rows[0].note = "; ".join(filter(None, [rows[0].note, *hand_in.notes]))
+            shown = executed if executed is not None else hand_in.notebook
+            _feedback(Path(feedback) / hand_in.student / f"{hand_in.lesson}.html", hand_in, rows,
+                      shown)
+            if autograded is not None and executed is not None:
+                (Path(autograded) / hand_in.student).mkdir(parents=True, exist_ok=True)
+                with open(Path(autograded) / hand_in.student / f"{hand_in.lesson}.ipynb", "w") as f:
+                    json.dump(executed, f)
+            return rows
 
-        with ThreadPoolExecutor(len(roots)) as pool:  # each runs nbgrader in processes of its own
-            list(pool.map(autograde, roots))
-        for (root, _), group in zip(roots, groups):
-            with Gradebook(f"sqlite:///{root / 'gradebook.db'}") as gb:
-                for student, lesson, _ in subs:
-                    if student not in group:
-                        continue
-                    rows = found.setdefault((student, lesson), [])
-                    for nb in gb.find_submission(lesson, student).notebooks:
-                        for g in sorted(nb.grades, key=lambda g: g.name):
-                            hand = g.auto_score is None and g.manual_score is None  # a written answer
-                            rows.append(Grade(student, lesson, g.name,
-                                              None if hand else float(g.score), float(g.max_score)))
-            for student in group:
-                for lesson in ids:
-                    html = root / "feedback" / student / lesson / f"{lesson}.html"
-                    if html.exists():
-                        (Path(feedback) / student).mkdir(parents=True, exist_ok=True)
-                        shutil.copy(html, Path(feedback) / student / f"{lesson}.html")
-                    ran = root / "autograded" / student / lesson / f"{lesson}.ipynb"
-                    if autograded is not None and ran.exists():
-                        (Path(autograded) / student).mkdir(parents=True, exist_ok=True)
-                        shutil.copyfile(ran, Path(autograded) / student / f"{lesson}.ipynb")
-    grades = [g for student, lesson, _ in subs for g in found[(student, lesson)]]
-    with open(csv_path, "w", newline="") as f:
+        with ThreadPoolExecutor(jobs) as pool:
+            graded = list(pool.map(grade_one, enumerate(hand_ins)))
+    grades = [g for rows in graded for g in rows]
+    with open(csv_path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow(["student", "lesson", "exercise", "points", "max_points", "graded"])
+        w.writerow(["student", "lesson", "exercise", "points", "max_points", "graded", "note"])
         for g in grades:
             w.writerow([g.student, g.lesson, g.exercise, "" if g.by_hand else f"{g.points:g}",
-                        f"{g.max_points:g}", "by hand" if g.by_hand else "autograded"])
+                        f"{g.max_points:g}", g.graded, g.note])
     return grades

@@ -235,19 +235,30 @@ def _release(args) -> int:
 
 
 def _grade(args) -> int:
-    from .assignments import grade
+    from .assignments import Limits, grade
+    limits = Limits(cell_s=args.cell_timeout, notebook_s=args.notebook_timeout,
+                    memory_bytes=args.memory_gib << 30)
     grades = grade(args.submitted, args.source, args.csv, args.feedback, args.lessons, jobs=args.jobs,
-                   autograded=args.autograded)
+                   autograded=args.autograded, sandboxed=not args.unsandboxed, limits=limits)
     totals: dict = {}
     for g in grades:
-        got, most, by_hand = totals.get((g.student, g.lesson), (0.0, 0.0, 0.0))
+        got, most, by_hand, held = totals.get((g.student, g.lesson), (0.0, 0.0, 0.0, 0))
         if g.by_hand:  # a written answer: the teacher's to grade
-            totals[(g.student, g.lesson)] = (got, most, by_hand + g.max_points)
+            by_hand += g.max_points
         else:
-            totals[(g.student, g.lesson)] = (got + g.points, most + g.max_points, by_hand)
-    for (student, lesson), (got, most, by_hand) in sorted(totals.items()):
+            got, most, held = got + g.points, most + g.max_points, held + (g.graded == "held")
+        totals[(g.student, g.lesson)] = (got, most, by_hand, held)
+    for (student, lesson), (got, most, by_hand, held) in sorted(totals.items()):
         left = f", {by_hand:g} more to grade by hand" if by_hand else ""
-        print(f"{student} {lesson}: {got:g} of {most:g} points{left}")
+        flag = ", held for the teacher (see the note in the CSV)" if held else ""
+        print(f"{printable(student)} {lesson}: {got:g} of {most:g} points{left}{flag}")
+    exercises: dict = {}
+    for g in grades:
+        if not g.by_hand and g.graded != "by hand":
+            n, ok = exercises.get((g.lesson, g.exercise), (0, 0))
+            exercises[(g.lesson, g.exercise)] = (n + 1, ok + (g.points == g.max_points))
+    for (lesson, exercise), (n, ok) in sorted(exercises.items()):
+        print(f"  {lesson} {exercise}: {ok} of {n} passed")
     print(f"wrote {args.csv} and the feedback in {args.feedback}/")
     return 0
 
@@ -402,8 +413,17 @@ def parser() -> argparse.ArgumentParser:
                     help="also keep each submission as executed (DIR/STUDENT/NN_name.ipynb)")
     gr.add_argument("--lessons", nargs="*", default=None, metavar="NN", help="only these lessons")
     gr.add_argument("--jobs", type=positive_int, default=1,
-                    help="students graded at once (default 1; each runs its notebooks in kernels of "
-                         "its own, with the cores / N torch threads each)")
+                    help="notebooks graded at once (default 1; each in a sandbox of its own, its "
+                         "kernel on the cores / N torch threads)")
+    gr.add_argument("--cell-timeout", type=positive_int, default=600, metavar="S",
+                    help="seconds a cell may run before its notebook is stopped (default 600)")
+    gr.add_argument("--notebook-timeout", type=positive_int, default=1800, metavar="S",
+                    help="seconds a notebook may run in all (default 1800)")
+    gr.add_argument("--memory-gib", type=positive_int, default=12, metavar="G",
+                    help="memory (data) a submission's process may allocate, GiB (default 12)")
+    gr.add_argument("--unsandboxed", action="store_true",
+                    help="run the submissions without a sandbox (where bubblewrap cannot run): "
+                         "each can then read and change the teacher's files")
     gr.set_defaults(fn=_grade)
 
     tl = sub.add_parser("time-lessons", help="run every lesson as CI does and print how long each takes")
