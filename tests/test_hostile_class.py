@@ -321,3 +321,21 @@ def test_a_fault_on_one_hand_in_leaves_the_rest_of_the_class_graded(monkeypatch,
     assert all(g.points == 0 and "grading failed here: KeyError" in g.note for g in bob), bob
     assert all("the run left no notebook" in g.note for g in alice if not g.exercise.startswith("inv"))
     assert len(list(csv.DictReader(open(tmp_path / "g.csv")))) == 8
+
+
+def test_a_folder_under_tmp_is_still_seen_in_the_sandbox_and_nothing_else_of_tmp(tmp_path):
+    """The sandbox's own /tmp comes first, so a checkout, dataset or cache that lives under
+    /tmp is still shown (read-only); the rest of the host's /tmp is not."""
+    shown, hidden, exchange = tmp_path / "shown", tmp_path / "hidden", tmp_path / "x"
+    for d in (shown, hidden, exchange):
+        d.mkdir()
+    (shown / "f").write_text("seen")
+    (hidden / "f").write_text("secret")
+    code = ("import os, sys; out = []\n"
+            f"for p in ({str(shown / 'f')!r}, {str(hidden / 'f')!r}):\n"
+            "    out.append(open(p).read() if os.path.exists(p) else 'absent')\n"
+            f"try:\n    open({str(shown / 'g')!r}, 'w')\nexcept OSError as e:\n    out.append(type(e).__name__)\n"
+            "open('/grading/out', 'w').write(' '.join(out))")
+    run = sandbox.run([sys.executable, "-c", code], exchange, {}, readable=[str(shown)])
+    assert run.returncode == 0, run.stderr_tail
+    assert (exchange / "out").read_text() == "seen absent OSError"

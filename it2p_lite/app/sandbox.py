@@ -193,19 +193,19 @@ def command(argv: list[str], exchange: Path, readable=(), overlays=(), program: 
     at ``EXCHANGE`` (writable), a private ``HOME`` and ``/tmp`` in memory (``disk_bytes`` each,
     where this bubblewrap can cap them). Where it has no throw-away overlay, ``overlays`` are
     shown read-only."""
+    has = _features(program) if shutil.which(program) else frozenset()
+    size = ["--size", str(disk_bytes)] if "--size" in has else []
     cmd = [program, "--unshare-all", "--unshare-user", "--uid", "65534", "--gid", "65534",
            "--die-with-parent", "--new-session", "--cap-drop", "ALL", "--hostname", "sandbox",
-           "--clearenv", "--proc", "/proc", "--dev", "/dev"]
+           "--clearenv", "--proc", "/proc", "--dev", "/dev",
+           *size, "--tmpfs", "/tmp", *size, "--tmpfs", HOME]  # first: a checkout in /tmp stays seen
     cmd += _binds(readable_paths(readable))
-    has = _features(program) if shutil.which(program) else frozenset()
     for p in overlays:
         p = os.path.realpath(p)
         if os.path.isdir(p):
             cmd += (["--overlay-src", p, "--tmp-overlay", p] if "--tmp-overlay" in has
                     else ["--ro-bind", p, p])
-    size = ["--size", str(disk_bytes)] if "--size" in has else []
-    cmd += [*size, "--tmpfs", "/tmp", *size, "--tmpfs", HOME, "--bind", str(exchange), EXCHANGE,
-            "--chdir", HOME]
+    cmd += ["--bind", str(exchange), EXCHANGE, "--chdir", HOME]
     return [*cmd, *argv]
 
 
