@@ -231,6 +231,7 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
     if jobs > 1 and not os.environ.get("IT2P_THREADS"):
         threads = max(1, len(os.sched_getaffinity(0)) // jobs)
     kept = _kept_by_hand(Path(csv_path))
+    run_env = _sandbox_env(threads, sandboxed, sandbox.HOME)  # the same for every sandbox
     with tempfile.TemporaryDirectory() as tmp:
         releases = _releases(Path(tmp) / "course", chosen)
 
@@ -252,8 +253,9 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
                 exchange.mkdir(parents=True)
                 (exchange / "in.ipynb").write_text(json.dumps(hand_in.notebook))
                 inside = sandbox.EXCHANGE if sandboxed else str(exchange)
-                home = sandbox.HOME if sandboxed else str(exchange / "home")
-                env, readable, overlays = _sandbox_env(threads, sandboxed, home)
+                env, readable, overlays = run_env
+                if not sandboxed:  # each run's own folder
+                    env = _sandbox_env(threads, sandboxed, str(exchange / "home"))[0]
                 run = sandbox.run([sys.executable, "-m", "it2p_lite.app.notebook_runner",
                                    f"{inside}/in.ipynb", f"{inside}/out.ipynb", f"{limits.cell_s:g}"],
                                   exchange, env, limits, readable, overlays, sandboxed)

@@ -77,8 +77,10 @@ def _features(program: str) -> frozenset[str]:
     return frozenset(o for o in ("--size", "--tmp-overlay") if o in said)
 
 
+@functools.cache
 def bwrap() -> str | None:
-    """The bubblewrap program, if it is installed and can make a sandbox here, else None."""
+    """The bubblewrap program, if it is installed and can make a sandbox here, else None
+    (probed once a process)."""
     found = shutil.which("bwrap")
     if not found:
         return None
@@ -187,7 +189,7 @@ def _remove(group: Path | None) -> None:
 
 
 def command(argv: list[str], exchange: Path, readable=(), overlays=(), program: str = "bwrap",
-            disk_bytes: int = Limits.disk_bytes) -> list[str]:
+            disk_bytes: int = Limits.disk_bytes, env: dict[str, str] | None = None) -> list[str]:
     """The bubblewrap command that runs ``argv`` in a sandbox: ``readable`` shown read-only,
     each of ``overlays`` shown as itself with writes kept in memory and thrown away, ``exchange``
     at ``EXCHANGE`` (writable), a private ``HOME`` and ``/tmp`` in memory (``disk_bytes`` each,
@@ -197,7 +199,8 @@ def command(argv: list[str], exchange: Path, readable=(), overlays=(), program: 
     size = ["--size", str(disk_bytes)] if "--size" in has else []
     cmd = [program, "--unshare-all", "--unshare-user", "--uid", "65534", "--gid", "65534",
            "--die-with-parent", "--new-session", "--cap-drop", "ALL", "--hostname", "sandbox",
-           "--clearenv", "--proc", "/proc", "--dev", "/dev",
+           "--clearenv", *(x for k, v in (env or {}).items() for x in ("--setenv", k, v)),
+           "--proc", "/proc", "--dev", "/dev",
            *size, "--tmpfs", "/tmp", *size, "--tmpfs", HOME]  # first: a checkout in /tmp stays seen
     cmd += _binds(readable_paths(readable))
     for p in overlays:
@@ -224,10 +227,8 @@ def run(argv: list[str], exchange: Path, env: dict[str, str], limits: Limits = L
                                      "(apt-get install bubblewrap, with user namespaces enabled); "
                                      "--unsandboxed grades without one, where every submission "
                                      "can read and change the teacher's files")
-        home = HOME
-        argv = command(argv, exchange, readable, overlays, program, limits.disk_bytes)
-        for k, v in {**env, "HOME": home}.items():
-            argv[argv.index("--clearenv") + 1:argv.index("--clearenv") + 1] = ["--setenv", k, v]
+        argv = command(argv, exchange, readable, overlays, program, limits.disk_bytes,
+                       {**env, "HOME": HOME})
         cwd, run_env = None, {"PATH": env["PATH"]}
     else:
         home = str(exchange / "home")

@@ -171,9 +171,9 @@ def prepare(hand_in: HandIn, release: dict) -> HandIn:
     nb.metadata = {"kernelspec": release["metadata"]["kernelspec"],
                    "language_info": release["metadata"].get("language_info", {})}
     hand_in.notebook = nb
+    teachers = {_source(r) for r in release["cells"]}
     theirs = [(k, _source(c)) for k, c in enumerate(cells) if c.cell_type == "code"
-              and not _meta(c).get("locked")
-              and _source(c) not in {_source(r) for r in release["cells"]}]
+              and not _meta(c).get("locked") and _source(c) not in teachers]
     modules = imported_names(_source(c) for c in cells if c.cell_type == "code")
     for k, src in theirs:
         hand_in.flags += [f"cell {k}, {why}" for why in suspicious(src, modules)]
