@@ -259,3 +259,27 @@ def typed_rows(ds: D.Dataset, model, commands=None, read: bool = False, seed: in
         preds = t2p_predictions(model, ds, cases, samples=0)
         rows.append(score("t2p-read" if read else "t2p", f"typed: {kind}", preds, cases))
     return rows
+
+
+class _Relit:
+    """The dataset's images with their brightness scaled by ``factor`` (clipped to 0-255)."""
+
+    def __init__(self, ds: D.Dataset, factor: float):
+        self.ds, self.factor = ds, float(factor)
+
+    def image(self, i: int):
+        im = self.ds.image(i).astype(np.float32) * self.factor
+        return np.clip(np.rint(im), 0, 255).astype(np.uint8)
+
+
+LIGHTING = (0.6, 1.4)  #: the darker and brighter rooms of ``lighting_rows``
+
+
+@torch.no_grad()
+def lighting_rows(ds: D.Dataset, model, factors=LIGHTING, commands=None) -> list[Row]:
+    """Text2Pickup (one pass, dropout off) on the 994 test commands (or ``commands``) with
+    every image's brightness scaled by each of ``factors`` (past the paper): one Row each."""
+    commands = ds.test_commands() if commands is None else commands
+    cases = [(c.image, c.text, c.x, c.y) for c in commands]
+    return [score("t2p", f"brightness x{f:g}", t2p_predictions(model, _Relit(ds, f), cases, samples=0),
+                  cases) for f in factors]

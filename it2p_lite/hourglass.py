@@ -139,9 +139,28 @@ def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
 
+#: The lowest and highest mean brightness (0-255) of the 455 training images: F_T saw one lab's
+#: lighting (``tests/test_language_and_nets.py`` reads it again from the dataset).
+TRAINING_BRIGHTNESS = (30.5, 45.4)
+
+
+def within_training_lighting(image: np.ndarray) -> np.ndarray:
+    """A uint8 RGB image whose mean brightness is outside TRAINING_BRIGHTNESS, scaled to the
+    nearest end of it (past the paper: a darker or brighter room); any other comes back as
+    it is, so every image of the dataset reaches F_T unchanged."""
+    image = np.asarray(image)
+    mean = float(image.mean()) if image.size else 0.0
+    lo, hi = TRAINING_BRIGHTNESS
+    if lo <= mean <= hi or mean <= 0:
+        return image
+    scaled = image.astype(np.float32) * ((lo if mean < lo else hi) / mean)
+    return np.clip(np.rint(scaled), 0, 255).astype(np.uint8)
+
+
 def images_to_tensor(images, size: int) -> torch.Tensor:
-    """uint8 RGB images (B, H, W, 3) or a list of them -> float tensor (B, 3, size, size)."""
+    """uint8 RGB images (B, H, W, 3) or a list of them -> float tensor (B, 3, size, size),
+    each first brought into the training images' lighting (``within_training_lighting``)."""
     import cv2
-    out = np.stack([cv2.resize(np.asarray(im), (size, size), interpolation=cv2.INTER_AREA)
+    out = np.stack([cv2.resize(within_training_lighting(im), (size, size), interpolation=cv2.INTER_AREA)
                     for im in images]).astype(np.float32) / 255.0
     return torch.from_numpy(out).permute(0, 3, 1, 2).contiguous()

@@ -107,3 +107,23 @@ def test_gate_activations_replay_torch_lstm_word_by_word():
     assert torch.allclose(g["hidden"], out[0], atol=1e-6) and torch.allclose(g["cell"][-1], c[0, 0], atol=1e-6)
     for name in ("input", "forget", "output"):
         assert g[name].shape == (6, 4) and bool(((g[name] > 0) & (g[name] < 1)).all())
+
+
+def test_training_brightness_is_the_training_images_and_lighting_is_restored(dataset):
+    import numpy as np
+    from it2p_lite import evaluate as E
+    from it2p_lite.hourglass import TRAINING_BRIGHTNESS, within_training_lighting
+    from it2p_lite.weights import load_t2p
+    means = [float(dataset.image(i).mean()) for i in dataset.train_ids]
+    lo, hi = TRAINING_BRIGHTNESS
+    assert lo <= min(means) < lo + 0.1 and hi - 0.1 < max(means) <= hi
+    for i in list(dataset.test_ids) + list(dataset.train_ids)[::50]:   # the dataset: unchanged
+        assert within_training_lighting(dataset.image(i)) is not None
+        assert np.array_equal(within_training_lighting(dataset.image(i)), dataset.image(i))
+    dark = (dataset.image(15) * 0.5).astype(np.uint8)
+    assert abs(within_training_lighting(dark).mean() - lo) < 0.5
+    assert not within_training_lighting(np.zeros((4, 4, 3), np.uint8)).any()
+    commands = dataset.test_commands()[::4]
+    rows = E.lighting_rows(dataset, load_t2p(), commands=commands)
+    assert [r.cases for r in rows] == ["brightness x0.6", "brightness x1.4"]
+    assert all(r.accuracy >= 98.5 for r in rows), [r.accuracy for r in rows]
