@@ -15,6 +15,7 @@ LAYERS = (
     "image_files",                      # 00: decoding image files as a viewer shows them
     "data", "cache",                    # 00: the dataset; the disk cache
     "language",                         # 01: tokens -> GloVe vectors
+    "negation",                         # 07: what a person rules out ("not", "no")
     "reading",                          # 07: a typed command in the dataset's phrasing
     "lstm",                             # 02
     "hourglass",                        # 03: F_T
@@ -23,8 +24,8 @@ LAYERS = (
     "weights",                          # the shipped networks
     "interaction.simulator", "interaction.maps", "interaction.fused", "interaction.robot",  # 06-07
     "interaction.lookahead", "interaction.grounded", "interaction.choosers",
-    "interaction.ask_or_act", "interaction.impossible", "interaction.policy", "interaction.quick",
-    "interaction.loop",
+    "interaction.ask_or_act", "interaction.impossible", "interaction.exclusion", "interaction.policy", "interaction.quick",
+    "interaction.loop", "interaction.negation_cases",
     "interaction.evaluation", "interaction.panel",
     "pick.kinematics", "pick.server", "pick.scene",  # 08
     "training.configs", "training.distributed", "training.map_cache", "training.calibration",

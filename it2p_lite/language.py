@@ -7,6 +7,7 @@ Introduced in lesson 01 (``notebooks/01_word_embeddings.ipynb``).
 from __future__ import annotations
 
 import re
+import unicodedata
 from functools import lru_cache
 
 import numpy as np
@@ -19,10 +20,19 @@ _TOKEN = re.compile(r"[a-z]+")
 
 def tokenize(command: str) -> list[str]:
     """Lower-case alphabetic words of a command: ``"Pick up the RED block!"`` ->
-    ``["pick", "up", "the", "red", "block"]``."""
+    ``["pick", "up", "the", "red", "block"]``; full-width letters and accents are read as
+    plain ones (``"ｂｌｕｅ"``, ``"bleú"``), other scripts are left out."""
     if not isinstance(command, str):
         raise TypeError(f"a command must be a str, got {type(command).__name__}")
-    return _TOKEN.findall(command.lower())
+    return _TOKEN.findall(plain_letters(command.lower()))
+
+
+def plain_letters(text: str) -> str:
+    """``text`` with full-width and accented letters as plain ones (Unicode NFKD, marks
+    dropped); ASCII text comes back as it is."""
+    if text.isascii():
+        return text
+    return "".join(c for c in unicodedata.normalize("NFKD", text) if not unicodedata.combining(c))
 
 
 class GloVe:

@@ -14,14 +14,23 @@ dataset's phrasing before F_T reads it, and says what it guessed:
 5. a word never seen in training where the dataset has its verb or its object is read as
    "pick up" or "block", and the robot says so ("I read 'seize' as pick up.").
 
-Any other word is kept: F_T reads it through its GloVe vector (lesson 01), as it reads
-every word. A command in the dataset's phrasing comes out unchanged.
+A word is not read as a slip when it is a word of its own (one of GloVe's
+``REAL_WORD_RANK`` most frequent: "read", "blew", "stop"), nor in a command with no
+training word at all (another language's sentence). A real word one slip from a colour or
+place is left out and doubted (the robot asks about it); a colour no block of the dataset
+has ("gold") is left out and refused; any other word is kept, F_T reads it through its
+GloVe vector (lesson 01), and the robot says it does not know it. Negations,
+corrections and alternatives are split off by ``negation``. A command in the dataset's
+phrasing comes out unchanged.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .language import MAX_WORDS, tokenize
+import re
+
+from .language import MAX_WORDS, glove, plain_letters, tokenize
+from .negation import OTHER_COLOURS, WORDS as NEGATION_WORDS, split_negation
 from .vocabulary import PAPER
 
 #: Every word of the dataset's training commands (``tests/test_reading.py`` checks the list).
@@ -48,7 +57,10 @@ VERBS = {("grab",): ("pick", "up"), ("take",): ("pick", "up"), ("get",): ("pick"
 OBJECTS = {"cube": "block", "box": "block", "brick": "block", "piece": "block",
            "object": "block", "thing": "block", "cubes": "blocks", "boxes": "blocks",
            "bricks": "blocks", "pieces": "blocks", "objects": "blocks", "things": "blocks",
-           "centre": "center", "colour": "color"}
+           "centre": "center", "colour": "color", "one": "block", "ones": "blocks"}
+#: Words the reader knows besides KNOWN: a command mostly of others is not in its language.
+_READ = KNOWN | NEGATION_WORDS | set(OBJECTS) | {w for k in VERBS for w in k}
+REAL_WORD_RANK = 20_000  #: a word among GloVe's this many most frequent is a word of its own
 
 #: Words a slip is read as first: the colours and positions, which decide the block.
 _ATTRIBUTES = frozenset([*PAPER.colours, "left", "right", "upper", "lower", "top", "bottom",
@@ -57,15 +69,38 @@ _ATTRIBUTES = frozenset([*PAPER.colours, "left", "right", "upper", "lower", "top
 
 @dataclass
 class Reading:
-    """A typed command as the robot reads it: ``text`` in the dataset's phrasing, and
-    ``notes``, the robot's own words for each word it had to guess (slips, unknown words)."""
+    """A typed command as the robot reads it: ``text`` in the dataset's phrasing (what F_T
+    reads), the colour and place words ``excluded`` and the colours offered as
+    ``alternatives`` (``negation``), and what it had to guess or leave out: ``corrected``
+    (typed word, read as), ``doubtful`` (a real word one slip from an attribute: (word,
+    attribute)), ``unknown`` (kept, read by GloVe), ``other_colours`` (no block has them),
+    ``unreadable`` (words of another script). ``notes`` says all of it."""
     typed: str
     text: str
-    corrected: list[tuple[str, str]] = field(default_factory=list)  #: (typed word, read as)
+    corrected: list[tuple[str, str]] = field(default_factory=list)
+    excluded: list[str] = field(default_factory=list)
+    alternatives: list[str] = field(default_factory=list)
+    doubtful: list[tuple[str, str]] = field(default_factory=list)
+    unknown: list[str] = field(default_factory=list)
+    other_colours: list[str] = field(default_factory=list)
+    unreadable: list[str] = field(default_factory=list)
+    said: list[str] = field(default_factory=list)  #: negation's own notes
+
+    @property
+    def foreign(self) -> bool:
+        """No word of the command is one the training commands use: nothing to read."""
+        return not KNOWN.intersection(self.text.split())
 
     @property
     def notes(self) -> list[str]:
-        return [f"I read '{a}' as {b}." for a, b in self.corrected]
+        out = [f"I read '{a}' as {b}." for a, b in self.corrected]
+        out += [f"I don't know '{w}': did you mean {a}?" for w, a in self.doubtful]
+        if self.unknown:
+            out.append(f"I don't know {_words(self.unknown)}" + (
+                "." if self.foreign else f"; I left {'it' if len(set(self.unknown)) == 1 else 'them'} out."))
+        if self.unreadable:
+            out.append(f"I can't read {_words(self.unreadable)}.")
+        return out + self.said
 
 
 def slips(a: str, b: str, limit: int = 2) -> int:
@@ -84,10 +119,21 @@ def slips(a: str, b: str, limit: int = 2) -> int:
     return min(prev[-1], limit + 1)
 
 
+def _words(words) -> str:
+    words = [f"'{w}'" for w in dict.fromkeys(words)]
+    return ("the word " + words[0]) if len(words) == 1 else \
+        "the words " + ", ".join(words[:-1]) + " and " + words[-1]
+
+
+def real_word(word: str) -> bool:
+    """Is ``word`` a word of its own: among GloVe's REAL_WORD_RANK most frequent?"""
+    return glove().index.get(word, REAL_WORD_RANK) < REAL_WORD_RANK
+
+
 def correct_slip(word: str) -> str | None:
     """The known word ``word`` is a slip of: one slip away (two for words of 6 letters or
     more), a colour or position before other words, and only if that choice is unique."""
-    if word in KNOWN or len(word) < 3:
+    if word in KNOWN or word in NEGATION_WORDS or len(word) < 3:
         return None
     limit = 2 if len(word) >= 6 else 1
     best = {}
@@ -115,14 +161,21 @@ def _strip(words: list[str], phrases, leading: bool) -> list[str]:
     return words
 
 
+_SCRIPT_WORD = re.compile(r"[^\W\d_]+")
+
+
 def read_command(typed: str) -> Reading:
-    """``typed`` as the robot reads it (the module's four steps); raises ``ValueError`` for
+    """``typed`` as the robot reads it (the module's steps); raises ``ValueError`` for
     a command with no word left."""
     words = tokenize(typed)
+    unreadable = [w for w in _SCRIPT_WORD.findall(plain_letters(typed.lower()))
+                  if not re.fullmatch("[a-z]+", w)]
     if len(words) > MAX_WORDS:
         raise ValueError(f"the command has {len(words)} words; at most {MAX_WORDS} are allowed")
     words = _strip(_strip(words, LEADING, True), TRAILING, False)
+    english = 2 * sum(w in _READ for w in words) >= len(words) or len(words) <= 2
     out, corrected, k = [], [], 0
+    doubtful, other = [], []
     while k < len(words):
         for n in (2, 1):
             key = tuple(words[k:k + n])
@@ -136,16 +189,42 @@ def read_command(typed: str) -> Reading:
             w = words[k]
             if w in OBJECTS:
                 out.append(OBJECTS[w])
-            elif w not in KNOWN and (fixed := correct_slip(w)) is not None:
-                out.append(fixed)
-                corrected.append((w, fixed))
+            elif w in OTHER_COLOURS:
+                other.append(w)
+            elif english and w not in KNOWN and (fixed := correct_slip(w)) is not None:
+                if not real_word(w):
+                    out.append(fixed)
+                    corrected.append((w, fixed))
+                elif fixed in _ATTRIBUTES and _attribute_slot(words, k):
+                    doubtful.append((w, fixed))
+                else:
+                    out.append(w)
             else:
                 out.append(w)
             k += 1
-    if not out:
+    if not out and not other and not doubtful:
         raise ValueError(f"the command {typed[:60]!r} has no words")
+    neg = split_negation(out)
+    out = neg.words
+    if not KNOWN.intersection(out):  # nothing of the dataset's language: nothing to guess by
+        return Reading(typed, " ".join(out or words), corrected, neg.excluded, neg.alternatives,
+                       doubtful, [w for w in out if w not in KNOWN], other, unreadable, neg.notes)
     _fill_slots(out, corrected)
-    return Reading(typed, " ".join(out), corrected)
+    if "pick" in out and out.index("pick") > 0 and not any(w in _ATTRIBUTES for w in out[:out.index("pick")]):
+        out = [w for w in out[:out.index("pick")] if w not in KNOWN] + out[out.index("pick"):]
+    unknown = [w for w in out if w not in KNOWN]
+    out = [w for w in out if w in KNOWN] or ["pick", "up", "the", "block"]
+    return Reading(typed, " ".join(out), corrected, neg.excluded, neg.alternatives, doubtful,
+                   unknown, other, unreadable, neg.notes)
+
+
+def _attribute_slot(words: list[str], k: int) -> bool:
+    """Does word ``k`` stand where a colour or place would: before a block word or another
+    attribute, or after "the"?"""
+    after = words[k + 1] if k + 1 < len(words) else ""
+    before = words[k - 1] if k else ""
+    return after.startswith("block") or after in _ATTRIBUTES or after in OBJECTS \
+        or before in ("the",) or before in _ATTRIBUTES
 
 
 def _fill_slots(words: list[str], corrected: list) -> None:

@@ -218,3 +218,56 @@ def test_absent_colour_passes_on_reference(dataset, passes):
 def test_absent_colour_fails_on_planted_errors(dataset, wrong, hint):
     with pytest.raises(AssertionError, match=hint):
         lesson07.check_absent_colour(wrong, dataset)
+
+
+# ---- ruling a colour out of M_p
+_C = D.cell_centres()
+
+
+def _rule_out(m_p, colour_map, share=0.45, present=0.5, far=36.0, most=3):
+    from it2p_lite.interaction.exclusion import disk
+    top, out = float(colour_map.max()), m_p.clone()
+    if top < present:
+        return out
+    near = torch.zeros(64, 64, dtype=torch.bool)
+    for _ in range(most):
+        rest = colour_map.masked_fill(near, -1e9)
+        if float(rest.max()) < share * top:
+            break
+        k = int(rest.argmax())
+        x, y = _C[k % 64], _C[k // 64]
+        out[disk(x, y)] = 0
+        near |= disk(x, y, far)
+    return out
+
+
+def _only_the_highest(m_p, colour_map):
+    return _rule_out(m_p, colour_map, most=1)
+
+
+def _next_peak_just_outside(m_p, colour_map):
+    return _rule_out(m_p, colour_map, far=26.0)
+
+
+def test_rule_out_passes_on_reference(passes):
+    passes(lesson07.check_rule_out, _rule_out)
+
+
+@pytest.mark.parametrize("wrong, hint", [
+    (_only_the_highest, "every block of the colour goes"),
+    (_next_peak_just_outside, "36 px or more from the peaks so far"),
+    (lambda m_p, c: _rule_out(m_p, c, present=0.0), "has no block: remove nothing"),
+    (lambda m_p, c: _rule_out(m_p, c, share=0.25), "another colour's block"),
+    (lambda m_p, c: _rule_out(m_p, c, most=4), "at most 3"),
+    (lambda m_p, c: m_p, "nothing was removed"),
+    (lambda m_p, c: _rule_out(m_p, c) * 0.5, "keep M_p's values unchanged"),
+])
+def test_rule_out_fails_on_planted_errors(wrong, hint):
+    with pytest.raises(AssertionError, match=hint):
+        lesson07.check_rule_out(wrong)
+
+
+def test_rule_out_refuses_the_packages_own(capsys):
+    from it2p_lite.interaction.exclusion import colour_blocks
+    with pytest.raises(AssertionError):
+        lesson07.check_rule_out(lambda m_p, c: m_p.masked_fill(colour_blocks(c), 0.0))

@@ -289,3 +289,35 @@ def test_the_fused_choices_are_the_decoders():
     from it2p_lite.app.cli import FUSED
     from it2p_lite.interaction import fused
     assert FUSED == fused.FUSED
+
+
+def test_predict_plays_a_yes_no_dialogue_and_a_negated_command(dataset, tmp_path):
+    """Through the command line: a person who answers only "yes" or "no" (the yes/no
+    person of the simulator) gets the meant block, and no pick is of a colour they denied
+    or a command excluded; the answers go in "answers" or appended to the command."""
+    from it2p_lite.interaction import simulator
+    from it2p_lite.interaction.negation_cases import picked_block
+    image = str(dataset.image_path(15))
+    meant = next(c for c in dataset.simulator[15] if c.text == "pick up the upper block"
+                 and c.colour == "purple")
+    asked, answers = [], []
+    for _ in range(4):
+        r, = _predict_lines(tmp_path, [{"image": image, "command": meant.text, "asked": asked,
+                                        "answers": answers}])
+        if r["action"] != "ask":
+            break
+        ans = simulator.answer(meant, r["question"], meant.text, None,
+                               pointed=(r["x"], r["y"]), mode="yesno")
+        assert ans.text in ("yes", "no")
+        asked, answers = asked + [r["question"]], answers + [ans.text]
+    assert r["action"] == "pick" and D.is_success(r["x"], r["y"], meant.x, meant.y), (asked, answers)
+    denied = {q for q, a in zip(asked, answers) if a == "no"}
+    assert picked_block(dataset, 15, (r["x"], r["y"])).colour not in denied
+    negated, appended = _predict_lines(tmp_path, [
+        {"image": image, "command": "Pick up the upper block that is not yellow."},
+        {"image": image, "command": "pick up the upper block no", "asked": ["yellow"]}])
+    for r in (negated, appended):
+        b = picked_block(dataset, 15, (r["x"], r["y"]))
+        assert r["action"] in ("pick", "ask") and (b is None or b.colour != "yellow"), r
+    assert negated["say"].startswith("I will not pick the yellow block.")
+    assert negated["read"] == "pick up the upper block"

@@ -126,5 +126,6 @@ def test_reproduce_prints_the_new_rows(dataset):
     text = "\n".join(blocks)
     for line in ("impossible commands", "unambiguous (false)", "ambiguous (false)",
                  "Truthful: F_Q x grounded, one question", "Truthful: F_Q x grounded, <=3 questions",
-                 "Truthful: ask or act (shipped policy)"):
+                 "Truthful: ask or act (shipped policy)", "Yes/no person: ask or act (shipped policy)",
+                 "2 ambiguous", "negated (not, but, except, non-, don't)", "answers naming an absent colour"):
         assert line in text

@@ -98,7 +98,7 @@ class FakeRobot:
     def look(self, image):
         pass
 
-    def heatmaps(self, command):
+    def heatmaps(self, command, exact=False):
         self.asked = command
         target = D.gaussian_heatmap(60, 60)
         other = D.gaussian_heatmap(190, 190) * (0.0 if self.resolve in command.split() else 0.99)
@@ -107,6 +107,12 @@ class FakeRobot:
 
     def point(self, m_p):
         return D.heatmap_argmax(m_p.numpy())
+
+    def canonical_maps(self):  # F_T finds no block of any colour (nothing to rule out)
+        return torch.zeros(len(PAPER) - 1, 64, 64)
+
+    def augmented_maps(self, command, rows=None):  # a place asked about is the other block
+        return torch.from_numpy(D.gaussian_heatmap(190, 190))[None].expand(len(PAPER), 64, 64)
 
 
 CASE = D.SimulatorCase(0, "pick up the block", 60.0, 60.0, "purple", "upperleft upper left")

@@ -48,7 +48,7 @@ def test_an_other_answer_is_appended_and_no_leads_to_the_next_question():
 def test_this_one_yes_picks_and_at_most_three_questions(monkeypatch):
     c = conversation(order=("this", "red"), resolve="never")
     assert c.command("pick up the block") == "This one?"
-    assert c.answer("yes").startswith("Picking it") and c.done
+    assert c.answer("yes").startswith("Picking") and c.done
     c = conversation(order=("red", "upper", "left", "this"), resolve="never")
     said = [c.command("pick up the block")]
     while c.waiting:

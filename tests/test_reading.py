@@ -31,9 +31,10 @@ def test_every_command_of_the_dataset_reads_as_itself(dataset):
     ("pick up the purpel blocks", "pick up the purple blocks", ["I read 'purpel' as purple."]),
     ("seize the purple tile", "pick up the purple block",
      ["I read 'seize' as pick up.", "I read 'tile' as block."]),
-    ("pick up the tile between two yellow squares", "pick up the block between two yellow squares",
-     ["I read 'tile' as block."]),
-    ("pick up the purple block gently", "pick up the purple block gently", []),  # GloVe reads it
+    ("pick up the tile between two yellow squares", "pick up the block between two yellow",
+     ["I read 'tile' as block.", "I don't know the word 'squares'; I left it out."]),
+    ("pick up the purple block gently", "pick up the purple block",
+     ["I don't know the word 'gently'; I left it out."]),
 ])
 def test_typed_commands_are_read_in_the_datasets_phrasing(typed, read, notes):
     r = read_command(typed)

@@ -16,16 +16,18 @@ import sys
 import tempfile
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from .. import data as D
+from ..interaction.exclusion import heard_command, with_answer
 from ..interaction.policy import Policy, shipped_policy
 from ..interaction.robot import Robot
 from ..interaction.simulator import answer, extend_command, question_text
 from ..language import tokenize
+from ..negation import NO, YES
 from ..pick import kinematics as R
 from ..pick import scene as S
 from ..printable import printable
@@ -34,7 +36,6 @@ from ..vocabulary import PAPER
 DEFAULT_IMAGE = 76
 DEFAULT_COMMAND = "pick up the left block"
 OUTPUTS = ("demo_heatmaps.png", "demo_scene.png", "demo_scene.html")  #: what a run writes
-YES, NO = ("yes", "y", "yeah", "yep"), ("no", "n", "nope")
 
 
 @dataclass
@@ -63,14 +64,6 @@ def _case(ds: D.Dataset, image: int, command: str):
     return None
 
 
-def _typed_answer(question: str, typed: str) -> list[str]:
-    """The words a typed answer appends: "yes" -> the question's words, else what was typed."""
-    words = tokenize(typed)
-    if words and words[0] in YES:
-        return PAPER.words(question) + words[1:]
-    return [w for w in words if w not in (*NO, "it", "is", "the", "one")]
-
-
 #: The colours and places of the questions: an answer names one, or starts with yes or no.
 KNOWN_WORDS = {w for q in PAPER for w in q.words}
 PLACES = tuple(dict.fromkeys(w for label in PAPER.positions for w in PAPER.words(label)))
@@ -90,7 +83,8 @@ def _ask(question: str, say, listen) -> str:
         if listen is input and not sys.stdin.isatty():
             print(printable(reply))   # piped in: show it, as a terminal would have
         words = tokenize(reply)
-        if words and (words[0] in (*YES, *NO) or KNOWN_WORDS.intersection(words)):
+        if words and (words[0] in YES or words[0] in NO or words[:1] == ["not"]
+                      or KNOWN_WORDS.intersection(words)):
             return reply
         say(f"Robot: Sorry, I understand {UNDERSTOOD}. {question_text(question)}")
 
@@ -179,35 +173,34 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     blocks = ds.blocks(image)
     say(f"(image {image}: {', '.join(f'{b.colour} at ({b.x:.0f}, {b.y:.0f})' for b in blocks)})")
     say(f"User: {printable(command)}")
-    m_p, m_u = robot.heatmaps(command)
-    step = policy.decide(robot, command, m_p, m_u)  # refuse, ask or pick, as predict and the panel
+    heard = heard_command(command)
+    step, m_p, m_u = _respond(policy, robot, heard, [])
+    first = (m_p, m_u)
     if step.action == "refuse":  # a colour it sees no block of: no question, no pick
-        say(f"Robot: {step.say}")
-        pixel = robot.point(m_p)
-        with _staged(figures) as stage:
-            plot_heatmaps(im, (m_p, m_u), (m_p, m_u), command, command, pixel,
-                          stage / "demo_heatmaps.png")
-            written = [figures / name for name in OUTPUTS if (stage / name).exists()]
-        return DemoResult(image, command, None, "", pixel, R.Camera().pixel_to_table(*pixel),
-                          None, None, None, written)
-    question = step.question if step.action == "ask" else None
-    new_command, ok, reply = command, True, ""
-    if question is not None:
+        return _refused(step, robot, im, first, command, command, figures, image, say)
+    asked, reply, ok = [], "", True
+    while step.action == "ask":  # the policy's questions: one, or more after a "no"
+        question = step.question
+        asked.append(question)
         say(f"Robot: {question_text(question)}")
-    if question is None:
-        pass
-    elif ask:
-        reply = _ask(question, say, listen)
-        if not (question == "this" and reply.lower().startswith("y")):
-            new_command = " ".join([command, *_typed_answer(question, reply)])
-    else:
-        valid = ds.questions("ambiguous", image).get(command) or ds.questions("certain", image).get(command, [])
-        ans = answer(case, question, command, valid, pointed=robot.point(m_p))
-        reply = ans.text or f"(no answer: {ans.reason})"
-        say(f"User: {reply}")
-        ok = ans.ok
-        new_command = extend_command(command, ans) if ans.ok else command
-    after = robot.heatmaps(new_command) if new_command != command else (m_p, m_u)
+        if ask:
+            reply = _ask(question, say, listen)
+            heard = with_answer(heard, question, reply)
+        else:  # the paper's simulator: its answer's words appended, as in the table
+            valid = ds.questions("ambiguous", image).get(command) or ds.questions("certain", image).get(command, [])
+            ans = answer(case, question, heard.command, valid, pointed=robot.point(m_p))
+            reply = ans.text or f"(no answer: {ans.reason})"
+            say(f"User: {reply}")
+            ok = ans.ok
+            if not ans.ok:
+                break
+            heard = replace(heard, confirmed=True) if ans.done else \
+                replace(heard, command=extend_command(heard.command, ans))
+        step, m_p, m_u = _respond(policy, robot, heard, asked)
+        if step.action == "refuse":
+            return _refused(step, robot, im, first, command, heard.command, figures, image, say,
+                            asked[0], reply)
+    question, new_command, after = (asked[0] if asked else None), heard.command, (m_p, m_u)
     pixel = robot.point(after[0])
     camera = R.Camera()
     point = camera.pixel_to_table(*pixel)
@@ -226,7 +219,7 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
         say(f"({'the intended block' if success else 'not the intended block'}: "
             f"{case.colour or 'target'} at ({case.x:.0f}, {case.y:.0f}))")
     with _staged(figures) as stage:
-        plot_heatmaps(im, (m_p, m_u), after, command, new_command, pixel,
+        plot_heatmaps(im, first, after, command, new_command, pixel,
                       stage / "demo_heatmaps.png")
         if browser:
             try:
@@ -247,6 +240,26 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
         written = [figures / name for name in OUTPUTS if (stage / name).exists()]
     return DemoResult(image, new_command, question, reply, pixel, point, traj.arm, picked,
                       success, written)
+
+
+def _respond(policy: Policy, robot, heard, asked):
+    """``Policy.respond``, with the maps of the command when it refused before reading any."""
+    step, m_p, m_u = policy.respond(robot, heard, asked=asked)
+    if m_p is None:
+        m_p, m_u = robot.heatmaps(heard.command)
+    return step, m_p, m_u
+
+
+def _refused(step, robot, im, first, command, new_command, figures, image, say,
+             question=None, reply="") -> DemoResult:
+    """The robot refuses: it says why, draws the maps, and picks nothing."""
+    say(f"Robot: {step.say}")
+    pixel = robot.point(first[0])
+    with _staged(figures) as stage:
+        plot_heatmaps(im, first, first, command, new_command, pixel, stage / "demo_heatmaps.png")
+        written = [figures / name for name in OUTPUTS if (stage / name).exists()]
+    return DemoResult(image, new_command, question, reply, pixel, R.Camera().pixel_to_table(*pixel),
+                      None, None, None, written)
 
 
 def main(args) -> int:

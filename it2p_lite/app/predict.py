@@ -1,7 +1,8 @@
 """Batch prediction, the stable interface other tools call:
 ``python -m it2p_lite predict --cases IN.jsonl --out OUT.jsonl [--samples T] [--policy NAME]``.
 
-Each input line ``{"image": PATH, "command": TEXT}`` (in a dialogue also ``"asked": [labels]``)
+Each input line ``{"image": PATH, "command": TEXT}`` (in a dialogue also ``"asked": [labels]``
+and ``"answers": [the person's answers]``, or the answers appended to the command)
 gives one output line, in order: ``{"x": column, "y": row, "questions": [labels, best first],
 "action": "pick" | "ask" | "refuse", "question": label or null, "say": the robot's sentence,
 "read": the command as read}``, x and y in the input image's own pixels (argmax of M_p mapped
@@ -28,6 +29,7 @@ import torch
 from .. import data as D
 from ..printable import printable
 from ..reading import read_command
+from ..interaction.exclusion import hear
 from ..interaction.grounded import rows_read
 from ..interaction.policy import Policy, pick_text, shipped_policy
 from ..interaction.quick import QuickStop
@@ -141,23 +143,47 @@ class Predictor:
         return self.policy.ranking(self.robot, self._last, *self._tensors(m_p, m_u))
 
     @torch.no_grad()
-    def predict(self, image, command: str, asked=()) -> dict:
+    def predict(self, image, command: str, asked=(), answers=None) -> dict:
         """What the robot does on one image and command (``reading.read_command`` reads it
-        first), after the questions ``asked`` in this dialogue: ``{"x", "y", "questions",
-        "action", "question", "say", "read"}`` — its best guess (x, y in the image's own
-        pixels), the questions ranked, ``"pick"``, ``"ask"`` or ``"refuse"``
-        (``Policy.decide``), the label asked (else None), its sentence, the command as read."""
-        reading = read_command(command)
+        first), after the questions ``asked`` in this dialogue and the person's ``answers``
+        (one a question; None: appended to the command, ``exclusion.hear``): ``{"x", "y",
+        "questions", "action", "question", "say", "read"}`` — its best guess (x, y in the
+        image's own pixels), the questions ranked, ``"pick"``, ``"ask"`` or ``"refuse"``
+        (``Policy.respond``), the label asked (else None), its sentence, the command as read."""
         asked = _check_asked(asked, self.robot.vocabulary)
-        m_p, m_u, size = self.heatmaps(image, reading.text)
-        x, y = (round(float(v), 2) for v in D.heatmap_argmax(m_p, size))
-        pick = {"action": "pick", "question": None, "say": pick_text(x, y)}
+        answers = _check_answers(answers, asked)
+        heard = hear(command, asked, answers, self.robot.vocabulary)
+        m_p, m_u, size = self.heatmaps(image, heard.command)
+        maps = self._tensors(m_p, m_u)
+        d = None
         if self.policy is not None:
-            d = self.policy.decide(self.robot, reading.text, *self._tensors(m_p, m_u), asked=asked)
-            if d.action != "pick":
-                pick = {"action": d.action, "question": d.question, "say": d.say}
-        return {"x": x, "y": y, "questions": self.rank_questions(m_p, m_u), **pick,
-                "say": " ".join([*reading.notes, pick["say"]]), "read": reading.text}
+            d, ruled_p, ruled_u = self.policy.respond(self.robot, heard, asked=asked)
+            if ruled_p is not None and (heard.excluded or heard.alternatives):
+                maps = (ruled_p, ruled_u)
+        x, y = (round(float(v), 2) for v in D.heatmap_argmax(maps[0].numpy(), size))
+        pick = {"action": "pick", "question": None, "say": pick_text(x, y)}
+        if d is not None and d.action != "pick":
+            pick = {"action": d.action, "question": d.question, "say": d.say}
+        questions = self.policy.ranking(self.robot, heard.command, *maps) if self.policy else []
+        return {"x": x, "y": y, "questions": questions, **pick,
+                "say": " ".join([*heard.notes, pick["say"]]), "read": heard.command}
+
+
+def _check_answers(answers, asked) -> list[str] | None:
+    """The person's answers, one a question ``asked`` (None: none given apart)."""
+    if answers is None:
+        return None
+    if isinstance(answers, str) or not isinstance(answers, (list, tuple)):
+        raise ValueError(f"'answers' must be a list of the person's answers, got "
+                         f"{type(answers).__name__}")
+    if len(answers) != len(asked):
+        raise ValueError(f"'answers' must hold one answer a question in 'asked' ({len(asked)}), "
+                         f"got {len(answers)}")
+    for a in answers:
+        if not isinstance(a, str) or not a.strip() or len(a) > 1000:
+            raise ValueError(f"'answers' holds {printable(repr(a))[:60]}, not an answer (a "
+                             "non-empty string of at most 1,000 characters)")
+    return list(answers)
 
 
 def _check_asked(asked, vocabulary: Vocabulary) -> tuple[str, ...]:
@@ -190,7 +216,8 @@ def _parse_case(line: str, where: str, base: str) -> tuple[str, str, list]:
             raise CasesError(f"{where}: '{key}' must be a string, got "
                              f"{type(case[key]).__name__}")
     # os.path, not pathlib: pathlib interns every part of every path it parses
-    return os.path.join(base, case["image"]), case["command"], case.get("asked", [])
+    return os.path.join(base, case["image"]), case["command"], case.get("asked", []), \
+        case.get("answers")
 
 
 def _lines(fin, name: str):
@@ -327,10 +354,11 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
                     while stop < len(batch) and batch[stop][1] == batch[start][1]:
                         stop += 1
                     if prepare is not None:  # a predictor of one line at a time has none
-                        prepare(batch[start][1], [c for _, _, c, _ in batch[start:stop]])
-                    for where, image, command, asked in batch[start:stop]:
+                        prepare(batch[start][1], [c for _, _, c, _, _ in batch[start:stop]])
+                    for where, image, command, asked, answers in batch[start:stop]:
                         try:
-                            result = (predictor.predict(image, command, asked) if asked
+                            result = (predictor.predict(image, command, asked, answers)
+                                      if asked or answers is not None
                                       else predictor.predict(image, command))
                         except (D.DataError, ValueError) as e:
                             raise CasesError(f"{where}: {printable(e)}") from None

@@ -3,7 +3,7 @@ beyond it: the baseline and Text2Pickup (Fig. 7b), each question chooser with th
 answering simulator, dialogues, and calibrated ask-or-act on all 1,259 test cases (Fig. 8),
 also as a curve of success against help rate over levels 0.80-0.99; past the paper, commands
 as people type them, the refusal of impossible commands and the policies with the truthful
-answerer (``beyond_the_paper``).
+answerer and the people who say no (``beyond_the_paper``).
 """
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ from ..interaction.evaluation import (ask_or_act_curve, ask_or_act_row, curve_ta
 from ..interaction.impossible import RefuseAbsentColour
 from ..interaction.policy import ask_or_act, one_question, shipped_policy
 from ..interaction.robot import Robot
+from ..interaction.negation_cases import people_who_say_no
 from ..interaction.simulator import answer, extend_command
 from ..training.calibration import calibration_set
 from ..weights import load_baseline, load_qgn, load_t2p, manifest, refusal_threshold
@@ -35,6 +36,7 @@ def table(ds: D.Dataset, samples: int = 100, level: float = 0.98, figures: Path 
     rows: list[Row] = paper_table(ds, t2p, load_baseline(), samples=samples)
     written = [plot_fig7b(rows, figures / "fig7b_t2p_vs_baseline.png")] if figures else []
     rows += typed_rows(ds, t2p) + typed_rows(ds, t2p, read=True)  # commands as people type them
+    rows += lighting_rows(ds, t2p)  # a darker and a brighter room
     notes = []
     if "qgn" in manifest() and "chooser" in manifest():
         robot = Robot(t2p, samples=samples or 100)
@@ -73,8 +75,12 @@ def beyond_the_paper(ds: D.Dataset, robot, fq, grounded, tau: float, cases=None,
     rows on all 1,259 test cases (or ``cases``, see ``truthful_cases``)."""
     refusal_tau = refusal_threshold()["tau"]
     ref = evaluate_refusal(ds, robot, RefuseAbsentColour(refusal_tau), images)
-    rows = truthful_rows(ds, robot, truthful_policies(fq, grounded, tau, refusal_tau), cases)
-    return ["", format_refusal(ref), "", format_truthful(rows)]
+    policies = truthful_policies(fq, grounded, tau, refusal_tau)
+    rows = truthful_rows(ds, robot, policies, cases)
+    shipped = policies[-1][2]
+    ambiguous = None if cases is None else [c for c, amb in cases if amb]
+    return ["", format_refusal(ref), "", format_truthful(rows), "",
+            *people_who_say_no(ds, robot, shipped, images, ambiguous)]
 
 
 def main(args) -> int:

@@ -8,6 +8,7 @@ import torch
 
 from .. import data as D
 from ..interaction.ask_or_act import conformal_threshold
+from ..interaction.exclusion import colour_blocks, ruled_out, ruled_out_maps
 from ..interaction.lookahead import score_maps
 from ..interaction.maps import as_mass, near_peak, peak_share
 from ..vocabulary import PAPER, Question
@@ -331,3 +332,55 @@ def check_absent_colour(fn, ds) -> None:
         raise AssertionError(f"{text!r}, scores {scores}, tau {tau}: got {got!r}, expected "
                              f"{want!r}{hint}")
     passed(f"absent_colour finds the colour the robot sees no block of on {len(cases)} commands")
+
+
+def _rule_out_cases():
+    """(M_p, colour map, what the case tests) on made-up maps: blocks at fixed places."""
+    g = lambda x, y, a=1.0: a * D.gaussian_heatmap(x, y)
+    m_p = g(60, 60) + g(190, 60, 0.9) + g(125, 190, 0.8) + g(40, 200, 0.6)
+    cases = [(g(60, 60), "one block of the colour"),
+             (g(60, 60) + g(190, 60, 0.7), "two blocks of the colour (the second's peak 0.7 of the first)"),
+             (g(60, 60) + g(190, 60, 0.5), "two blocks of the colour (0.5)"),
+             (g(190, 60) + g(125, 190, 0.3), "one block, and another colour's block seen faintly (0.3)"),
+             (g(190, 60) + g(125, 190, 0.4), "one block, and another colour's block seen faintly (0.4)"),
+             (0.4 * g(60, 60), "no block of the colour (its map peaks at 0.4)"),
+             (g(60, 60) + g(190, 60, 0.8) + g(125, 190, 0.6) + g(40, 200, 0.6),
+              "four bumps: at most three blocks of one colour"),
+             (0.55 * g(125, 190) + 0.5 * g(60, 60), "two blocks, both faint (0.55 and 0.5)")]
+    return [(torch.from_numpy(m_p).float(), torch.from_numpy(c).float(), why) for c, why in cases]
+
+
+def check_rule_out(fn) -> None:
+    """``fn(m_p, colour_map)`` -> M_p with every block of the colour set to 0: the cells
+    within ``exclusion.RULED_OUT_PX`` of the colour map's peaks (its highest cell if that
+    is >= PRESENT, then each next highest cell SEPARATION_PX or more from the peaks so far
+    that holds SAME_COLOUR_SHARE of it, at most MAX_SAME_COLOUR), the rest unchanged."""
+    fn = refuse_shortcuts(fn, colour_blocks, ruled_out, ruled_out_maps)
+    for m_p, colour, why in _rule_out_cases():
+        want = m_p.masked_fill(colour_blocks(colour), 0.0)
+        got = fn(m_p.clone(), colour.clone())
+        got = torch.as_tensor(np.asarray(got, dtype=np.float32)) if not torch.is_tensor(got) else got.float()
+        if got.shape != want.shape:
+            raise AssertionError(f"{why}: got a map of shape {tuple(got.shape)}, expected (64, 64)")
+        if torch.allclose(got, want, atol=1e-6):
+            continue
+        removed, should = got == 0, want == 0
+        hint = ""
+        if (removed & ~should & (m_p > 0)).any() and float(colour.max()) < 0.5:
+            hint = " (a colour whose map peaks below PRESENT = 0.5 has no block: remove nothing)"
+        elif (should & ~removed).any() and (removed & should).any():
+            hint = (" (every block of the colour goes: after the highest peak, look for the next "
+                    "highest cell 36 px or more from the peaks so far, and take it while it holds "
+                    ">= 0.45 of the highest)")
+        elif (removed & ~should).any():
+            hint = (" (too much removed: look for a next peak 36 px or more from the peaks so far "
+                    "(exclusion.disk(x, y, 36)), not just outside the disk removed; one below 0.45 "
+                    "of the highest is another colour's block; the disks are exclusion.disk(x, y) "
+                    "around each peak's cell centre; at most 3)")
+        elif not removed.any():
+            hint = " (nothing was removed: set M_p to 0 on the cells of the colour's blocks)"
+        elif (got != want).any() and not (removed ^ should).any():
+            hint = " (the cells left must keep M_p's values unchanged)"
+        raise AssertionError(f"{why}: {int((got != want).sum())} cells differ from the expected "
+                             f"map{hint}")
+    passed(f"rule_out removes every block of a colour, and only those, on {len(_rule_out_cases())} maps")

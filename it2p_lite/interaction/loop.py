@@ -6,11 +6,12 @@ Introduced in lesson 06 (``notebooks/06_interactive_loop.ipynb``).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .. import data as D
+from .exclusion import heard_command, with_answer
 from .policy import Policy
 from .simulator import Answer, answer, extend_command, question_text
 
@@ -31,7 +32,7 @@ class Episode:
 
 def play(robot, ds: D.Dataset, case: D.SimulatorCase, policy: Policy,
          valid: list[str] | None = None, mode: str = "paper") -> Episode:
-    """IT2P on one case under ``policy`` (each step ``Policy.decide``). "This one?" ends
+    """IT2P on one case under ``policy`` (each step ``Policy.respond``). "This one?" ends
     the case ("yes" = success, "no" or refused = failure), as does a refused question, or
     the robot refusing the command. ``valid``: the questions the paper's simulator accepts
     (default: the case's list in ``question_ambiguous``); ``mode``: the simulator's mode
@@ -40,9 +41,9 @@ def play(robot, ds: D.Dataset, case: D.SimulatorCase, policy: Policy,
         valid = ds.questions("ambiguous", case.image).get(case.text, [])
     robot.look(ds.image(case.image))
     ep = Episode(case, command=case.text)
-    m_p, m_u = robot.heatmaps(ep.command)
+    heard = heard_command(case.text)
     while True:
-        d = policy.decide(robot, ep.command, m_p, m_u, asked=ep.questions)
+        d, m_p, m_u = policy.respond(robot, heard, asked=ep.questions)
         ep.said = d.say
         if d.action == "refuse":
             ep.refused_command = True
@@ -59,8 +60,11 @@ def play(robot, ds: D.Dataset, case: D.SimulatorCase, policy: Policy,
             ep.refused = ans.refused
             ep.point, ep.success = pointed, ans.ok
             return ep
-        ep.command = extend_command(ep.command, ans)
-        m_p, m_u = robot.heatmaps(ep.command)
+        if mode == "yesno":  # "no" rules out what was asked (``exclusion``)
+            heard = with_answer(heard, q, ans.text, robot.vocabulary)
+        else:
+            heard = replace(heard, command=extend_command(heard.command, ans))
+        ep.command = heard.command
     ep.point = robot.point(m_p)
     ep.success = D.is_success(*ep.point, case.x, case.y)
     return ep

@@ -12,9 +12,11 @@ from dataclasses import dataclass, field
 import torch
 
 from .. import data as D
-from ..reading import read_command
+from ..language import tokenize
+from ..negation import read_answer
 from ..vocabulary import PAPER
-from .policy import Policy, pick_text, shipped_policy
+from .exclusion import heard_command, with_answer
+from .policy import Policy, shipped_policy
 
 #: The answers a person can click: yes / no, a colour, or a position.
 ANSWERS = ["yes", "no", *PAPER.colours, *PAPER.positions]
@@ -36,8 +38,9 @@ class Turn:
 class Conversation:
     """Robot + one image + one command, turn by turn, under ``policy`` (default
     ``policy.shipped_policy()``): its chooser picks the questions, its stopping rule and
-    question limit say when the robot picks, and ``Policy.decide`` whether it refuses a
-    command naming a colour it sees no block of ("I see no red block.")."""
+    question limit say when the robot picks, and ``Policy.respond`` whether it refuses a
+    command naming a colour it sees no block of ("I see no red block."), at any turn; a
+    "no" rules out what was asked (``exclusion``)."""
     robot: object
     policy: Policy | None = None
     turns: list[Turn] = field(default_factory=list)
@@ -56,18 +59,19 @@ class Conversation:
         self.image, self.turns, self.done = image, [], False
 
     def command(self, text: str) -> str:
-        """Start with the person's command, as ``reading.read_command`` reads it; returns
-        what the robot says (first what it had to guess: "I read 'bule' as blue.")."""
+        """Start with the person's command, as ``reading.read_command`` reads it
+        (``exclusion.heard_command``); returns what the robot says (first what it had to
+        guess or leave out: "I read 'bule' as blue.")."""
         if self.image is None:
             raise ConversationError("choose an image first (look)")
         if not text or not text.strip():
             raise ConversationError("type a command, e.g. 'pick up the left block'")
         try:
-            reading = read_command(text)
+            heard = heard_command(text)
         except ValueError as e:
             raise ConversationError(f"{e}; type a command, e.g. 'pick up the left block'") from None
-        self.turns, self.done, self._said = [], False, []
-        return " ".join([*reading.notes, self._turn(reading.text)])
+        self.turns, self.done, self._heard, self._asked = [], False, heard, []
+        return " ".join([*heard.notes, self._respond()])
 
     @property
     def waiting(self) -> str | None:
@@ -75,57 +79,36 @@ class Conversation:
         return self.turns[-1].question if self.turns and not self.done else None
 
     def answer(self, text: str) -> str:
-        """The person's answer ("yes", "no", a colour or a position label); returns what
-        the robot says next."""
+        """The person's answer: a button's ("yes", "no", a colour or a position label) or
+        typed ("nope", "no, the purple one", "not that one"); returns what the robot says
+        next (first what it did not understand of the answer)."""
         q = self.waiting
         if q is None:
             raise ConversationError("the robot is not asking anything now; type a command")
-        text = text.strip().lower().replace(" ", "")
-        if text not in ANSWERS:
-            raise ConversationError(f"answer one of: {', '.join(ANSWERS)}")
-        self.turns[-1].answer = text
-        last = self.turns[-1]
-        if q == "this":
-            if text == "yes":
-                self.done = True
-                return f"Picking it at ({last.point[0]:.0f}, {last.point[1]:.0f})."
-            if text != "no":  # "This one?" - "no, the red one": take the words given
-                return self._turn(" ".join([last.command, *PAPER.words(text)]))
-            self._said.append("this")
-            return self._ask(last.command, *self._maps)
-        words = PAPER.words(q) if text == "yes" else [] if text == "no" else PAPER.words(text)
-        if not words:
-            self._said.append(q)
-            return self._ask(last.command, *self._maps)
-        return self._turn(" ".join([last.command, *words]))
+        label = text.strip().lower().replace(" ", "")
+        said = " ".join(PAPER.words(label)) if label in PAPER and label != "this" else text
+        read = read_answer(tokenize(said))
+        if read.polarity is None and not read.words and not read.excluded:
+            raise ConversationError(f"answer one of: yes, no, {', '.join(ANSWERS[2:])}")
+        self.turns[-1].answer = text.strip()
+        notes = len(self._heard.notes)
+        self._heard = with_answer(self._heard, q, said, PAPER)
+        return " ".join([*self._heard.notes[notes:], self._respond()])
 
     # -------------------------------------------------------------- internals
-    def _turn(self, command: str) -> str:
-        m_p, m_u = self.robot.heatmaps(command)
+    def _respond(self) -> str:
+        """The policy's next step on the dialogue so far (``Policy.respond``)."""
+        d, m_p, m_u = self.policy.respond(self.robot, self._heard, asked=self._asked)
+        if m_p is None:
+            m_p, m_u = self.robot.heatmaps(self._heard.command)
         self._maps = (m_p, m_u)
-        self.turns.append(Turn(command, self.robot.point(m_p)))
-        refused = self.policy.refusal(self.robot, command) if len(self.turns) == 1 else None
-        if refused is not None:  # the person's own command names a colour it sees no block of
+        self.turns.append(Turn(self._heard.command, self.robot.point(m_p),
+                               d.question if d.action == "ask" else None))
+        if d.action == "ask":
+            self._asked.append(d.question)
+        else:
             self.done = True
-            return refused.say
-        if self.policy.stop(self.robot, command, m_p, m_u):
-            return self._pick()
-        return self._ask(command, m_p, m_u)
-
-    def _ask(self, command, m_p, m_u) -> str:
-        asked = [t.question for t in self.turns if t.question]
-        if len(asked) >= self.policy.max_questions:
-            return self._pick()
-        told = [t.question for t in self.turns if t.question and t.answer not in (None, "no")]
-        q = self.policy.next_question(self.robot, command, m_p, m_u, asked=self._said, answered=told)
-        if q is None:
-            return self._pick()
-        self.turns[-1] = Turn(command, self.turns[-1].point, q)
-        return PAPER.text(q)
-
-    def _pick(self) -> str:
-        self.done = True
-        return pick_text(*self.turns[-1].point)
+        return d.say
 
     @property
     def maps(self):

@@ -8,8 +8,9 @@ When it may not ask (the limit is reached or no question is left) it picks M_p's
 one question, and only when ask-or-act's calibrated rule says the command does not name
 one block (``ask_or_act.CalibratedStop`` with the threshold shipped beside the chooser);
 it refuses a command naming a colour it sees no block of (``impossible``, the threshold of
-``weights/refusal.json``). ``Policy.decide`` says what the robot does next: pick, ask or
-refuse, and the sentence it says.
+``weights/refusal.json``), at every turn. ``Policy.decide`` says what the robot does next:
+pick, ask or refuse, and the sentence it says; ``Policy.respond`` does it on a whole
+dialogue as the person said it (``exclusion.Heard``: negations, answers of "no").
 
 Introduced in lesson 06 (``notebooks/06_interactive_loop.ipynb``).
 """
@@ -23,7 +24,8 @@ from ..vocabulary import PAPER, Vocabulary
 from ..weights import act_threshold, refusal_threshold
 from .ask_or_act import CalibratedStop
 from .choosers import CombinedChooser, FQChooser, GroundedChooser
-from .impossible import RefuseAbsentColour, refusal_text
+from .exclusion import PLACE_LABEL, Heard, ruled_out_maps
+from .impossible import RefuseAbsentColour, colour_scores, refusal_text
 from .maps import command_kinds, peak_share
 from .simulator import question_text, repeats
 
@@ -34,6 +36,7 @@ from .simulator import question_text, repeats
 CONFIDENT_SHARE = 0.80
 MAX_UNCERTAINTY = 0.12
 MAX_QUESTIONS = 3  #: the multi-turn dialogue's limit
+NOTHING_LEFT = 0.05  #: share of M_p left once blocks are ruled out, below which none is left
 
 
 def confident(m_p, m_u) -> bool:
@@ -120,9 +123,12 @@ class Policy:
         """Every question label, best first, by the policy's chooser."""
         return self.chooser.rank(robot, command, m_p, m_u)
 
-    def wants_to_stop(self, robot, command: str, m_p, m_u, asked=()) -> bool:
-        """Stop asking: the limit is reached, or the stopping rule says the robot is sure."""
-        return len(asked) >= self.max_questions or bool(self.stop(robot, command, m_p, m_u))
+    def wants_to_stop(self, robot, command: str, m_p, m_u, asked=(), denied=()) -> bool:
+        """Stop asking: the limit is reached (each question answered "no", ``denied``, lets
+        the robot ask once more, up to MAX_QUESTIONS), or the stopping rule says it is sure."""
+        limit = min(self.max_questions + len(denied), max(self.max_questions, MAX_QUESTIONS)) \
+            if self.max_questions else 0
+        return len(asked) >= limit or bool(self.stop(robot, command, m_p, m_u))
 
     def next_question(self, robot, command: str, m_p, m_u, asked=(), answered=None) -> str | None:
         """The best question to ask now: never one that repeats a command word, was
@@ -144,22 +150,64 @@ class Policy:
         return None
 
 
-    def decide(self, robot, command: str, m_p, m_u, asked=()) -> Decision:
+    def decide(self, robot, command: str, m_p, m_u, asked=(), denied=()) -> Decision:
         """The next step on ``command`` (M_p, M_u its maps on the robot's image), after
-        the questions ``asked``: refuse the person's command (only before any question) if
-        it names a colour the robot sees no block of; else ask ``next_question`` unless the
-        policy stops (``wants_to_stop``); else pick M_p's argmax."""
+        the questions ``asked`` (those ``denied`` answered "no"): refuse the command if
+        it names a colour the robot sees no block of (at every turn); else ask
+        ``next_question`` unless the policy stops (``wants_to_stop``); else pick M_p's argmax."""
         if not isinstance(command, str) or not command.strip():
             raise ValueError(f"a command must be a non-empty str, got {command!r}")
-        refused = self.refusal(robot, command) if not asked else None
+        refused = self.refusal(robot, command)
         if refused is not None:
             return refused
-        if not self.wants_to_stop(robot, command, m_p, m_u, asked):
-            q = self.next_question(robot, command, m_p, m_u, asked=asked)
+        if not self.wants_to_stop(robot, command, m_p, m_u, asked, denied):
+            q = self.next_question(robot, command, m_p, m_u, asked=asked,
+                                   answered=[a for a in asked if a not in denied])
             if q is not None:
                 return Decision("ask", q, question_text(q, robot.vocabulary))
         x, y = robot.point(m_p)
         return Decision("pick", None, pick_text(x, y), point=(x, y))
+
+    def respond(self, robot, heard: Heard, asked=()):
+        """What the robot does on a whole dialogue (``exclusion.hear``): (Decision, M_p,
+        M_u), the maps with what the person ruled out removed (``exclusion``). Besides
+        ``decide``, a policy that refuses refuses a command it cannot read, one naming a
+        colour no block has, a scene with no blocks, and "the red or blue block" with
+        neither; any policy refuses when every block is ruled out; a doubted word ("bed")
+        is asked about first; "yes" to "This one?" picks."""
+        vocab = robot.vocabulary
+        if self.refuse is not None:
+            said = self._refused_words(robot, heard)
+            if said is not None:
+                return Decision("refuse", None, said), None, None
+            there = [c for c in heard.alternatives if self.refuse.absent(robot, c) is None]
+            if len(there) == 1:  # "the red or blue block" with no red one: the blue block
+                heard = replace(heard, command=f"{heard.command} {there[0]}", alternatives=())
+        m_p, m_u, left = ruled_out_maps(robot, heard)
+        if left < NOTHING_LEFT:
+            return Decision("refuse", None, "Every block I see is one you ruled out."), m_p, m_u
+        if heard.confirmed:
+            x, y = robot.point(m_p)
+            return Decision("pick", None, pick_text(x, y), point=(x, y)), m_p, m_u
+        for _, attr in heard.doubtful:
+            q = PLACE_LABEL.get(attr, attr)
+            if q in vocab and q not in asked and len(asked) < max(self.max_questions, 1) \
+                    and self.max_questions:
+                return Decision("ask", q, question_text(q, vocab)), m_p, m_u
+        return self.decide(robot, heard.command, m_p, m_u, asked, heard.denied), m_p, m_u
+
+    def _refused_words(self, robot, heard: Heard) -> str | None:
+        """Why a refusing policy refuses ``heard`` before any map is read, or None."""
+        if heard.foreign:
+            return "I can't read the command. Say it like 'pick up the red block'."
+        if heard.other_colours:
+            return refusal_text(heard.other_colours[0])
+        scores = colour_scores(robot)
+        if max(scores.values()) < self.refuse.tau:
+            return "I see no blocks."
+        if heard.alternatives and all(scores[c] < self.refuse.tau for c in heard.alternatives):
+            return refusal_text(" or ".join(heard.alternatives))
+        return None
 
     def refusal(self, robot, command: str) -> Decision | None:
         """The refusal of ``command`` if the policy refuses and it names a colour the robot

@@ -100,14 +100,17 @@ class Robot:
         return self.bank.batch([command])
 
     @torch.no_grad()
-    def heatmaps(self, command: str):
+    def heatmaps(self, command: str, exact: bool = False):
         """(M_p, M_u) for the current image and ``command`` (eqs. 3-5). The seeded MC
-        samples make them a function of the two, so the last ``maps_kept`` are kept."""
-        key = (self.image_id, command, self.samples, self.seed)
+        samples make them a function of the two, so the last ``maps_kept`` are kept.
+        ``exact``: all T samples even with an ``early_stop`` rule (its rule reads the
+        maps as they are, not with blocks ruled out: ``exclusion``)."""
+        exact = exact and self.early_stop is not None
+        key = (self.image_id, command, self.samples, self.seed) + (("exact",) if exact else ())
         if key in self._maps:
             self._maps.move_to_end(key)
             return self._maps[key]
-        if self.early_stop is None:
+        if self.early_stop is None or exact:
             w, n = self.words(command)
             maps = mc_dropout_heatmaps(self.t2p, self.image_tensor(self.t2p.config.input_size), w, n,
                                        self.samples, seed=self.seed)

@@ -6,6 +6,10 @@ A second mode, ``"truthful"`` (past the paper), answers every question about the
 the person meant, refusing none: the paper's simulator fails a case whose question is not
 on the dataset's list for the command or repeats one of its words; the truthful one
 answers it (its colour; "yes", or its position word). A wrong "This one?" still fails.
+A third, ``"yesno"``, is a person who says only "yes" or "no": "yes" when the question
+fits the block meant (its colour; a place whose words its position has), else "no"; a
+"no" to "This one?" does not end the case (the robot rules that block out,
+``exclusion``).
 ``unambiguous_case`` gives the 994 unambiguous commands the colour and position words it
 needs (``block_position``).
 
@@ -47,7 +51,7 @@ class Answer:
         return not self.ok and not self.text
 
 
-MODES = ("paper", "truthful")  #: the simulator's modes (module docstring)
+MODES = ("paper", "truthful", "yesno")  #: the simulator's modes (module docstring)
 
 
 def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str] | None,
@@ -73,8 +77,12 @@ def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str] 
         if pointed is None:
             raise ValueError("'This one?' needs the pixel the robot points at")
         hit = D.is_success(pointed[0], pointed[1], case.x, case.y)
+        if mode == "yesno" and not hit:
+            return Answer(question, [], "no", True)
         return Answer(question, [], "yes" if hit else "no", hit, True,
                       "" if hit else "the robot pointed at another block")
+    if mode == "yesno":
+        return _yes_or_no(case, question, vocabulary)
     if vocabulary.kind(question) == "colour":
         if not case.colour:
             raise ValueError(f"case {case.text!r} of image {case.image} has no colour to answer "
@@ -89,6 +97,20 @@ def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str] 
         return Answer(question, list(qwords), "yes", True)
     words = vocabulary.words(positions[0])
     return Answer(question, list(words), " ".join(words), True)
+
+
+def _yes_or_no(case: D.SimulatorCase, question: str, vocabulary: Vocabulary) -> Answer:
+    """The yes/no person's answer to a colour or position question."""
+    if not case.colour or (vocabulary.kind(question) != "colour" and not case.position):
+        raise ValueError(f"case {case.text!r} of image {case.image} has no colour or position "
+                         "word to answer with (see unambiguous_case)")
+    if vocabulary.kind(question) == "colour":
+        fits = question == case.colour
+    else:
+        places = [set(vocabulary.words(p)) if p in vocabulary else {p} for p in case.position.split()]
+        fits = any(set(vocabulary.words(question)) <= p for p in places)
+    return Answer(question, list(vocabulary.words(question)), "yes", True) if fits \
+        else Answer(question, [], "no", True)
 
 
 def extend_command(command: str, ans: Answer) -> str:

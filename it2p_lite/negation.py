@@ -1,0 +1,203 @@
+"""What a person rules out (past the paper): "not the blue one", "anything but the purple
+block", "the red, no wait, the blue block", "the red or blue block", and the answers people
+give to the robot's question, "yes", "no", "nope, the purple one".
+
+F_T was trained on commands that say which block to take, never which to leave, so the
+robot does not let F_T read a negation. A command is split into what F_T reads (the words
+that say what is wanted) and the colour and position words the person excluded; the
+robot then removes the excluded blocks from M_p (``interaction.exclusion``). This module
+works on words alone; ``reading.read_command`` calls it.
+
+Introduced in lesson 07 (``notebooks/07_beyond_the_paper.ipynb``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+#: The paper's colours, and the words that place a block (reading's attribute words).
+COLOURS = ("red", "yellow", "green", "blue", "purple")
+PLACES = frozenset("upper lower left right top bottom middle center leftmost rightmost".split())
+#: Colours of the language that no block of the dataset has.
+OTHER_COLOURS = frozenset("""orange pink black white brown gray grey gold golden silver cyan
+magenta violet indigo turquoise beige maroon navy teal lime crimson scarlet amber cream ivory
+tan olive""".split())
+
+YES = frozenset("yes yeah yea yep yup ya y sure correct exactly indeed affirmative ok okay".split())
+NO = frozenset("no nope nah nay n wrong incorrect negative".split())
+#: Words that open a scope of things left out.
+TRIGGERS = (("other", "than"), ("apart", "from"), ("rather", "than"), ("except", "for"),
+            ("not",), ("non",), ("except",), ("but",), ("besides",), ("excluding",), ("never",))
+#: Words that open a correction: what follows replaces what was said.
+CORRECTIONS = (("no", "wait"), ("i", "mean"), ("or", "rather"), ("wait",), ("sorry",),
+               ("actually",), ("no",), ("instead",))
+#: Words inside a scope that are neither colours nor places ("not on the left one").
+_SCOPE = frozenset("the a an on at in one ones block blocks side corner that this is s".split())
+#: Words before a trigger that belong to it ("anything but", "the one that is not").
+_LEAD = frozenset("anything any everything all one that which is s".split())
+#: Every word this module reads (the slip corrector leaves them alone).
+WORDS = frozenset({w for t in TRIGGERS + CORRECTIONS for w in t} | YES | NO | _LEAD
+                  | {"don", "t", "dont", "do", "or", "either", "nor"})
+
+
+def attribute(word: str) -> str | None:
+    """"colour", "place" or None."""
+    return "colour" if word in COLOURS else "place" if word in PLACES else None
+
+
+@dataclass
+class Negation:
+    """A command split: ``words`` F_T reads, ``excluded`` (colour and place words left out),
+    ``alternatives`` (colours of "the red or blue block"), and ``notes`` for the robot to say."""
+    words: list[str]
+    excluded: list[str] = field(default_factory=list)
+    alternatives: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+def _find(words, phrases, start=0):
+    """(index, phrase) of the first of ``phrases`` in ``words`` at or after ``start``."""
+    for k in range(start, len(words)):
+        for p in phrases:
+            if tuple(words[k:k + len(p)]) == p:
+                return k, p
+    return None, None
+
+
+def _correct(words: list[str], notes: list[str]) -> list[str]:
+    """"X, no wait, Y": the last correction that names a colour or place wins; its words
+    replace those of the same kind said before, and go at the end (an answer's place)."""
+    for k in range(len(words) - 1, 0, -1):
+        for p in CORRECTIONS:
+            if tuple(words[k:k + len(p)]) != p:
+                continue
+            head, tail = words[:k], words[k + len(p):]
+            while head and any(head[-1] in c for c in CORRECTIONS):
+                head = head[:-1]
+            said = [w for w in tail if attribute(w)]
+            if not said or tail[:1] == ["not"] or not any(attribute(w) or w.startswith("block")
+                                                          for w in head):
+                continue
+            kinds = {attribute(w) for w in said}
+            dropped = [w for w in head if attribute(w) in kinds]
+            head = [w for w in head if attribute(w) not in kinds]
+            notes.append(f"I take your correction: {' '.join(said)}"
+                         + (f", not {' '.join(dropped)}." if dropped else "."))
+            return head + said
+    return words
+
+
+def _scope(words: list[str], k: int) -> int:
+    """The end of the scope that starts at ``k``: colours, places and their small words."""
+    end = k
+    while end < len(words) and (attribute(words[end]) or words[end] in _SCOPE
+                                or words[end] in ("or", "nor", "and")):
+        end += 1
+    while end > k and words[end - 1] in ("or", "nor", "and"):
+        end -= 1
+    return end
+
+
+def split_negation(words: list[str]) -> Negation:
+    """``words`` (a command's tokens) as F_T should read them, and what they exclude."""
+    notes: list[str] = []
+    words = _correct(list(words), notes)
+    excluded: list[str] = []
+    # "don't pick up the yellow block[, pick up the blue one]": the first command is left out
+    k, p = _find(words, [("don", "t"), ("dont",), ("do", "not")])
+    if k is not None and "pick" in words[k + len(p):]:
+        rest = words[k + len(p):]
+        second = next((j for j in range(1, len(rest)) if rest[j] == "pick"), None)
+        part, after = (rest, []) if second is None else (rest[:second], rest[second:])
+        excluded += [w for w in part if attribute(w)]
+        kept = after or [w for w in part if not attribute(w)]
+        words = words[:k] + kept
+    # "not X", "anything but X", "except X", "non-X", "other than X"
+    while True:
+        k, p = _find(words, TRIGGERS)
+        if k is None:
+            break
+        end = _scope(words, k + len(p))
+        scope = words[k + len(p):end]
+        said = [w for w in scope if attribute(w)]
+        start = k
+        while start > 0 and words[start - 1] in _LEAD:
+            start -= 1
+        if not said:  # "but" with nothing after it, say: leave the words as they are
+            words = words[:k] + ["_" + w for w in p] + words[k + len(p):]
+            continue
+        excluded += said
+        blocks = [w for w in scope if w.startswith("block")]
+        outside = [w for w in words[:start] + words[end:] if w.startswith("block")]
+        words = words[:start] + (blocks[:1] if blocks and not outside else []) + words[end:]
+    words = [w[1:] if w.startswith("_") else w for w in words]
+    # "the red or blue block": alternatives (colours); "left or right": the first one said
+    alternatives: list[str] = []
+    while True:
+        k, _ = _find(words, [("or",)])
+        if k is None or k == 0 or k + 1 >= len(words):
+            break
+        a, b = words[k - 1], words[k + 1]
+        if attribute(a) == "colour" and attribute(b) == "colour":
+            alternatives += [c for c in (a, b) if c not in alternatives]
+            words = words[:k - 1] + words[k + 2:]
+        elif attribute(a) and attribute(b):
+            notes.append(f"I take '{a}' of '{a} or {b}'.")
+            words = words[:k] + words[k + 2:]
+        else:
+            break
+    if alternatives:
+        words = [w for w in words if w != "either"]
+    if excluded or alternatives or notes:
+        words = _complete(words)
+    for w in dict.fromkeys(excluded):
+        notes.append(f"I will not pick the {w} block." if attribute(w) == "colour"
+                     else f"I will not pick the {w} one.")
+    return Negation(words, list(dict.fromkeys(excluded)), alternatives, notes)
+
+
+def _complete(words: list[str]) -> list[str]:
+    """A command left without its verb or object by what was taken out, completed:
+    "the one" -> "pick up the block"."""
+    words = ["block" if w == "one" else "blocks" if w == "ones" else w for w in words]
+    while words and words[-1] in ("the", "a", "an", "that", "is", "which"):
+        words = words[:-1]
+    if "pick" not in words:
+        words = ["pick", "up"] + words
+    if words[:2] == ["pick", "up"] and words[2:3] not in (["the"], ["two"]):
+        words.insert(2, "the")
+    if not any(w.startswith("block") for w in words):
+        words.append("block")
+    return words
+
+
+@dataclass(frozen=True)
+class AnswerWords:
+    """A person's answer to a question, read: ``polarity`` "yes", "no" or None (neither was
+    said), ``words`` (colour and place words to add), ``excluded`` (what the answer rules
+    out besides a "no"'s question) and ``unknown`` (words not understood)."""
+    polarity: str | None
+    words: tuple[str, ...] = ()
+    excluded: tuple[str, ...] = ()
+    unknown: tuple[str, ...] = ()
+
+
+_FILLER = frozenset("the a an it its s is one ones that this block please i think it thanks "
+                    "thank you on at in side corner".split())
+
+
+def read_answer(words: list[str]) -> AnswerWords:
+    """An answer's tokens: "yes", "yeah, the left one" (yes + left), "no", "nope", "not that
+    one", "no, the purple one" (no + purple), "purple", "not the left one" (left excluded)."""
+    words = list(words)
+    polarity = None
+    if words[:1] and words[0] in YES:
+        polarity, words = "yes", words[1:]
+    elif words[:1] and words[0] in NO:
+        polarity, words = "no", words[1:]
+    elif words[:1] == ["not"] and not [w for w in words[1:] if attribute(w)]:
+        polarity, words = "no", []  # "not that one", "not it"
+    neg = split_negation(words)
+    said = [w for w in neg.words if attribute(w)]
+    unknown = [w for w in neg.words if not attribute(w) and w not in _FILLER
+               and w not in YES and w not in NO]
+    return AnswerWords(polarity, tuple(said), tuple(neg.excluded), tuple(unknown))

@@ -1,0 +1,128 @@
+"""The robot on people who say no: answers of "no", negated commands, refusal at every
+turn, scenes with no blocks (``exclusion``, ``Policy.respond``, ``negation_cases``)."""
+import numpy as np
+import pytest
+
+from it2p_lite import data as D
+from it2p_lite.app.predict import Predictor
+from it2p_lite.interaction import negation_cases as N
+from it2p_lite.interaction import simulator as S
+from it2p_lite.interaction.exclusion import colour_blocks, disk, hear, split_answers
+from it2p_lite.interaction.loop import play
+from it2p_lite.interaction.policy import shipped_policy
+
+
+@pytest.fixture(scope="module")
+def predictor():
+    return Predictor()
+
+
+def _colour_at(dataset, image, r):
+    b = N.picked_block(dataset, image, (r["x"], r["y"]))
+    return None if b is None else b.colour
+
+
+def test_a_no_rules_out_the_colour_asked(dataset, predictor):
+    image = str(dataset.image_path(15))
+    first = predictor.predict(image, "pick up the upper block")
+    assert first["action"] == "ask" and first["question"] in dataset_colours(dataset, 15)
+    q = first["question"]
+    for kw in ({"answers": ["no"]}, {"answers": ["Nope."]}, {"answers": ["not that one"]}):
+        r = predictor.predict(image, "pick up the upper block", [q], **kw)
+        assert _colour_at(dataset, 15, r) != q, (kw, r)   # whatever it does, never the block denied
+    appended = predictor.predict(image, "pick up the upper block no", [q])
+    assert (appended["x"], appended["y"]) == (r["x"], r["y"]) and appended["read"] == r["read"]
+    other = next(c for c in ("purple", "yellow") if c != q)
+    r = predictor.predict(image, "pick up the upper block", [q], ["no, the %s one" % other])
+    assert r["action"] == "pick" and _colour_at(dataset, 15, r) == other
+    r = predictor.predict(image, "pick up the upper block", [q], ["yes"])
+    assert r["action"] == "pick" and _colour_at(dataset, 15, r) == q
+
+
+def dataset_colours(dataset, image):
+    return {b.colour for b in dataset.blocks(image)}
+
+
+def test_refusal_at_every_turn_and_no_blocks(dataset, predictor):
+    image = str(dataset.image_path(15))
+    assert "red" not in dataset_colours(dataset, 15)
+    for asked, answers, command in ((["yellow"], ["no, the red one"], "pick up the upper block"),
+                                    (["left"], None, "pick up the upper block red"),
+                                    (["yellow", "left"], None, "pick up the block red")):
+        r = predictor.predict(image, command, asked, answers)
+        assert (r["action"], r["say"]) == ("refuse", "I see no red block."), (asked, command)
+    rng = np.random.default_rng(0)
+    for scene in (np.zeros((250, 250, 3), np.uint8), np.full((250, 250, 3), 255, np.uint8),
+                  rng.integers(0, 256, (250, 250, 3)).astype(np.uint8), np.zeros((1, 1, 3), np.uint8)):
+        r = predictor.predict(scene, "pick up the blue block")
+        assert (r["action"], r["say"]) == ("refuse", "I see no blocks.")
+
+
+def test_commands_it_cannot_read_are_not_picked(dataset, predictor):
+    image = str(dataset.image_path(15))
+    for command, action, said in (("coge el bloque amarillo", "refuse", "I can't read the command"),
+                                  ("pick up the gold block", "refuse", "I see no gold block."),
+                                  ("stop", "refuse", "I can't read the command"),
+                                  ("pick up the blew block", "ask", "I don't know the word 'blew'"),
+                                  ("pick up the bed block", "ask", "did you mean red?")):
+        r = predictor.predict(image, command)
+        assert r["action"] == action and said in r["say"], (command, r)
+
+
+def test_alternatives_take_the_one_there(dataset, predictor):
+    image = str(dataset.image_path(15))
+    blue = [b for b in dataset.blocks(15) if b.colour == "blue"]
+    assert len(blue) == 1
+    r = predictor.predict(image, "pick up the red or blue block")
+    assert r["action"] == "pick" and _colour_at(dataset, 15, r) == "blue"
+    assert r["read"] == "pick up the block"
+    r = predictor.predict(image, "pick up the red block or the orange block")
+    assert r["action"] == "refuse"
+
+
+def test_split_answers_and_hear():
+    assert split_answers("pick up the upper block no", ["yellow"]) == ("pick up the upper block", ["no"])
+    assert split_answers("pick up the upper block purple no", ["upper", "yellow"]) == \
+        ("pick up the upper block purple", ["no"])
+    assert split_answers("pick up the block", []) == ("pick up the block", [])
+    h = hear("pick up the upper block", ["yellow", "left"], ["no", "yes"])
+    assert h.command == "pick up the upper block left" and h.denied == ("yellow",)
+    assert [w for w, _ in h.excluded] == ["yellow"]
+    with pytest.raises(ValueError, match="one answer a question"):
+        hear("pick up the block", ["yellow"], [])
+
+
+def test_yes_no_person(dataset):
+    case = D.SimulatorCase(15, "pick up the upper block", 44.0, 99.0, "purple", "upperleft upper left")
+    assert S.answer(case, "purple", case.text, None, mode="yesno").text == "yes"
+    assert S.answer(case, "yellow", case.text, None, mode="yesno").text == "no"
+    assert S.answer(case, "left", case.text, None, mode="yesno").text == "yes"
+    assert S.answer(case, "right", case.text, None, mode="yesno").text == "no"
+    no = S.answer(case, "this", case.text, None, pointed=(216.0, 80.0), mode="yesno")
+    assert (no.text, no.ok, no.done) == ("no", True, False)     # the dialogue goes on
+
+
+def test_the_yes_no_person_and_negated_commands_never_get_an_excluded_block(dataset):
+    """On three test images: no pick of a block whose colour was said "no" to or
+    excluded by the command; the yes/no person is helped as often as the paper's."""
+    from it2p_lite.interaction.robot import Robot
+    robot, policy = Robot(samples=100), shipped_policy()
+    images = list(dataset.test_ids)[:3]
+    neg = N.negated_outcomes(dataset, robot, policy, images)
+    assert neg.n >= 3 * len(N.NEGATED) and neg.excluded == 0 and neg.missed == 0, neg.errors
+    cases = [c for c in dataset.simulator_cases() if c.image in images]
+    yn = N.yes_no_result(dataset, robot, policy, cases)
+    assert yn.denied_picks == 0 and yn.success >= 0.75 * yn.n and yn.questions <= 2.0, yn
+    paper = sum(play(robot, dataset, c, policy).success for c in cases)
+    assert yn.success >= paper - 2
+
+
+def test_a_colour_is_ruled_out_with_every_block_of_it():
+    heat = np.zeros((64, 64), np.float32)
+    heat += D.gaussian_heatmap(60, 60)
+    heat += 0.7 * D.gaussian_heatmap(190, 60)
+    heat += 0.2 * D.gaussian_heatmap(125, 190)    # another colour's block, seen faintly
+    import torch
+    mask = colour_blocks(torch.from_numpy(heat))
+    assert mask[disk(60, 60, 15)].all() and mask[disk(190, 60, 15)].all() and not mask[disk(125, 190)].any()
+    assert not colour_blocks(torch.from_numpy(0.3 * heat)).any()   # no block of it at all
