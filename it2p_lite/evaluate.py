@@ -37,7 +37,8 @@ SETS = {"unambiguous": "{n} unambiguous", "ambiguous": "{n} ambiguous, no questi
         "multi-turn": "{n} ambiguous, <=3 questions",
         "all": "all {n}, ask or act",
         "typed: polite": "{n} typed politely", "typed: slip": "{n} with a typing slip",
-        "typed: synonym": "{n} other verb/object", "typed: unseen": "{n} words never trained"}
+        "typed: synonym": "{n} other verb/object", "typed: unseen": "{n} words never trained",
+        "brightness x0.6": "{n}, images x0.6 as bright", "brightness x1.4": "{n}, images x1.4 as bright"}
 
 
 @dataclass

@@ -301,7 +301,7 @@ def test_predict_plays_a_yes_no_dialogue_and_a_negated_command(dataset, tmp_path
     meant = next(c for c in dataset.simulator[15] if c.text == "pick up the upper block"
                  and c.colour == "purple")
     asked, answers = [], []
-    for _ in range(4):
+    for _ in range(5):
         r, = _predict_lines(tmp_path, [{"image": image, "command": meant.text, "asked": asked,
                                         "answers": answers}])
         if r["action"] != "ask":

@@ -34,6 +34,7 @@ RULED_OUT_PX = 26.0  #: radius (px at 256) removed around a ruled-out block's pe
 SAME_COLOUR_SHARE = 0.45  #: a second peak of a colour's map this high is a block of it too
 MAX_SAME_COLOUR = 3
 SEPARATION_PX = 36.0  #: px (at 256) between two blocks' centres (they are ~30 px wide)
+RULE_OUT_PLACE_ON_NO = True  #: a "no" to a place question rules out the block "yes" would pick
 PRESENT = 0.5  #: a colour's map peaking lower shows no block of it: nothing to remove
 #: Place words as the position labels of the questions.
 PLACE_LABEL = {"top": "upper", "bottom": "lower", "leftmost": "left", "rightmost": "right",
@@ -80,8 +81,10 @@ def with_answer(heard: Heard, question: str, typed: str, vocabulary: Vocabulary 
         else:
             command = " ".join([command, *vocabulary.words(question)])
     elif a.polarity == "no":
-        excluded.append((question if question == "this" or vocabulary.kind(question) == "colour"
-                         else " ".join(vocabulary.words(question)), command))
+        if question == "this" or vocabulary.kind(question) == "colour":
+            excluded.append((question, command))
+        elif RULE_OUT_PLACE_ON_NO:
+            excluded.append((" ".join(vocabulary.words(question)), command))
         denied += (question,)
     excluded += [(w, command) for w in a.excluded]
     words = [w for w in a.words if not (a.polarity == "no" and question != "this"
@@ -131,9 +134,10 @@ def hear(typed: str, asked=(), answers=None, vocabulary: Vocabulary = PAPER) -> 
 _C = torch.tensor(D.cell_centres(), dtype=torch.float32)
 
 
-def disk(x: float, y: float, radius_px: float = RULED_OUT_PX) -> torch.Tensor:
-    """(64, 64) bool: the cells within ``radius_px`` (at 256 px) of pixel (x, y) (at 250)."""
-    r = radius_px * D.IMAGE_SIZE / 256
+def disk(x: float, y: float, radius_px: float | None = None) -> torch.Tensor:
+    """(64, 64) bool: the cells within ``radius_px`` (at 256 px; default RULED_OUT_PX) of
+    pixel (x, y) (at 250)."""
+    r = (RULED_OUT_PX if radius_px is None else radius_px) * D.IMAGE_SIZE / 256
     return ((_C[:, None] - y) ** 2 + (_C[None, :] - x) ** 2) <= r * r
 
 

@@ -37,6 +37,10 @@ CONFIDENT_SHARE = 0.80
 MAX_UNCERTAINTY = 0.12
 MAX_QUESTIONS = 3  #: the multi-turn dialogue's limit
 NOTHING_LEFT = 0.05  #: share of M_p left once blocks are ruled out, below which none is left
+# A "no" says less than a colour, so each earns one more question, up to MAX_AFTER_NO. The
+# yes/no person on 311 training cases (``negation_cases.training_cases``, every 6th) with the
+# shipped policy: up to 3 questions 93.89% (1.56 a case), 4: 95.50% (1.61), 5: 96.78% (1.64).
+MAX_AFTER_NO = 4
 
 
 def confident(m_p, m_u) -> bool:
@@ -124,11 +128,15 @@ class Policy:
         return self.chooser.rank(robot, command, m_p, m_u)
 
     def wants_to_stop(self, robot, command: str, m_p, m_u, asked=(), denied=()) -> bool:
-        """Stop asking: the limit is reached (each question answered "no", ``denied``, lets
-        the robot ask once more, up to MAX_QUESTIONS), or the stopping rule says it is sure."""
-        limit = min(self.max_questions + len(denied), max(self.max_questions, MAX_QUESTIONS)) \
+        """Stop asking: the limit is reached (``question_limit``: each question answered "no",
+        ``denied``, lets the robot ask once more), or the stopping rule says it is sure."""
+        return len(asked) >= self.question_limit(denied) or bool(self.stop(robot, command, m_p, m_u))
+
+    def question_limit(self, denied=()) -> int:
+        """How many questions the robot may ask: ``max_questions``, and one more for each
+        question answered "no" (``denied``), up to MAX_AFTER_NO."""
+        return min(self.max_questions + len(denied), max(self.max_questions, MAX_AFTER_NO)) \
             if self.max_questions else 0
-        return len(asked) >= limit or bool(self.stop(robot, command, m_p, m_u))
 
     def next_question(self, robot, command: str, m_p, m_u, asked=(), answered=None) -> str | None:
         """The best question to ask now: never one that repeats a command word, was
