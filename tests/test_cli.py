@@ -321,3 +321,16 @@ def test_predict_plays_a_yes_no_dialogue_and_a_negated_command(dataset, tmp_path
         assert r["action"] in ("pick", "ask") and (b is None or b.colour != "yellow"), r
     assert negated["say"].startswith("I will not pick the yellow block.")
     assert negated["read"] == "pick up the upper block"
+
+
+@pytest.mark.parametrize("asked", [{}, "", None, 0, "yellow", {"yellow": 1}, ["yellow"] * 1000])
+def test_predict_checks_asked_and_answers_whatever_they_hold(dataset, tmp_path, asked):
+    """Issue 30: {}, "", null and 0 were taken for "nothing asked" while "yellow" was refused."""
+    cases, out = tmp_path / "cases.jsonl", tmp_path / "out.jsonl"
+    for key in ("asked", "answers"):
+        cases.write_text(json.dumps({"image": str(dataset.image_path(15)),
+                                     "command": "pick up the upper block", key: asked}) + "\n")
+        r = run_cli("predict", "--cases", str(cases), "--out", str(out))
+        assert r.returncode == 2 and "cases.jsonl:1" in r.stderr and "Traceback" not in r.stderr
+        assert (f"'{key}' must be a list" in r.stderr if not isinstance(asked, list) else
+                "at most 16" in r.stderr if key == "asked" else "one answer a question" in r.stderr)

@@ -192,3 +192,20 @@ def test_bench_agreement_and_predict_cli(dataset):
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got["lines"] == 4 and got["cases_per_s"] > 0 and got["same_pick_and_question"] == 4
+
+
+def test_the_state_cache_never_loses_what_a_call_needs(monkeypatch):
+    """More distinct commands in one call than the cache keeps, and hits that must refresh
+    (issue 30: a long cases file ended in KeyError in ``Robot.states``)."""
+    from it2p_lite.interaction import robot as R
+    robot = Robot(samples=2)
+    monkeypatch.setattr(R, "STATES_KEPT", 3)
+    commands = [f"pick up the {c} block" for c in ("red", "yellow", "green", "blue", "purple")]
+    many = robot.states(commands + commands[:2])
+    assert many.shape[0] == 7 and len(robot._states) == 3
+    one = torch.cat([robot.states([c]) for c in commands])
+    assert torch.allclose(many[:5], one, atol=1e-6)
+    robot.states(commands[:3])
+    robot.states(commands[:1])          # a hit: now the most recently used
+    robot.states(commands[3:4])         # evicts the least recently used, not the hit
+    assert commands[0] in robot._states and commands[1] not in robot._states

@@ -40,6 +40,7 @@ from ..vocabulary import PAPER, Vocabulary
 
 MAX_LINE_BYTES = 1 << 20  #: 1 MiB: a longer line is refused (a case is a path and a command)
 BATCH_LINES = 32  #: lines read before they are predicted (then written, in order)
+MAX_ASKED = 16  #: questions a line's "asked" may list (a policy asks at most 4)
 
 
 class CasesError(ValueError):
@@ -190,6 +191,8 @@ def _check_asked(asked, vocabulary: Vocabulary) -> tuple[str, ...]:
     """The question labels asked so far in a dialogue, checked."""
     if isinstance(asked, str) or not isinstance(asked, (list, tuple)):
         raise ValueError(f"'asked' must be a list of question labels, got {type(asked).__name__}")
+    if len(asked) > MAX_ASKED:
+        raise ValueError(f"'asked' holds {len(asked)} questions; a dialogue asks at most {MAX_ASKED}")
     for q in asked:
         if not isinstance(q, str) or q not in vocabulary:
             raise ValueError(f"'asked' holds {printable(repr(q))}, not a question label (one of "
@@ -216,6 +219,9 @@ def _parse_case(line: str, where: str, base: str) -> tuple[str, str, list]:
             raise CasesError(f"{where}: '{key}' must be a string, got "
                              f"{type(case[key]).__name__}")
     # os.path, not pathlib: pathlib interns every part of every path it parses
+    for key in ("asked", "answers"):  # present, they are checked whatever they hold
+        if key in case and not isinstance(case[key], list):
+            raise CasesError(f"{where}: '{key}' must be a list, got {type(case[key]).__name__}")
     return os.path.join(base, case["image"]), case["command"], case.get("asked", []), \
         case.get("answers")
 
@@ -359,7 +365,7 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
                         try:
                             result = (predictor.predict(image, command, asked, answers)
                                       if asked or answers is not None
-                                      else predictor.predict(image, command))
+                                      else predictor.predict(image, command))  # a plain predictor too
                         except (D.DataError, ValueError) as e:
                             raise CasesError(f"{where}: {printable(e)}") from None
                         fout.write_line(json.dumps(result), where)

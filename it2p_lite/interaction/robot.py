@@ -146,6 +146,7 @@ class Robot:
         all; the rows ``augmented_rows`` left out are NaN), else all are computed."""
         kept = self._augmented.get((self.image_id, command))
         if kept is not None:
+            self._augmented.move_to_end((self.image_id, command))
             missing = torch.isnan(kept[:, 0, 0])
             if not (missing if rows is None else missing & torch.as_tensor(rows, dtype=torch.bool)).any():
                 return kept
@@ -164,9 +165,12 @@ class Robot:
             w, n = self.bank.batch(new)
             for c, h in zip(new, self.t2p.encoder(w, n)):
                 self._states[c] = h
-            while len(self._states) > STATES_KEPT:
-                self._states.popitem(last=False)
-        return torch.stack([self._states[c] for c in commands])
+        out = torch.stack([self._states[c] for c in commands])  # before anything is evicted
+        for c in dict.fromkeys(commands):  # least recently used goes first
+            self._states.move_to_end(c)
+        while len(self._states) > STATES_KEPT:
+            self._states.popitem(last=False)
+        return out
 
     def masks(self) -> list[torch.Tensor]:
         """The dropout masks of the robot's T samples and seed (``uncertainty.dropout_masks``)."""
