@@ -10,6 +10,7 @@ __version__ = "0.1.0"
 #: Every module of the package, lowest first: a module may import only those before it.
 LAYERS = (
     "printable",                        # user-supplied text, safe to print
+    "files",                            # what a path is (a FIFO, a folder, a loop)
     "vocabulary",                       # 05: the questions, defined once
     "safe_pickle",                      # 00: the reader of the question files' pickles
     "image_files",                      # 00: decoding image files as a viewer shows them

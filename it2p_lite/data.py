@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from . import image_files, safe_pickle
+from .files import not_a_file
 from .safe_pickle import PickleRefused
 from .vocabulary import PAPER
 
@@ -333,10 +334,12 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     A missing, empty, truncated, corrupt or undecodable file, or one that declares more
     than ``image_files.MAX_PIXELS`` pixels, raises :class:`DataError` naming it."""
     path = Path(path)
-    if path.is_dir():
-        raise DataError(f"{path}: is a folder, not an image file")
-    if not path.is_file():
+    problem = not_a_file(path)
+    if problem == "is missing":
         raise DataError(f"{path}: no such image file")
+    if problem is not None:  # a folder, a FIFO (reading it would block), a device, a loop
+        raise DataError(f"{path}: {problem}, not an image file" if problem == "is a folder"
+                        else f"{path}: {problem}")
     try:
         data = path.read_bytes()
     except OSError as e:

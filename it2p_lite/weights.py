@@ -21,6 +21,7 @@ import torch
 
 from .baseline import Baseline
 from .data import file_sha256 as sha256
+from .files import not_a_file
 from .hourglass import ModelConfig, Text2Pickup
 from .questions import QuestionNet
 
@@ -135,8 +136,12 @@ def load_state(name: str, directory: Path | None = None) -> tuple[dict, dict]:
         raise WeightsError(f"no weights named {name!r} in the manifest (have: {', '.join(entries)})")
     entry = entries[name]
     path = directory / entry["file"]
-    if not path.exists():
+    problem = not_a_file(path)
+    if problem == "is missing":
         raise WeightsError(f"{path} is missing")
+    if problem is not None:  # a folder, a FIFO (reading it would block), a device, a loop
+        raise WeightsError(f"{path}: {problem}, not a weights file" if problem == "is a folder"
+                           else f"{path}: {problem}")
     st = path.stat()
     key = (str(path.resolve()), st.st_size, st.st_mtime_ns, entry["sha256"])
     if key in _VERIFIED:
