@@ -174,7 +174,7 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     say(f"(image {image}: {', '.join(f'{b.colour} at ({b.x:.0f}, {b.y:.0f})' for b in blocks)})")
     say(f"User: {printable(command)}")
     heard = heard_command(command)
-    step, m_p, m_u = _respond(policy, robot, heard, [])
+    step, m_p, m_u = policy.respond(robot, heard, asked=[])
     first = (m_p, m_u)
     if step.action == "refuse":  # a colour it sees no block of: no question, no pick
         return _refused(step, robot, im, first, command, command, figures, image, say)
@@ -196,7 +196,7 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
                 break
             heard = replace(heard, confirmed=True) if ans.done else \
                 replace(heard, command=extend_command(heard.command, ans))
-        step, m_p, m_u = _respond(policy, robot, heard, asked)
+        step, m_p, m_u = policy.respond(robot, heard, asked=asked)
         if step.action == "refuse":
             return _refused(step, robot, im, first, command, heard.command, figures, image, say,
                             asked[0], reply)
@@ -240,14 +240,6 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
         written = [figures / name for name in OUTPUTS if (stage / name).exists()]
     return DemoResult(image, new_command, question, reply, pixel, point, traj.arm, picked,
                       success, written)
-
-
-def _respond(policy: Policy, robot, heard, asked):
-    """``Policy.respond``, with the maps of the command when it refused before reading any."""
-    step, m_p, m_u = policy.respond(robot, heard, asked=asked)
-    if m_p is None:
-        m_p, m_u = robot.heatmaps(heard.command)
-    return step, m_p, m_u
 
 
 def _refused(step, robot, im, first, command, new_command, figures, image, say,

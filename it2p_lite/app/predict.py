@@ -159,7 +159,7 @@ class Predictor:
         d = None
         if self.policy is not None:
             d, ruled_p, ruled_u = self.policy.respond(self.robot, heard, asked=asked)
-            if ruled_p is not None and (heard.excluded or heard.alternatives):
+            if heard.excluded or heard.alternatives:
                 maps = (ruled_p, ruled_u)
         x, y = (round(float(v), 2) for v in D.heatmap_argmax(maps[0].numpy(), size))
         pick = {"action": "pick", "question": None, "say": pick_text(x, y)}

@@ -18,14 +18,13 @@ Introduced in lesson 07 (``notebooks/07_beyond_the_paper.ipynb``).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
-import numpy as np
 import torch
 
 from .. import data as D
 from ..language import tokenize
-from ..negation import YES, NO, attribute, read_answer
+from ..negation import NO, YES, read_answer
 from ..reading import read_command
 from ..vocabulary import PAPER, Vocabulary
 from .maps import augmented_heatmaps, question_labels

@@ -59,8 +59,7 @@ class Outcomes:
 def _respond(robot, policy, ds, image, command, asked=(), answers=None):
     robot.look(ds.image(image))
     heard = hear(command, asked, answers, robot.vocabulary)
-    d, m_p, _ = policy.respond(robot, heard, asked=asked)
-    return d
+    return policy.respond(robot, heard, asked=asked)[0]
 
 
 def negated_outcomes(ds: D.Dataset, robot, policy, images) -> Outcomes:

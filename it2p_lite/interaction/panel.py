@@ -99,8 +99,6 @@ class Conversation:
     def _respond(self) -> str:
         """The policy's next step on the dialogue so far (``Policy.respond``)."""
         d, m_p, m_u = self.policy.respond(self.robot, self._heard, asked=self._asked)
-        if m_p is None:
-            m_p, m_u = self.robot.heatmaps(self._heard.command)
         self._maps = (m_p, m_u)
         self.turns.append(Turn(self._heard.command, self.robot.point(m_p),
                                d.question if d.action == "ask" else None))

@@ -178,7 +178,8 @@ class Policy:
 
     def respond(self, robot, heard: Heard, asked=()):
         """What the robot does on a whole dialogue (``exclusion.hear``): (Decision, M_p,
-        M_u), the maps with what the person ruled out removed (``exclusion``). Besides
+        M_u), the maps with what the person ruled out removed (``exclusion``; a refusal
+        gives the command's own). Besides
         ``decide``, a policy that refuses refuses a command it cannot read, one naming a
         colour no block has, a scene with no blocks, and "the red or blue block" with
         neither; any policy refuses when every block is ruled out; a doubted word ("bed")
@@ -187,7 +188,7 @@ class Policy:
         if self.refuse is not None:
             said = self._refused_words(robot, heard)
             if said is not None:
-                return Decision("refuse", None, said), None, None
+                return Decision("refuse", None, said), *robot.heatmaps(heard.command)
             there = [c for c in heard.alternatives if self.refuse.absent(robot, c) is None]
             if len(there) == 1:  # "the red or blue block" with no red one: the blue block
                 heard = replace(heard, command=f"{heard.command} {there[0]}", alternatives=())
