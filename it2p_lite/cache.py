@@ -16,19 +16,21 @@ commands, the grounded chooser's features), kept between runs because they take 
 """
 from __future__ import annotations
 
-import fcntl
 import hashlib
+import io
 import json
 import os
 import tempfile
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
 import torch
 
 from .data import hash_folder
+from .files import held_lock, open_regular, read_regular
 
-FORMAT = 2  #: bump when what an entry holds changes
+FORMAT = 3  #: bump when what an entry holds changes (3: each entry's digest)
 
 
 def cache_dir() -> Path:
@@ -67,38 +69,66 @@ def cache_path(kind: str, *depends_on: str) -> Path:
     return cache_dir() / f"{kind}-v{FORMAT}-{key[:16]}.pt"
 
 
+class CacheWarning(UserWarning):
+    """The cache could not be written (a full disk, a read-only folder) or held entries that
+    failed their digest: the work goes on without them."""
+
+
+def entry_digest(image: str, command: str, a: torch.Tensor, b: torch.Tensor) -> str:
+    """sha256 of an entry: its key and both tensors' shapes, dtypes and bytes. Kept beside
+    the entry and checked on read, so a value replaced in the file is recomputed, not used."""
+    h = hashlib.sha256(f"{image}|{command}|".encode())
+    for t in (a, b):
+        t = t.detach().cpu().contiguous()
+        h.update(f"{tuple(t.shape)}:{t.dtype};".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
 def read(path: Path, names: tuple[str, str]) -> dict:
     """{(image digest, command): (tensor, tensor)} of a cache file; {} when there is none
-    or it cannot be read (cut short, another format): its entries are then recomputed."""
+    or it cannot be read (cut short, another format): its entries are then recomputed. An
+    entry whose digest (:func:`entry_digest`) does not match is left out, with a warning."""
     path = Path(path)
     if not path.exists():
         return {}
     try:
-        saved = torch.load(path, weights_only=True)
-        return {(d, c): (a, b) for d, c, a, b in
-                zip(saved["images"], saved["commands"], saved[names[0]], saved[names[1]], strict=True)}
+        with open_regular(path) as f:
+            saved = torch.load(f, weights_only=True)
+        rows = zip(saved["images"], saved["commands"], saved[names[0]], saved[names[1]],
+                   saved["digests"], strict=True)
+        out, bad = {}, 0
+        for d, c, a, b, digest in rows:
+            if digest == entry_digest(d, c, a, b):
+                out[(d, c)] = (a, b)
+            else:
+                bad += 1
     except Exception:  # noqa: BLE001 - any damage means: recompute
         return {}
+    if bad:
+        warnings.warn(f"{path}: {bad} cache entr{'y' if bad == 1 else 'ies'} did not match "
+                      "their digest; recomputed", CacheWarning, stacklevel=2)
+    return out
 
 
 @contextmanager
 def _locked(path: Path, required: bool = True):
-    """Hold ``path``'s lock file (exclusive) and yield True; with ``required=False``, where
-    the folder cannot be written, yield False and hold nothing."""
+    """Hold ``path``'s lock file (exclusive; removed when let go, ``files.held_lock``) and
+    yield True; with ``required=False``, where the folder cannot be written, yield False and
+    hold nothing."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        lock = open(path.with_name(path.name + ".lock"), "w")
+        held = held_lock(path.with_name(path.name + ".lock"))
+        held.__enter__()
     except OSError:
         if required:
             raise
         yield False
         return
-    with lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield True
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+    try:
+        yield True
+    finally:
+        held.__exit__(None, None, None)
 
 
 def _replace(path: Path, mode: str, dump) -> None:
@@ -115,16 +145,27 @@ def _replace(path: Path, mode: str, dump) -> None:
         raise
 
 
-def write(path: Path, entries: dict, names: tuple[str, str]) -> None:
+def write(path: Path, entries: dict, names: tuple[str, str]) -> bool:
     """Add ``entries`` to the cache file: under its lock, merged with what the file holds
-    now (another process may have added some), written to a temporary name and renamed."""
+    now (another process may have added some), written to a temporary name and renamed.
+    Where it cannot be written (a full disk, a read-only folder) a :class:`CacheWarning`
+    says so and nothing is left behind; returns whether the entries were kept."""
     path = Path(path)
-    with _locked(path):
-        merged = {**read(path, names), **entries}
-        items = sorted(merged.items())
-        data = {"images": [k[0] for k, _ in items], "commands": [k[1] for k, _ in items],
-                names[0]: [v[0] for _, v in items], names[1]: [v[1] for _, v in items]}
-        _replace(path, "wb", lambda f: torch.save(data, f))
+    try:
+        with _locked(path):
+            merged = {**read(path, names), **entries}
+            items = sorted(merged.items())
+            data = {"images": [k[0] for k, _ in items], "commands": [k[1] for k, _ in items],
+                    names[0]: [v[0] for _, v in items], names[1]: [v[1] for _, v in items],
+                    "digests": [entry_digest(*k, *v) for k, v in items]}
+            buf = io.BytesIO()  # torch.save on a full disk raises RuntimeError, a write OSError
+            torch.save(data, buf)
+            _replace(path, "wb", lambda f: f.write(buf.getbuffer()))
+        return True
+    except OSError as e:
+        warnings.warn(f"{path}: cannot write the cache ({e.strerror}); going on without it "
+                      "(set IT2P_CACHE to a writable folder to keep it)", CacheWarning, stacklevel=2)
+        return False
 
 
 def remember(kind: str, depends_on: dict, compute):
@@ -153,7 +194,7 @@ def remember(kind: str, depends_on: dict, compute):
 def _read_json(path: Path):
     """(value,) of a ``remember`` file, or None when there is none or it is damaged."""
     try:
-        return (json.loads(path.read_text())["value"],)
+        return (json.loads(read_regular(path).decode("utf-8"))["value"],)
     except (OSError, ValueError, KeyError, TypeError):
         return None
 
@@ -163,5 +204,6 @@ def _write_json(path: Path, data: dict) -> None:
     (``remember`` still returns the value)."""
     try:
         _replace(path, "w", lambda f: f.write(json.dumps(data)))
-    except OSError:
-        pass
+    except OSError as e:
+        warnings.warn(f"{path}: cannot write the cache ({e.strerror}); the result is not kept",
+                      CacheWarning, stacklevel=3)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from . import image_files, safe_pickle
-from .files import not_a_file
+from .files import NotAFileError, not_a_file, open_regular, read_regular
 from .safe_pickle import PickleRefused
 from .vocabulary import PAPER
 
@@ -77,7 +77,7 @@ def find_data_root(root: str | os.PathLike | None = None) -> Path:
 def file_sha256(path: str | os.PathLike) -> str:
     """Hex sha256 digest of a file (used for the dataset and the shipped weights)."""
     h = hashlib.sha256()
-    with open(path, "rb") as f:
+    with open_regular(path) as f:  # a named pipe or a device raises NotAFileError, not a hang
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
@@ -171,7 +171,7 @@ def load_question_file(path: str | os.PathLike) -> dict[str, list[str]]:
     so a tampered file raises :class:`DataError` naming it, runs nothing and never hangs."""
     path = Path(path)
     try:
-        with zipfile.ZipFile(path) as zf:
+        with open_regular(path) as f, zipfile.ZipFile(f) as zf:
             buf = io.BytesIO(_question_entry(zf, path))
         version = np.lib.format.read_magic(buf)
         if version == (1, 0):
@@ -186,6 +186,8 @@ def load_question_file(path: str | os.PathLike) -> dict[str, list[str]]:
                                MAX_QUESTION_DEPTH)
     except DataError:
         raise
+    except NotAFileError as e:
+        raise DataError(f"{path}: {e.strerror}") from None
     except (PickleRefused, zipfile.BadZipFile, zlib.error, ValueError, EOFError, OSError,
             NotImplementedError, RuntimeError) as e:
         raise DataError(f"{path}: refused ({e})") from None
@@ -341,7 +343,9 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         raise DataError(f"{path}: {problem}, not an image file" if problem == "is a folder"
                         else f"{path}: {problem}")
     try:
-        data = path.read_bytes()
+        data = read_regular(path)
+    except NotAFileError as e:  # swapped in since the check above
+        raise DataError(f"{path}: {e.strerror}") from None
     except OSError as e:
         raise DataError(f"{path}: cannot read the image ({e.strerror})") from None
     try:
@@ -389,7 +393,9 @@ def to_rgb_uint8(im, bgr: bool = False, where: str = "image") -> np.ndarray:
 
 def _read_lines(path: Path) -> list[str]:
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_regular(path).decode("utf-8")
+    except NotAFileError as e:
+        raise DataError(f"{path}: {e.strerror}") from None
     except (OSError, UnicodeDecodeError) as e:
         raise DataError(f"{path}: unreadable ({e})") from None
     return [ln.strip() for ln in text.splitlines() if ln.strip()]
@@ -575,6 +581,8 @@ def _digest_problems(path: Path, expected: str | None) -> list[str]:
         return [f"{path}: not a file of the dataset (not in the committed sha256 list)"]
     try:
         got = file_sha256(path)
+    except NotAFileError as e:
+        return [f"{path}: {e.strerror}"]
     except OSError as e:
         return [f"{path}: cannot be read ({e.strerror})"]
     if got != expected:

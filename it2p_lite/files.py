@@ -5,8 +5,10 @@ instead of blocking on it or reporting it as missing.
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
 import stat
+from contextlib import contextmanager
 
 
 def not_a_file(path) -> str | None:
@@ -20,9 +22,14 @@ def not_a_file(path) -> str | None:
         if e.errno == errno.ELOOP:
             return "is a loop of symbolic links"
         return f"cannot be looked at ({e.strerror})"
-    mode = st.st_mode
-    if stat.S_ISREG(mode):
-        return None
+    return None if stat.S_ISREG(st.st_mode) else _kind(st.st_mode)
+
+
+class NotAFileError(OSError):
+    """A path opened for reading that is not a regular file; ``strerror`` says what it is."""
+
+
+def _kind(mode: int) -> str:
     if stat.S_ISDIR(mode):
         return "is a folder"
     if stat.S_ISFIFO(mode):
@@ -32,3 +39,60 @@ def not_a_file(path) -> str | None:
     if stat.S_ISSOCK(mode):
         return "is a socket, not a file"
     return "is not a regular file"
+
+
+def open_regular(path):
+    """``path`` opened for reading in binary, if it is a regular file (links followed); else
+    :class:`NotAFileError` saying what it is. The check is made on the open file, and a named
+    pipe is opened without waiting for a writer, so nothing blocks and nothing can be swapped
+    in between; other errors are the ``OSError`` of ``open``."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise NotAFileError(e.errno, "is a loop of symbolic links", os.fspath(path)) from None
+        raise
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise NotAFileError(errno.EINVAL, _kind(mode), os.fspath(path))
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def read_regular(path) -> bytes:
+    """The bytes of a regular file (:func:`open_regular`)."""
+    with open_regular(path) as f:
+        return f.read()
+
+
+@contextmanager
+def held_lock(lock_path, wait: bool = True):
+    """Hold the lock file ``lock_path`` (exclusive, ``flock``) while the block runs, then
+    remove it: no lock file is left behind. With ``wait=False`` a lock another process holds
+    raises ``BlockingIOError`` at once. The file locked is checked to be still the one of that
+    name (its holder removes it as it lets go), so two processes never both hold it."""
+    while True:
+        lock = open(lock_path, "a")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+            st, now = os.fstat(lock.fileno()), os.stat(lock_path)
+            if (st.st_dev, st.st_ino) == (now.st_dev, now.st_ino):
+                break
+        except FileNotFoundError:
+            pass  # removed by the holder as it let go: take a new one
+        except BaseException:
+            lock.close()
+            raise
+        lock.close()
+    try:
+        yield
+    finally:
+        try:
+            os.unlink(lock_path)
+        except OSError:
+            pass
+        lock.close()  # lets the lock go

@@ -12,6 +12,7 @@ changes no one else's. The verified tensors are read from disk once per file ver
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 from dataclasses import fields
@@ -20,8 +21,8 @@ from pathlib import Path
 import torch
 
 from .baseline import Baseline
-from .data import file_sha256 as sha256
-from .files import not_a_file
+from .data import file_sha256 as sha256  # noqa: F401 - the package's one file digest
+from .files import not_a_file, read_regular
 from .hourglass import ModelConfig, Text2Pickup
 from .questions import QuestionNet
 
@@ -40,7 +41,7 @@ def manifest(directory: Path | None = None) -> dict:
     if not path.exists():
         raise WeightsError(f"{path} is missing: train with `python -m it2p_lite train t2p`")
     try:
-        entries = json.loads(path.read_text(encoding="utf-8"))
+        entries = json.loads(read_regular(path).decode("utf-8"))
     except (OSError, UnicodeDecodeError) as e:
         raise WeightsError(f"{path}: cannot be read ({e})") from None
     except json.JSONDecodeError as e:
@@ -61,6 +62,27 @@ def model_config_digest(model_config: dict) -> str:
     """The sha256 a manifest records for a ``model_config`` (its canonical JSON)."""
     text = json.dumps(model_config, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def record_digest(record: dict) -> str:
+    """The sha256 a calibrated record (a threshold) carries of itself: that of its canonical
+    JSON without its own ``sha256`` key. A hand-edited value no longer matches it."""
+    rest = {k: v for k, v in record.items() if k != "sha256"}
+    text = json.dumps(rest, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def with_digest(record: dict) -> dict:
+    """``record`` with its ``sha256`` (:func:`record_digest`), as ``calibrate`` writes it."""
+    return {**record, "sha256": record_digest(record)}
+
+
+def _check_digest(record: dict, where: str, how: str) -> None:
+    if record.get("sha256") != record_digest(record):
+        missing = "sha256" not in record
+        raise WeightsError(f"{where} {'has no sha256' if missing else 'is not the one calibrate wrote (its sha256 differs)'}"
+                           f"{': written before thresholds carried one' if missing else ': edited by hand?'} "
+                           f"Run `{how}`")
 
 
 def _is_int(v) -> bool:
@@ -123,6 +145,7 @@ def _check_act_threshold(t, where: str) -> None:
         raise WeightsError(f"{where}.level must be a number in (0, 1), got {t.get('level')!r}")
     if not _is_number(t.get("tau")):
         raise WeightsError(f"{where}.tau must be a finite number, got {t.get('tau')!r}")
+    _check_digest(t, where, "python -m it2p_lite calibrate")
 
 
 _VERIFIED: dict = {}  # (path, size, mtime) -> checkpoint, read and checked once
@@ -146,12 +169,16 @@ def load_state(name: str, directory: Path | None = None) -> tuple[dict, dict]:
     key = (str(path.resolve()), st.st_size, st.st_mtime_ns, entry["sha256"])
     if key in _VERIFIED:
         return entry, _VERIFIED[key]
-    digest = sha256(path)
+    try:
+        data = read_regular(path)  # read once: the bytes checked are the bytes loaded
+    except OSError as e:
+        raise WeightsError(f"{path}: {e.strerror}") from None
+    digest = hashlib.sha256(data).hexdigest()
     if digest != entry["sha256"]:
         raise WeightsError(f"{path}: sha256 {digest[:12]}... does not match the manifest's "
                            f"{entry['sha256'][:12]}... (altered or truncated file)")
     try:
-        ck = torch.load(path, weights_only=True, map_location="cpu")
+        ck = torch.load(io.BytesIO(data), weights_only=True, map_location="cpu")
     except Exception as e:  # noqa: BLE001 - any unpickling failure means a bad file
         raise WeightsError(f"{path}: cannot be read as weights ({type(e).__name__}: {e})") from None
     _VERIFIED[key] = ck
@@ -197,7 +224,14 @@ def act_threshold(name: str = "chooser", directory: Path | None = None) -> dict:
     if name not in entries or "act_threshold" not in entries[name]:
         raise WeightsError(f"the shipped {name!r} has no calibrated ask-or-act threshold: run "
                            "`python -m it2p_lite calibrate`")
-    return dict(entries[name]["act_threshold"])
+    t = entries[name]["act_threshold"]
+    made_by = {"t2p_sha256": entries.get("t2p", {}).get("sha256"), f"{name}_sha256": entries[name]["sha256"]}
+    for key, digest in made_by.items():
+        if t.get(key) != digest:
+            raise WeightsError(f"{Path(directory or WEIGHTS_DIR) / 'manifest.json'}: {name}."
+                               f"act_threshold was calibrated with another {key[:-7]} ({key} "
+                               "differs from the manifest's): run `python -m it2p_lite calibrate`")
+    return dict(t)
 
 
 REFUSAL = "refusal.json"  #: the impossible-command threshold, beside the manifest
@@ -213,12 +247,13 @@ def refusal_threshold(directory: Path | None = None) -> dict:
     if not path.exists():
         raise WeightsError(f"{path} is missing: run `python -m it2p_lite calibrate --refusal`")
     try:
-        t = json.loads(path.read_text(encoding="utf-8"))
+        t = json.loads(read_regular(path).decode("utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise WeightsError(f"{path}: cannot be read as JSON ({type(e).__name__})") from None
     if not isinstance(t, dict) or not _is_number(t.get("tau")):
         raise WeightsError(f"{path}: tau must be a finite number, got "
                            f"{t.get('tau') if isinstance(t, dict) else t!r}")
+    _check_digest(t, str(path), "python -m it2p_lite calibrate --refusal")
     t2p = manifest(directory).get("t2p", {}).get("sha256")
     if t.get("t2p_sha256") != t2p:
         raise WeightsError(f"{path}: calibrated for another F_T (t2p_sha256 differs from the "

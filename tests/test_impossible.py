@@ -101,11 +101,14 @@ def test_the_shipped_threshold_is_checked(tmp_path):
     shutil.copy(weights.WEIGHTS_DIR / "manifest.json", tmp_path / "manifest.json")
     with pytest.raises(weights.WeightsError, match="refusal.json is missing"):
         weights.refusal_threshold(tmp_path)
-    (tmp_path / "refusal.json").write_text(json.dumps({**t, "t2p_sha256": "0" * 64}))
+    (tmp_path / "refusal.json").write_text(json.dumps(weights.with_digest({**t, "t2p_sha256": "0" * 64})))
     with pytest.raises(weights.WeightsError, match="another F_T"):
         weights.refusal_threshold(tmp_path)
     (tmp_path / "refusal.json").write_text(json.dumps({**t, "tau": "low"}))
     with pytest.raises(weights.WeightsError, match="tau must be a finite number"):
+        weights.refusal_threshold(tmp_path)
+    (tmp_path / "refusal.json").write_text(json.dumps({**t, "tau": -5.0}))  # it would never refuse
+    with pytest.raises(weights.WeightsError, match="refusal.json is not the one calibrate wrote"):
         weights.refusal_threshold(tmp_path)
 
 

@@ -15,19 +15,23 @@ import os
 
 from ..training.calibration import calibration_set, held_out_choices, refusal_calibration
 from ..training.loop import write_manifest
-from ..weights import REFUSAL, WEIGHTS_DIR, WeightsError, load_qgn, load_t2p, manifest
+from ..weights import (REFUSAL, WEIGHTS_DIR, WeightsError, load_qgn, load_t2p, manifest,
+                       with_digest)
 
 
 def calibrate(ds: D.Dataset, directory=WEIGHTS_DIR, level: float = LEVEL,
               progress: bool = True) -> dict:
     """Calibrate the chooser of the weights folder ``directory`` on the shipped F_T's maps
-    and record ``{"level", "tau", "calibration_commands"}`` in that folder's manifest."""
+    and record ``{"level", "tau", "calibration_commands", "t2p_sha256", "chooser_sha256",
+    "sha256"}`` in that folder's manifest (``weights.with_digest``)."""
     directory = Path(directory)
     net = load_grounded(directory=directory)
     cal = calibration_set(ds, load_t2p(), net, progress=progress)
-    entry = {"level": level, "tau": float(cal.threshold(level)),
-             "calibration_commands": int(len(cal.scores))}
     entries = manifest(directory)
+    entry = with_digest({"level": level, "tau": float(cal.threshold(level)),
+                         "calibration_commands": int(len(cal.scores)),
+                         "t2p_sha256": entries["t2p"]["sha256"],
+                         "chooser_sha256": entries["chooser"]["sha256"]})
     entries["chooser"]["act_threshold"] = entry
     write_manifest(entries, directory)
     return entry
@@ -42,10 +46,15 @@ def calibrate_refusal(ds: D.Dataset, directory=WEIGHTS_DIR, progress: bool = Tru
     entry.update(score="highest value of F_T's map of 'pick up the <colour> block' (dropout off)",
                  t2p_sha256=manifest(directory)["t2p"]["sha256"],
                  command="python -m it2p_lite calibrate --refusal")
+    entry = with_digest(entry)
     path = directory / REFUSAL
     tmp = path.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(entry, indent=1) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(entry, indent=1) + "\n")
+        os.replace(tmp, path)
+    except BaseException:  # a full disk: refusal.json stays as it was, and no .tmp file
+        tmp.unlink(missing_ok=True)
+        raise
     return entry
 
 

@@ -7,6 +7,7 @@ Introduced in lesson 03 (``notebooks/03_text2pickup.ipynb``).
 """
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -14,6 +15,7 @@ import random
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from dataclasses import asdict
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -24,6 +26,7 @@ from tqdm import tqdm
 
 from .. import cache
 from .. import data as D
+from ..files import held_lock
 from ..hourglass import CONFIGS
 from ..vocabulary import PAPER, Vocabulary
 from ..weights import WEIGHTS_DIR, load_t2p, model_config_digest, sha256
@@ -39,11 +42,17 @@ def atomic_save(obj, path: Path):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        torch.save(obj, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    buf = io.BytesIO()  # torch.save on a full disk raises RuntimeError; a write, OSError
+    torch.save(obj, buf)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(buf.getbuffer())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk, Ctrl-C: the last checkpoint stays, and no .tmp file
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def random_states() -> dict:
@@ -85,10 +94,31 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
     group = DP.setup(cfg.device)
     threads = torch.get_num_threads()  # the caller's, given back (a lesson's kernel keeps its own)
     try:
-        return _train(cfg, Path(run_dir), ds, progress, log, group, vocabulary, questions)
+        with _run_folder_lock(Path(run_dir), group.is_main):
+            return _train(cfg, Path(run_dir), ds, progress, log, group, vocabulary, questions)
     finally:
         torch.set_num_threads(threads)
         DP.teardown(group)
+
+
+@contextmanager
+def _run_folder_lock(run_dir: Path, is_main: bool):
+    """``run_dir/train.lock`` held while a run trains (by its main process): a second run
+    into the same folder is refused at once, not left to overwrite the first's checkpoint."""
+    if not is_main:
+        yield
+        return
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        held = held_lock(run_dir / "train.lock", wait=False)
+        held.__enter__()
+    except BlockingIOError:
+        raise TrainingError(f"{run_dir}: another train run is using this folder (it holds "
+                            "train.lock); wait for it to end or give another --run-dir") from None
+    try:
+        yield
+    finally:
+        held.__exit__(None, None, None)
 
 
 def remembered_history(cfg: TrainConfig, ds: D.Dataset | None = None) -> list[dict]:
@@ -248,6 +278,10 @@ def write_manifest(manifest: dict, directory: str | os.PathLike = WEIGHTS_DIR) -
     """Write a weights folder's manifest atomically (temporary name, then rename)."""
     path = Path(directory) / "manifest.json"
     tmp = path.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(manifest, indent=1) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(manifest, indent=1) + "\n")
+        os.replace(tmp, path)
+    except BaseException:  # a full disk: the manifest stays as it was, and no .tmp file
+        tmp.unlink(missing_ok=True)
+        raise
     return path
