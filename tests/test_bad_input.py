@@ -276,22 +276,37 @@ def _predict_cli(cases, out, *extra):
     return cli.main(["predict", "--cases", str(cases), "--out", str(out), "--samples", "2", *extra])
 
 
+def _kept_in(out, kept: int) -> str:
+    """What the error line says became of OUT and of the lines done before the bad one."""
+    if not kept:
+        return f"{out} is unchanged"
+    return (f"{out} is unchanged; the {kept} prediction{'s' if kept != 1 else ''} before it "
+            f"{'are' if kept != 1 else 'is'} in {out}.partial")
+
+
 @pytest.mark.parametrize("lines, lineno, message, kept", CASES)
 def test_bad_cases_line_is_named_and_earlier_lines_are_kept(c, capsys, lines, lineno, message, kept):
+    """OUT stays as it was (an earlier run's predictions); the lines before the bad one are
+    in OUT.partial, and the error line says so; none done: no partial file."""
     cases, out = c.tmp / "IN.jsonl", c.tmp / "OUT.jsonl"
+    partial = c.tmp / "OUT.jsonl.partial"
     cases.write_bytes(b"\n".join(lines(c)) + b"\n")
+    out.write_text("the previous run's predictions\n")
     with pytest.raises(CasesError) as e:
         predict_cases(cases, out, predictor=c.predictor)
-    assert_one_line_error(str(e.value), f"IN.jsonl:{lineno}: ", message)
+    assert_one_line_error(str(e.value), f"IN.jsonl:{lineno}: ", message, _kept_in(out, kept))
     assert "\x1b" not in str(e.value)
-    assert len(out.read_text().splitlines()) == kept
-    out.unlink()
+    assert out.read_text() == "the previous run's predictions\n"
+    assert (len(partial.read_text().splitlines()) if kept else partial.exists()) == kept
+    partial.unlink(missing_ok=True)
     assert _predict_cli(cases, out) == 2
     err = capsys.readouterr().err
-    assert_cli_error(err, f"IN.jsonl:{lineno}: ", message)
+    assert_cli_error(err, f"IN.jsonl:{lineno}: ", message, _kept_in(out, kept))
     assert "\x1b" not in err
-    assert len(out.read_text().splitlines()) == kept
-    assert [p.name for p in c.tmp.glob(".OUT.jsonl.*")] == []  # no temporary file is left
+    assert out.read_text() == "the previous run's predictions\n"
+    assert (len(partial.read_text().splitlines()) if kept else partial.exists()) == kept
+    partial.unlink(missing_ok=True)
+    assert sorted(p.name for p in c.tmp.glob("*OUT.jsonl*")) == ["OUT.jsonl"]  # nothing else left
 
 
 def test_a_cases_file_with_no_newline_is_refused_without_reading_it_whole(c):
@@ -310,7 +325,7 @@ def test_a_cases_file_with_no_newline_is_refused_without_reading_it_whole(c):
         tracemalloc.stop()
     assert_one_line_error(str(e.value), "one_line.jsonl:1: ", f"longer than {MAX_LINE_BYTES} bytes")
     assert peak < 4 * MAX_LINE_BYTES, f"{peak / 2**20:.0f} MiB allocated"
-    assert out.read_text() == ""
+    assert not out.exists() and not out.with_name(out.name + ".partial").exists()
 
 
 def test_empty_cases_file_gives_an_empty_out(c, capsys):
@@ -340,7 +355,7 @@ def test_out_that_is_the_cases_file_is_refused_and_the_cases_kept(c, capsys, how
     assert _predict_cli(cases, out) == 2
     assert_cli_error(capsys.readouterr().err, f"{out}: is the cases file {cases} itself")
     assert cases.read_bytes() == before
-    assert not list(c.tmp.glob(".same*.part"))
+    assert not list(c.tmp.glob("same*.partial"))
 
 
 def test_out_dev_stdout_writes_where_the_shell_points_it(c):
@@ -392,11 +407,18 @@ def test_a_write_that_fails_midway_keeps_whole_lines_only(c):
     r = subprocess.run([sys.executable, "-c", FULL_DISK, str(limit), "predict", "--cases", str(cases),
                         "--out", str(out), "--samples", "2"], capture_output=True, text=True)
     assert r.returncode == 2
+    partial = c.tmp / "cut_target.jsonl.partial"  # beside the file the link points to
     assert_cli_error(r.stderr, "cut_out.jsonl: cannot write the prediction of", "cut.jsonl:2 (File too large)",
-                     "the predictions before it are kept")
-    assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]
+                     f"cut_out.jsonl is unchanged; the 1 prediction before it is in {partial}")
+    assert target.read_text() == "the previous run's predictions\n"
+    assert [json.loads(x) for x in partial.read_text().splitlines()] == [c.ref]
+    assert partial.stat().st_mode & 0o777 == 0o640  # OUT's mode
+    r = subprocess.run([sys.executable, "-m", "it2p_lite", "predict", "--cases", str(cases),
+                        "--out", str(out), "--samples", "2"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref] * 3
     assert out.is_symlink() and target.stat().st_mode & 0o777 == 0o640  # written where it points
-    assert not list(c.tmp.glob(".cut_*.part"))
+    assert not partial.exists()
 
 
 # ------------------------------------------------------------------ CLI: one-line errors, exit 2
@@ -407,7 +429,7 @@ CLI_ERRORS = [
         "none.jsonl: cannot read the cases file (No such file or directory)"),
     row("predict: a folder as the cases file", lambda c: ["predict", "--cases", str(c.tmp), "--out",
                                                           c.file("o.jsonl"), "--samples", "2"],
-        "cannot read the cases file (Is a directory)"),
+        "cannot read the cases file: it is a folder"),
     row("predict: OUT in a missing folder", lambda c: ["predict", "--cases", c.file("empty.jsonl"), "--out",
                                                        c.file("no/dir/o.jsonl"), "--samples", "2"],
         "o.jsonl: cannot write the predictions"),
@@ -487,7 +509,7 @@ def test_cli_subprocess_truncated_image_prints_one_line_and_no_traceback(c):
     r = run_cli("predict", "--cases", str(cases), "--out", str(out), "--samples", "2")
     assert r.returncode == 2
     assert_cli_error(r.stderr, "IN_sub.jsonl:2", "truncated.jpg", "truncated JPEG")
-    assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]
+    assert [json.loads(x) for x in (c.tmp / "OUT_sub.jsonl.partial").read_text().splitlines()] == [c.ref]
 
 
 # ------------------------------------------------------------------ question files: one line, never a hang
@@ -694,7 +716,7 @@ def test_cli_subprocess_corrupt_jpeg_prints_one_line_and_no_libjpeg_warning(c):
     r = run_cli("predict", "--cases", str(cases), "--out", str(out), "--samples", "2")
     assert r.returncode == 2
     assert_cli_error(r.stderr, "IN_rot.jsonl:2", "bitrot.jpg: corrupt JPEG data")
-    assert [json.loads(x) for x in out.read_text().splitlines()] == [c.ref]
+    assert [json.loads(x) for x in (c.tmp / "OUT_rot.jsonl.partial").read_text().splitlines()] == [c.ref]
 
 
 # ------------------------------------------------------------------ check-data reads the content, and the digests

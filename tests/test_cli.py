@@ -37,8 +37,8 @@ def test_predict_names_the_bad_line_and_keeps_earlier_ones(dataset, tmp_path):
     out = tmp_path / "out.jsonl"
     r = run_cli("predict", "--cases", str(cases), "--out", str(out), "--samples", "5")
     assert r.returncode == 2 and "cases.jsonl:2" in r.stderr and "nope.jpg" in r.stderr
-    assert "Traceback" not in r.stderr
-    assert len(out.read_text().splitlines()) == 1
+    assert "Traceback" not in r.stderr and f"{out} is unchanged" in r.stderr
+    assert not out.exists() and len((tmp_path / "out.jsonl.partial").read_text().splitlines()) == 1
     cases.write_text(good + "\n{not json\n")
     with pytest.raises(CasesError, match=":2: not valid JSON"):
         predict_cases(cases, out, samples=5)

@@ -54,10 +54,13 @@ def test_predict_cli_streams_one_line_per_case_or_names_the_bad_one(dataset, tmp
     capsys.readouterr()
     rc = main(["predict", "--cases", str(cases), "--out", str(out), "--samples", "2"])
     err = capsys.readouterr().err
-    if rc == 2:  # a one-line error naming the line; the lines before it are kept
+    if rc == 2:  # a one-line error naming the line; the lines before it are in OUT.partial
         assert err.startswith(f"error: {cases}:") and err.count("\n") == 1, err
         line = int(err.split(":")[2])
-        assert len(out.read_text().splitlines()) == line - 1
+        partial = tmp / "out.jsonl.partial"
+        assert not out.exists()
+        assert (len(partial.read_text().splitlines()) if partial.exists() else 0) == line - 1
+        assert partial.exists() == (line > 1)
         return
     assert rc == 0 and not err
     rows = [json.loads(x) for x in out.read_text().splitlines()]

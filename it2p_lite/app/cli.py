@@ -4,11 +4,13 @@ check-data, fetch-data. Paths default to the working directory (``figures/``, ``
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import os
 import signal
 import sys
 import threading
+import warnings
 from pathlib import Path
 
 from .. import data as D
@@ -459,8 +461,15 @@ USER_ERRORS = (("data", "DataError"), ("app.assignments", "AssignmentError"), ("
                ("weights", "WeightsError"))
 
 
+#: What the machine refuses: a full disk or quota, a read-only or unwritable folder, a file
+#: too large. Told in one line (the file and why), as bad input is.
+MACHINE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG)
+
+
 def is_user_error(e: Exception) -> bool:
     if isinstance(e, (ValueError, FileNotFoundError)):
+        return True
+    if isinstance(e, OSError) and e.errno in MACHINE_ERRNOS:
         return True
     root = __package__.rsplit(".", 1)[0]
     loaded = (sys.modules.get(f"{root}.{module}") for module, _ in USER_ERRORS)
@@ -477,6 +486,10 @@ def _terminated(signum, frame):
     raise Terminated()
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"warning: {printable(message)}", file=file or sys.stderr)
+
+
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     in_main_thread = threading.current_thread() is threading.main_thread()
@@ -484,15 +497,22 @@ def main(argv=None) -> int:
     torch = sys.modules.get("torch")  # not imported here: some commands load no torch
     threads = torch.get_num_threads() if torch is not None else None
     try:
-        return args.fn(args)
+        with warnings.catch_warnings():  # the package's warnings as one line each, as errors are
+            warnings.showwarning = _one_line_warning
+            return args.fn(args)
     except KeyboardInterrupt as e:
         terminated = isinstance(e, Terminated)
-        print("terminated" if terminated else "interrupted", file=sys.stderr)
+        notes = getattr(e, "__notes__", ())  # predict's: where the lines done are
+        print("; ".join(["terminated" if terminated else "interrupted", *notes]), file=sys.stderr)
         return 128 + (signal.SIGTERM if terminated else signal.SIGINT)
     except Exception as e:  # noqa: BLE001 - re-raised unless it is bad input
         if not is_user_error(e):
             raise
-        print(f"error: {printable(e)}", file=sys.stderr)
+        if isinstance(e, OSError) and e.filename is not None and e.strerror:
+            what = f"{e.filename}: {e.strerror}"  # "[Errno 28] ..." said plainly
+        else:
+            what = str(e)
+        print(f"error: {printable(what)}", file=sys.stderr)
         return 2
     finally:
         if in_main_thread:

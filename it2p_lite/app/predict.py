@@ -12,21 +12,23 @@ come from the first of the T samples when they settle the pick, act-or-ask and t
 (``interaction.quick``; ``quick=False``: always all T). Lines are read (at most
 ``MAX_LINE_BYTES`` each) in micro-batches of ``BATCH_LINES`` and written in order; lines of
 the same image share its decode and F_T's bottom-up pass, and memory stays flat on any
-file size. OUT is written under a temporary name beside it and renamed over it when
-the run stops: it never holds a half line, the lines before a bad one are kept, and OUT
-is never the cases file itself.
+file size. The lines go to ``OUT.partial`` beside OUT, renamed over OUT when every line is
+done: a run stopped by a bad line, Ctrl-C or SIGTERM leaves OUT as it was, and the lines before
+in ``OUT.partial`` (its error line says so). OUT is never the cases file itself.
 """
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
 import re
-import secrets
 import stat
 
 import torch
 
 from .. import data as D
+from ..files import NotAFileError, open_regular
 from ..printable import printable
 from ..reading import read_command
 from ..interaction.exclusion import hear
@@ -256,14 +258,19 @@ def _open_file_named(path) -> int | None:
     return None
 
 
+PARTIAL_SUFFIX = ".partial"  #: the lines of a run that stopped early: OUT.jsonl.partial
+
+
 class _Output:
-    """The predictions file, written under a temporary name in its folder (that of the file a
-    link points to) and renamed over it on ``close``: until then OUT holds what it held, and
-    it never holds a half line. A special file (a pipe, a device) and ``/dev/stdout`` are
-    written as they are."""
+    """The predictions file. Lines are written to ``OUT.partial`` beside OUT (beside the file a
+    link points to), locked against a second run into the same OUT; ``close(complete=True)``
+    renames it over OUT. A run that stops early (an error, Ctrl-C, SIGTERM) leaves OUT as it
+    was and its whole lines in ``OUT.partial`` (none written: no partial file); one killed
+    outright leaves ``OUT.partial``, which the next run into OUT replaces. A special file (a
+    pipe, a device) and ``/dev/stdout`` are written as they are."""
 
     def __init__(self, path: str | os.PathLike):
-        self.path, self.written, self.tmp = path, 0, None
+        self.path, self.written, self.lines, self.partial = path, 0, 0, None
         try:
             inherited = _open_file_named(path)
             if inherited is not None:  # /dev/stdout: where the shell points it, at its offset
@@ -274,16 +281,67 @@ class _Output:
             except FileNotFoundError:
                 st = None
             if st is not None and not stat.S_ISREG(st.st_mode):
-                self.fd = os.open(path, os.O_WRONLY)
+                try:  # opened without waiting for a reader, then written
+                    self.fd = os.open(path, os.O_WRONLY | os.O_NONBLOCK)
+                except OSError as e:
+                    if e.errno != errno.ENXIO:
+                        raise
+                    raise CasesError(f"{printable(path)}: cannot write the predictions (a pipe "
+                                     "that no process reads)") from None
+                os.set_blocking(self.fd, True)
                 return
             self.target = os.path.realpath(path)
-            folder, name = os.path.split(self.target)
-            self.tmp = os.path.join(folder, f".{name}.{secrets.token_hex(6)}.part")
-            self.fd = os.open(self.tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            self.partial = self.target + PARTIAL_SUFFIX
+            if not os.path.islink(path):  # named as the user named OUT
+                self.partial = os.fspath(path) + PARTIAL_SUFFIX
+            self.fd = self._open_locked(path)
+        except OSError as e:
+            if self.partial is not None and e.errno in (errno.ELOOP, errno.ENXIO):  # a link, a pipe
+                raise CasesError(f"{printable(self.partial)}: is not a regular file; remove it "
+                                 "(predict writes its lines there before they become OUT)") from None
+            raise CasesError(f"{printable(path)}: cannot write the predictions ({e.strerror})") from None
+        try:
+            os.set_blocking(self.fd, True)
+            os.ftruncate(self.fd, 0)  # what a killed run left
             if st is not None:
                 os.fchmod(self.fd, stat.S_IMODE(st.st_mode))
         except OSError as e:
-            raise CasesError(f"{printable(path)}: cannot write the predictions ({e.strerror})") from None
+            os.close(self.fd)
+            raise CasesError(f"{printable(self.partial)}: cannot write the predictions "
+                             f"({e.strerror})") from None
+        except BaseException:
+            os.close(self.fd)
+            raise
+
+    def _open_locked(self, path) -> int:
+        """``OUT.partial`` opened (never through a link, never waiting on a pipe) and locked;
+        still the file of that name once locked (a run ending then renames it to OUT)."""
+        flags = os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK
+        for _ in range(100):
+            fd = os.open(self.partial, flags, 0o666)
+            try:
+                st = os.fstat(fd)
+                if not stat.S_ISREG(st.st_mode):
+                    raise CasesError(f"{printable(self.partial)}: is not a regular file; remove "
+                                     "it (predict writes its lines there before they become OUT)")
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    raise CasesError(f"{printable(path)}: another predict is writing it (its "
+                                     f"lines are in {printable(self.partial)}); wait for it or "
+                                     "choose another OUT") from None
+                try:
+                    now = os.lstat(self.partial)
+                except FileNotFoundError:
+                    now = None
+                if now is not None and (now.st_dev, now.st_ino) == (st.st_dev, st.st_ino):
+                    return fd
+            except BaseException:
+                os.close(fd)
+                raise
+            os.close(fd)  # renamed or removed meanwhile: open the new one
+        raise CasesError(f"{printable(self.partial)}: keeps changing; is another program "
+                         "writing it?")
 
     def write_line(self, text: str, where: str) -> None:
         """Write one line (unbuffered); on a write error (disk full) raise :class:`CasesError`."""
@@ -293,29 +351,37 @@ class _Output:
             while data:
                 data = data[os.write(self.fd, data):]
         except OSError as e:
-            kept = "; the predictions before it are kept" if self.tmp else ""
             raise CasesError(f"{printable(self.path)}: cannot write the prediction of {where} "
-                             f"({e.strerror}){kept}") from None
+                             f"({e.strerror})") from None
         self.written += len(line)
+        self.lines += 1
 
-    def close(self) -> None:
-        """Keep the whole lines written (drop a half one) and put them under OUT's name."""
-        if self.tmp is None:
+    def close(self, complete: bool) -> str:
+        """Keep the whole lines written (drop a half one); a complete run puts them under OUT's
+        name. Returns what became of them, for the error line of a run that stopped early."""
+        if self.partial is None:
             os.close(self.fd)
-            return
+            return ""
         try:
             try:
                 os.ftruncate(self.fd, self.written)
+                if complete:
+                    os.replace(self.partial, self.target)
+                elif not self.lines:
+                    os.unlink(self.partial)
             finally:
-                os.close(self.fd)
-            os.replace(self.tmp, self.target)
+                os.close(self.fd)  # the lock goes with it, after the rename
         except OSError as e:
-            try:
-                os.unlink(self.tmp)
-            except FileNotFoundError:
-                pass
-            raise CasesError(f"{printable(self.path)}: cannot write the predictions "
-                             f"({e.strerror})") from None
+            if complete:
+                raise CasesError(f"{printable(self.path)}: cannot write the predictions "
+                                 f"({e.strerror}); they are in {printable(self.partial)}") from None
+        if complete:
+            return ""
+        if not self.lines:
+            return f"{printable(self.path)} is unchanged"
+        return (f"{printable(self.path)} is unchanged; the {self.lines} "
+                f"prediction{'s' if self.lines != 1 else ''} before it "
+                f"{'are' if self.lines != 1 else 'is'} in {printable(self.partial)}")
 
 
 def _opened(path, mode: str, what: str):
@@ -324,6 +390,21 @@ def _opened(path, mode: str, what: str):
         return open(path, mode, encoding=None if "b" in mode else "utf-8")
     except OSError as e:
         raise CasesError(f"{printable(path)}: cannot {what} ({e.strerror})") from None
+
+
+def _open_cases(cases):
+    """The cases file, open: a regular file, or a pipe the shell hands over (``/dev/stdin``,
+    ``<(...)``); a named pipe, a device or a folder is refused, without waiting on it."""
+    if _open_file_named(cases) is not None:
+        return _opened(cases, "rb", "read the cases file")
+    try:
+        return open_regular(cases)
+    except NotAFileError as e:
+        hint = " (to read a pipe, give it as --cases /dev/stdin)" if "pipe" in e.strerror else ""
+        raise CasesError(f"{printable(cases)}: cannot read the cases file: it "
+                         f"{e.strerror}{hint}") from None
+    except OSError as e:
+        raise CasesError(f"{printable(cases)}: cannot read the cases file ({e.strerror})") from None
 
 
 def _refuse_same_file(fin, cases, out) -> None:
@@ -343,52 +424,72 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
     """Predict every line of ``cases`` into ``out`` (streamed); returns the number written.
 
     Relative image paths are taken from the working directory. A bad line raises
-    :class:`CasesError` naming it; the lines before it are kept in ``out``."""
+    :class:`CasesError` naming it; OUT is then as it was, and the lines before the bad one are
+    in ``OUT.partial`` (the error says so; also on Ctrl-C and SIGTERM, in a note)."""
     predictor = predictor or Predictor(samples=samples)
     n, base, name = 0, os.getcwd(), printable(cases)
-    with _opened(cases, "rb", "read the cases file") as fin:
+    with _open_cases(cases) as fin:
         _refuse_same_file(fin, cases, out)
         fout = _Output(out)
+        complete = False
         try:
-            batch, prepare = [], getattr(predictor, "prepare", None)
-
-            def flush():
-                nonlocal n
-                start = 0
-                while start < len(batch):  # the lines of one image: one batched pass first
-                    stop = start + 1
-                    while stop < len(batch) and batch[stop][1] == batch[start][1]:
-                        stop += 1
-                    if prepare is not None:  # a predictor of one line at a time has none
-                        prepare(batch[start][1], [c for _, _, c, _, _ in batch[start:stop]])
-                    for where, image, command, asked, answers in batch[start:stop]:
-                        try:
-                            result = (predictor.predict(image, command, asked, answers)
-                                      if asked or answers is not None
-                                      else predictor.predict(image, command))  # a plain predictor too
-                        except (D.DataError, ValueError) as e:
-                            raise CasesError(f"{where}: {printable(e)}") from None
-                        fout.write_line(json.dumps(result), where)
-                        n += 1
-                    start = stop
-                batch.clear()
-
             try:
-                for lineno, raw in _lines(fin, name):
-                    where = f"{name}:{lineno}"
-                    try:
-                        line = raw.decode("utf-8")
-                    except UnicodeDecodeError as e:
-                        raise CasesError(f"{where}: not UTF-8 text (byte {e.start})") from None
-                    if not line.strip():
-                        continue
-                    batch.append((where, *_parse_case(line, where, base)))
-                    if len(batch) >= BATCH_LINES:
-                        flush()
-            except CasesError:
-                flush()  # the lines before the bad one are predicted and written first
-                raise
-            flush()
-        finally:
-            fout.close()
+                n = _predict_lines(fin, name, base, predictor, fout)
+                complete = True
+            finally:
+                kept = fout.close(complete)
+        except CasesError as e:
+            raise CasesError(f"{e}; {kept}" if kept else str(e)) from None
+        except BaseException as e:  # Ctrl-C, SIGTERM, a bug: the note says where the lines are
+            if kept:
+                e.add_note(kept)
+            raise
     return n
+
+
+def _predict_lines(fin, name: str, base: str, predictor, fout: _Output) -> int:
+    """Read, predict and write the lines in micro-batches; the number written."""
+    batch, prepare = [], getattr(predictor, "prepare", None)
+
+    def flush():
+        start = 0
+        while start < len(batch):  # the lines of one image: one batched pass first
+            stop = start + 1
+            while stop < len(batch) and batch[stop][1] == batch[start][1]:
+                stop += 1
+            if prepare is not None:  # a predictor of one line at a time has none
+                try:
+                    prepare(batch[start][1], [c for _, _, c, _, _ in batch[start:stop]])
+                except (D.DataError, TypeError, ValueError):
+                    pass  # only a speed-up: each line's own call says what is wrong with it
+            for where, image, command, asked, answers in batch[start:stop]:
+                try:
+                    result = (predictor.predict(image, command, asked, answers)
+                              if asked or answers is not None
+                              else predictor.predict(image, command))  # a plain predictor too
+                except (D.DataError, ValueError) as e:
+                    raise CasesError(f"{where}: {printable(e)}") from None
+                except Exception as e:  # a bug: its traceback, and the line it met it on
+                    e.add_note(f"while predicting {where}")
+                    raise
+                fout.write_line(json.dumps(result), where)
+            start = stop
+        batch.clear()
+
+    try:
+        for lineno, raw in _lines(fin, name):
+            where = f"{name}:{lineno}"
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError as e:
+                raise CasesError(f"{where}: not UTF-8 text (byte {e.start})") from None
+            if not line.strip():
+                continue
+            batch.append((where, *_parse_case(line, where, base)))
+            if len(batch) >= BATCH_LINES:
+                flush()
+    except CasesError:
+        flush()  # the lines before the bad one are predicted and written first
+        raise
+    flush()
+    return fout.lines
