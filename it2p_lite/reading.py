@@ -74,7 +74,7 @@ class Reading:
     ``alternatives`` (``negation``), and what it had to guess or leave out: ``corrected``
     (typed word, read as), ``doubtful`` (a real word one slip from an attribute: (word,
     attribute)), ``unknown`` (kept, read by GloVe), ``other_colours`` (no block has them),
-    ``unreadable`` (words of another script). ``notes`` says all of it."""
+    ``unreadable`` (words of another script), ``polite`` (left out). ``notes`` says all of it."""
     typed: str
     text: str
     corrected: list[tuple[str, str]] = field(default_factory=list)
@@ -85,6 +85,7 @@ class Reading:
     other_colours: list[str] = field(default_factory=list)
     unreadable: list[str] = field(default_factory=list)
     said: list[str] = field(default_factory=list)  #: negation's own notes
+    polite: list[str] = field(default_factory=list)  #: polite words left out ("please")
 
     @property
     def foreign(self) -> bool:
@@ -100,6 +101,10 @@ class Reading:
                 "." if self.foreign else f"; I left {'it' if len(set(self.unknown)) == 1 else 'them'} out."))
         if self.unreadable:
             out.append(f"I can't read {_words(self.unreadable)}.")
+        if self.polite:
+            said = [f"'{w}'" for w in dict.fromkeys(self.polite)]
+            out.append("I left out " + (said[0] if len(said) == 1 else
+                                        ", ".join(said[:-1]) + " and " + said[-1]) + ".")
         return out + self.said
 
 
@@ -147,8 +152,10 @@ def correct_slip(word: str) -> str | None:
     return first[0] if len(first) == 1 else None
 
 
-def _strip(words: list[str], phrases, leading: bool) -> list[str]:
-    changed = True
+def _strip(words: list[str], phrases, leading: bool, removed: list[str]) -> list[str]:
+    """``words`` without the ``phrases`` they start (``leading``) or end with, each phrase
+    taken off added to ``removed`` in the order typed."""
+    changed, taken = True, []
     while changed and words:
         changed = False
         for p in phrases:
@@ -156,9 +163,20 @@ def _strip(words: list[str], phrases, leading: bool) -> list[str]:
             part = words[:n] if leading else words[-n:]
             if len(words) > n and tuple(part) == p:
                 words = words[n:] if leading else words[:-n]
+                taken.append(" ".join(p))
                 changed = True
                 break
+    removed.extend(taken if leading else taken[::-1])
     return words
+
+
+def _as_typed(phrase: str, typed: str, which: int) -> str:
+    """A phrase of tokens as the person typed it ("i d like you to" -> "I'd like you to"):
+    its first (``which`` 0) or last (-1) occurrence in the typed command."""
+    text = plain_letters(typed)
+    found = list(re.finditer(r"(?<![a-z])" + r"[^a-z]+".join(map(re.escape, phrase.split()))
+                             + r"(?![a-z])", text, re.IGNORECASE))
+    return found[which].group(0) if found else phrase
 
 
 _SCRIPT_WORD = re.compile(r"[^\W\d_]+")
@@ -172,7 +190,9 @@ def read_command(typed: str) -> Reading:
                   if not re.fullmatch("[a-z]+", w)]
     if len(words) > MAX_WORDS:
         raise ValueError(f"the command has {len(words)} words; at most {MAX_WORDS} are allowed")
-    words = _strip(_strip(words, LEADING, True), TRAILING, False)
+    lead, trail = [], []
+    words = _strip(_strip(words, LEADING, True, lead), TRAILING, False, trail)
+    polite = [_as_typed(p, typed, 0) for p in lead] + [_as_typed(p, typed, -1) for p in trail]
     english = 2 * sum(w in _READ for w in words) >= len(words) or len(words) <= 2
     out, corrected, k = [], [], 0
     doubtful, other = [], []
@@ -208,14 +228,15 @@ def read_command(typed: str) -> Reading:
     out = neg.words
     if not KNOWN.intersection(out):  # nothing of the dataset's language: nothing to guess by
         return Reading(typed, " ".join(out or words), corrected, neg.excluded, neg.alternatives,
-                       doubtful, [w for w in out if w not in KNOWN], other, unreadable, neg.notes)
+                       doubtful, [w for w in out if w not in KNOWN], other, unreadable, neg.notes,
+                       polite)
     _fill_slots(out, corrected)
     if "pick" in out and out.index("pick") > 0 and not any(w in _ATTRIBUTES for w in out[:out.index("pick")]):
         out = [w for w in out[:out.index("pick")] if w not in KNOWN] + out[out.index("pick"):]
     unknown = [w for w in out if w not in KNOWN]
     out = [w for w in out if w in KNOWN] or ["pick", "up", "the", "block"]
     return Reading(typed, " ".join(out), corrected, neg.excluded, neg.alternatives, doubtful,
-                   unknown, other, unreadable, neg.notes)
+                   unknown, other, unreadable, neg.notes, polite)
 
 
 def _attribute_slot(words: list[str], k: int) -> bool:

@@ -253,7 +253,8 @@ def test_predict_says_what_the_robot_does_and_plays_a_dialogue(dataset, tmp_path
     assert refused["action"] == "refuse" and refused["say"] == "I see no red block."
     assert refused["question"] is None
     assert typed["read"] == "pick up the blue block" and typed["action"] == "pick"
-    assert typed["say"].startswith("I read 'bule' as blue. Picking the block at (")
+    assert typed["say"].startswith("I read 'bule' as blue. I left out 'Could you' and 'please'. "
+                                   "Picking the block at (")
     blue = next(b for b in dataset.blocks(15) if b.colour == "blue")
     assert D.is_success(typed["x"], typed["y"], blue.x, blue.y)
 

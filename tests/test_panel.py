@@ -87,7 +87,8 @@ def test_the_widget_panel_is_driven_by_its_buttons():
 def test_a_typed_command_is_read_and_the_robot_says_what_it_guessed():
     c = conversation()
     said = c.command("Could you pick up the bule blok, please?")
-    assert said == "I read 'bule' as blue. I read 'blok' as block. Upper one?"  # colour known
+    assert said == ("I read 'bule' as blue. I read 'blok' as block. I left out 'Could you' and "
+                    "'please'. Upper one?")  # colour known
     assert c.turns[0].command == "pick up the blue block"
     with pytest.raises(ConversationError, match="no words"):
         c.command("?!")

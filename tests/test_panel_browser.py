@@ -150,7 +150,7 @@ def test_typing_a_command_and_clicking_an_answer_picks_the_meant_block(lab, data
             page.locator("button.jupyter-button", has_text="Go").click()
             page.wait_for_function(
                 """() => Array.from(document.querySelectorAll('.jp-OutputArea-output pre'))
-                        .some(e => e.textContent.includes('Robot: I see no red block.'))""",
+                        .some(e => e.textContent.includes("Robot: I left out 'please'. I see no red block."))""",
                 timeout=WAIT_MS)
             assert not page.locator("button.jupyter-button").filter(
                 has_text=re.compile("^yes$")).is_enabled(), "nothing to answer after a refusal"

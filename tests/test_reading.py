@@ -20,14 +20,17 @@ def test_every_command_of_the_dataset_reads_as_itself(dataset):
 
 
 @pytest.mark.parametrize("typed, read, notes", [
-    ("Please pick up the red block.", "pick up the red block", []),
-    ("Could you pick up the bule block?", "pick up the blue block", ["I read 'bule' as blue."]),
-    ("grab the left cube for me", "pick up the left block", []),
-    ("Hand me the yelow block, please!", "pick up the yellow block", ["I read 'yelow' as yellow."]),
+    ("Please pick up the red block.", "pick up the red block", ["I left out 'Please'."]),
+    ("Could you pick up the bule block?", "pick up the blue block",
+     ["I read 'bule' as blue.", "I left out 'Could you'."]),
+    ("grab the left cube for me", "pick up the left block", ["I left out 'for me'."]),
+    ("Hand me the yelow block, please!", "pick up the yellow block",
+     ["I read 'yelow' as yellow.", "I left out 'please'."]),
     ("Pick the rigth blok", "pick up the right block",
      ["I read 'rigth' as right.", "I read 'blok' as block."]),
     ("I'd like you to take the box at the uper left corner. Thanks!",
-     "pick up the block at the upper left corner", ["I read 'uper' as upper."]),
+     "pick up the block at the upper left corner",
+     ["I read 'uper' as upper.", "I left out 'I'd like you to' and 'Thanks'."]),
     ("pick up the purpel blocks", "pick up the purple blocks", ["I read 'purpel' as purple."]),
     ("seize the purple tile", "pick up the purple block",
      ["I read 'seize' as pick up.", "I read 'tile' as block."]),
@@ -43,7 +46,9 @@ def test_typed_commands_are_read_in_the_datasets_phrasing(typed, read, notes):
 
 def test_polite_words_inside_the_command_and_alone_are_kept():
     assert read_command("please").text == "please"      # nothing else to read
-    assert read_command("pick up the block please").text == "pick up the block"
+    r = read_command("hey robot, could you please pick up the block for me please")
+    assert r.text == "pick up the block"  # said in the order typed (issue 29: say names them)
+    assert r.notes == ["I left out 'hey robot', 'could you please' and 'for me please'."]
     with pytest.raises(ValueError, match="no words"):
         read_command("?!")
 
