@@ -49,8 +49,9 @@ def open_regular(path):
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
     except OSError as e:
-        if e.errno == errno.ELOOP:
-            raise NotAFileError(e.errno, "is a loop of symbolic links", os.fspath(path)) from None
+        if e.errno in (errno.ELOOP, errno.ENXIO):  # a loop of links; a socket
+            raise NotAFileError(e.errno, not_a_file(path) or "is not a regular file",
+                                os.fspath(path)) from None
         raise
     try:
         mode = os.fstat(fd).st_mode

@@ -195,16 +195,21 @@ def test_a_pipe_in_the_dataset_folder_is_named_not_waited_on(dataset, tmp_path):
 
 
 def test_files_open_regular_refuses_what_is_not_a_file(tmp_path):
-    fifo, loop_ = tmp_path / "p", tmp_path / "loop"
+    import socket
+    fifo, loop_, sock = tmp_path / "p", tmp_path / "loop", tmp_path / "s"
     os.mkfifo(fifo)
     os.symlink(loop_, loop_)
-    for path, words in ((fifo, "named pipe"), (loop_, "loop"), (tmp_path, "folder"), ("/dev/zero", "device")):
+    listener = socket.socket(socket.AF_UNIX)
+    listener.bind(str(sock))
+    for path, words in ((fifo, "named pipe"), (loop_, "loop"), (tmp_path, "folder"), ("/dev/zero", "device"),
+                        (sock, "socket")):
         with pytest.raises(files.NotAFileError, match=words):
             files.open_regular(path)
     with pytest.raises(FileNotFoundError):
         files.open_regular(tmp_path / "none")
     (tmp_path / "f").write_bytes(b"abc")
     assert files.read_regular(tmp_path / "f") == b"abc"
+    listener.close()
 
 
 # ------------------------------------------------------------------ the disk cache
