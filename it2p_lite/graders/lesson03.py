@@ -53,7 +53,7 @@ def check_upsample2x(fn) -> None:
 def check_heatmap_loss(fn) -> None:
     """``fn(pred, xs, ys)`` -> the training loss: the mean squared difference between the
     predicted heatmaps ``pred`` (N, 64, 64) and the Gaussian targets of ``data.gaussian_heatmap``
-    centred on (xs[k], ys[k]) (250 px coordinates), as ``train.train`` computes it. The
+    centred on (xs[k], ys[k]) (250 px coordinates), as ``training.loop.train`` computes it. The
     result must be a scalar tensor that carries the gradient back to ``pred``."""
     g = torch.Generator().manual_seed(4)
     cases = [([125.0], [125.0]), ([30.0, 200.0, 77.5], [60.0, 10.0, 249.0]),
@@ -310,7 +310,7 @@ def check_hourglass(fn) -> None:
 
 def training_batches(ds, images: int = 16, epochs: int = 1, seed: int = 0, images_per_batch: int = 4,
                      commands_per_image: int = 16, flip: bool = True) -> list[tuple]:
-    """The batches ``train.train`` would draw from the first ``images`` training images:
+    """The batches ``training.loop.train`` would draw from the first ``images`` training images:
     a list of (images, words, lengths, index, xs, ys), mirrored at random (``PickupTask.batch``)."""
     cfg = TrainConfig(max_train_images=images, images_per_batch=images_per_batch,
                       commands_per_image=commands_per_image, flip=flip)
@@ -388,7 +388,7 @@ def check_training_loop(fn, ds, run: dict | None = None) -> None:
                              "after loss.backward(), at every step")
     if not np.allclose(got, want, rtol=1e-4, atol=1e-7):
         variants = [(dict(reduce="sum"), " (that is the summed squared error; take the mean, "
-                     "as train.train does)"),
+                     "as training.loop.train does)"),
                     (dict(swap=True), " (x and y are swapped: x is the column, y the row)"),
                     (dict(zero_grad=False), " (the gradients pile up: call optimizer.zero_grad() "
                      "at every step)"),

@@ -6,21 +6,22 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..pick import kinematics as R
+from ..pick import kinematics
 from .common import _as_float_array, passed, refuse_shortcuts
 
 
 def _cameras():
-    return [R.Camera(), R.Camera(height=0.9), R.Camera(x_range=(0.5, 0.7), y_range=(-0.1, 0.3)),
-            R.Camera(height=0.4, table_z=-0.2)]
+    return [kinematics.Camera(), kinematics.Camera(height=0.9),
+            kinematics.Camera(x_range=(0.5, 0.7), y_range=(-0.1, 0.3)),
+            kinematics.Camera(height=0.4, table_z=-0.2)]
 
 
 def check_pixel_to_table(fn) -> None:
     """``fn(camera, u, v)`` -> the table point (x, y, z) (a 3-vector, base frame) that pixel
     (u column, v row) sees: the ray K^-1 [u, v, 1], turned into the base frame by
     ``camera.rotation``, from ``camera.position`` to the plane z = ``camera.table_z``
-    (compared with ``robot.Camera.pixel_to_table``)."""
-    fn = refuse_shortcuts(fn, R.Camera.pixel_to_table)
+    (compared with ``pick.kinematics.Camera.pixel_to_table``)."""
+    fn = refuse_shortcuts(fn, kinematics.Camera.pixel_to_table)
     pixels = [(124.5, 124.5), (-0.5, -0.5), (249.5, -0.5), (30.0, 200.0), (200.0, 41.0)]
     for c, cam in enumerate(_cameras()):
         for u, v in pixels:
@@ -44,7 +45,7 @@ def check_pixel_to_table(fn) -> None:
                     hint = " (turn the ray into the base frame with camera.rotation first)"
             raise AssertionError(f"camera {c}, pixel ({u}, {v}): got {np.round(got, 4)}, "
                                  f"expected {np.round(ref, 4)}{hint}")
-    passed("pixel_to_table matches robot.Camera on 4 cameras x 5 pixels, incl. the image's corners")
+    passed("pixel_to_table matches kinematics.Camera on 4 cameras x 5 pixels, incl. the image's corners")
 
 
 def _dls_hint(fn, cases) -> str:
@@ -69,7 +70,7 @@ def _dls_hint(fn, cases) -> str:
 def check_dls_step(fn) -> None:
     """``fn(J, e, damping)`` -> the damped-least-squares step dq = J^T (J J^T + damping I)^-1 e
     (equivalently (J^T J + damping I)^-1 J^T e) for a task Jacobian J (m x n) and error e (m)."""
-    fn = refuse_shortcuts(fn, R.dls_step)
+    fn = refuse_shortcuts(fn, kinematics.dls_step)
     rng = np.random.default_rng(7)
     J_sing = rng.normal(size=(5, 7))
     J_sing[4] = J_sing[3]                          # two equal rows: J J^T is singular
@@ -100,9 +101,9 @@ def check_block_follows(fn) -> None:
     ``grippers`` (N, 4, 4) are the gripper's poses, ``k0`` the step the fingers close, and
     ``block`` the block's pose then; the block keeps its pose in the gripper's frame:
     B_k = G_k G_k0^-1 block for k >= k0, and ``block`` before."""
-    fn = refuse_shortcuts(fn, R.pick_trajectory)
-    tr = R.pick_trajectory(R.Camera().pixel_to_table(70, 180), steps=6)
-    G = np.array([R.frame_pose(q, f"{tr.arm}_gripper") for q in tr.q])
+    fn = refuse_shortcuts(fn, kinematics.pick_trajectory)
+    tr = kinematics.pick_trajectory(kinematics.Camera().pixel_to_table(70, 180), steps=6)
+    G = np.array([kinematics.frame_pose(q, f"{tr.arm}_gripper") for q in tr.q])
     k0 = int(tr.grasped.argmax())
     blocks = [tr.block[k0]]
     B = np.eye(4)
@@ -135,10 +136,10 @@ def check_block_follows(fn) -> None:
 # ---------------------------------------------------------------- the IK loop
 def _ik_variant(target, arm, q0, damping=1e-4, tol=1e-4, angle_tol=1e-3, max_iter=100,
                 clamp="each", stop="both", recompute=True):
-    """The IK loop of ``R.solve_ik`` and its usual mistakes: ``clamp`` "each" (the right one),
+    """The IK loop of ``kinematics.solve_ik`` and its usual mistakes: ``clamp`` "each" (the right one),
     "end" or "none"; ``stop`` "both" (right), "position" (the angle ignored) or "whole" (|e| <
     tol); ``recompute`` False takes the Jacobian once, at q0. Returns (q, reached, steps)."""
-    m = R.arm_model(arm)
+    m = kinematics.arm_model(arm)
     d = m.createData()
     fid = m.getFrameId(f"{arm}_gripper")
     lo, hi = m.lowerPositionLimit, m.upperPositionLimit
@@ -146,7 +147,7 @@ def _ik_variant(target, arm, q0, damping=1e-4, tol=1e-4, angle_tol=1e-3, max_ite
     reached = False
     for k in range(max_iter + 1):
         pin.forwardKinematics(m, d, q)
-        e = R.pose_error(pin.updateFramePlacement(m, d, fid).homogeneous, target)
+        e = kinematics.pose_error(pin.updateFramePlacement(m, d, fid).homogeneous, target)
         small_p, small_a = np.linalg.norm(e[:3]) < tol, np.linalg.norm(e[3:]) < angle_tol
         if {"both": small_p and small_a, "position": small_p, "whole": np.linalg.norm(e) < tol}[stop]:
             reached = True
@@ -189,7 +190,7 @@ def _ik_hint(outs) -> str:
     """The hint of the mistake that reproduces every one of ``outs``, else ""."""
     for change, hint in IK_MISTAKES:
         if all(o is not None and o[1] == w[1] and o[2] == w[2] and np.allclose(o[0], w[0], atol=1e-6)
-               for o, w in zip(outs, (_ik_variant(t, a, R.SEED[a], **kw, **change)
+               for o, w in zip(outs, (_ik_variant(t, a, kinematics.SEED[a], **kw, **change)
                                       for t, a, kw in IK_CASES))):
             return hint
     return ""
@@ -197,15 +198,15 @@ def _ik_hint(outs) -> str:
 
 def check_ik_loop(fn) -> None:
     """``fn(target, arm, q0, damping, tol, angle_tol, max_iter)`` -> (q, reached, steps): the
-    damped-least-squares IK loop of ``R.solve_ik`` (the error and the Jacobian at q, a DLS step,
+    damped-least-squares IK loop of ``kinematics.solve_ik`` (the error and the Jacobian at q, a DLS step,
     q clamped to the joint limits after each step; stop when both errors are below tolerance,
     or after ``max_iter`` steps), compared with it on 7 targets."""
-    fn = refuse_shortcuts(fn, R.solve_ik)
+    fn = refuse_shortcuts(fn, kinematics.solve_ik)
     outs, first_bad = [], None
     for c, (target, arm, kw) in enumerate(IK_CASES):
         args = {"damping": 1e-4, "tol": 1e-4, "angle_tol": 1e-3, "max_iter": 100, **kw}
-        ref = R.solve_ik(target, arm, q0=R.SEED[arm], **args)
-        out = fn(np.array(target, float), arm, R.SEED[arm].copy(), **args)
+        ref = kinematics.solve_ik(target, arm, q0=kinematics.SEED[arm], **args)
+        out = fn(np.array(target, float), arm, kinematics.SEED[arm].copy(), **args)
         where = f"target {target} ({arm} arm, {', '.join(f'{k} {v}' for k, v in kw.items()) or 'defaults'})"
         assert isinstance(out, tuple) and len(out) == 3, \
             f"{where}: fn should return a triple (q, reached, steps), got {type(out).__name__}"
@@ -213,7 +214,7 @@ def check_ik_loop(fn) -> None:
         assert q.shape == (7,), f"{where}: q should hold the arm's 7 joint angles, got shape {q.shape}"
         got = (q, bool(out[1]), int(out[2]))
         outs.append(got)
-        lo, hi = R.arm_model(arm).lowerPositionLimit, R.arm_model(arm).upperPositionLimit
+        lo, hi = kinematics.arm_model(arm).lowerPositionLimit, kinematics.arm_model(arm).upperPositionLimit
         if first_bad is None:
             if np.any(q < lo - 1e-9) or np.any(q > hi + 1e-9):
                 first_bad = (f"{where}: q leaves the joint limits", IK_MISTAKES[0][1])
@@ -224,5 +225,5 @@ def check_ik_loop(fn) -> None:
     if first_bad is not None:
         message, fallback = first_bad
         raise AssertionError(message + (_ik_hint(outs) or fallback))
-    passed("ik_loop matches R.solve_ik on 7 targets, incl. one by the torso, an unreachable one "
+    passed("ik_loop matches kinematics.solve_ik on 7 targets, incl. one by the torso, an unreachable one "
            "and a loop cut short")

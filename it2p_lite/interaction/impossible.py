@@ -10,7 +10,7 @@ a colour it names (the target's, or a block it is described by) scores below a t
 tau. No label of the dataset is read at decision time; the labels (``Dataset.blocks``)
 only pick tau on training images (``refusal_threshold``, ``training.calibration``).
 
-Introduced past the paper (issue 14); not in a lesson yet.
+Introduced past the paper, in lesson 07 ("Commands that cannot be obeyed").
 """
 from __future__ import annotations
 

@@ -129,7 +129,7 @@ atexit.register(stop_all)
 
 def _serve(zmq_port: int, web_port: int, parent: int, log: str | None = None) -> None:
     """The server process: meshcat's ZMQ-websocket bridge, listening on 127.0.0.1 only
-    (meshcat 0.3.2 itself calls ``app.listen(port)``, i.e. every interface). Orphaned, it
+    (meshcat 0.3.2 itself has tornado ``listen(port)`` on every interface). Orphaned, it
     stops and deletes its ``log``."""
     import tornado.ioloop
     import tornado.web

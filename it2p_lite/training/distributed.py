@@ -1,4 +1,4 @@
-"""Data-parallel training with ``torch.distributed`` (for ``train.train``).
+"""Data-parallel training with ``torch.distributed`` (for ``training.loop.train``).
 
 Started by ``torchrun``, every process trains the same network on its own share of each
 epoch's batches; ``DistributedDataParallel`` averages the gradients after each backward

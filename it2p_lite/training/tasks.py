@@ -156,7 +156,7 @@ class QuestionTask:
     """Batches and loss for F_Q: cross-entropy over the 15 questions for every (command,
     valid question) pair, with M_p, M_u from the shipped F_T, mirrored at random (maps,
     image, command words and position labels together). ``progress=False`` hides the bar
-    of the M_p / M_u computation (``train.train(..., progress=False)`` passes it on).
+    of the M_p / M_u computation (``training.loop.train(..., progress=False)`` passes it on).
     ``cfg.held_out``: the chooser's training images only (``split_train_images``), so
     that F_Q's settings can be compared on the calibration images
     (``calibration.held_out_choices``)."""
