@@ -95,3 +95,42 @@ def _no_meshcat_server_survives():
     for pid, _ in left:
         os.kill(pid, 9)
     assert not left, f"meshcat servers left running after the tests: {left}"
+
+
+# ---------------------------------------------------------------- tiers: markers by file
+#: Test files (and notebooks) of each lesson: ``pytest -m lesson03`` runs lesson 03's notebook,
+#: its graders' tests and the tests of the modules it builds.
+LESSON_FILES = {
+    "lesson00": ("00_", "test_checks_00_02.py", "test_data.py", "test_safe_pickle.py", "test_image_files.py"),
+    "lesson01": ("01_", "test_checks_00_02.py", "test_language_and_nets.py", "test_reading.py"),
+    "lesson02": ("02_", "test_checks_00_02.py", "test_language_and_nets.py"),
+    "lesson03": ("03_", "test_checks_03_04.py", "test_checks_03_core.py", "test_language_and_nets.py",
+                 "test_train_resume.py"),
+    "lesson04": ("04_", "test_checks_03_04.py", "test_checks_04_core.py"),
+    "lesson05": ("05_", "test_checks_05.py", "test_questions.py", "test_vocabulary.py", "test_cache.py"),
+    "lesson06": ("06_", "test_checks_06.py", "test_simulator.py", "test_loop.py", "test_robot.py",
+                 "test_policy.py"),
+    "lesson07": ("07_", "test_checks_07.py", "test_ask_or_act.py", "test_grounded.py", "test_impossible.py",
+                 "test_truthful.py", "test_panel.py", "test_panel_browser.py", "test_negation.py",
+                 "test_saying_no.py", "test_reading.py"),
+    "lesson08": ("08_", "test_checks_08.py", "test_scene.py", "test_demo.py"),
+}
+#: Files whose tests drive a real browser (headless Chromium).
+BROWSER_FILES = ("test_panel_browser.py", "test_scene.py")
+#: Files whose tests take long (tens of seconds each or more, measured with --durations):
+#: grading whole classes, training, subprocesses of the command line, every notebook.
+SLOW_FILES = ("test_assignments.py", "test_hostile_class.py", "test_train_scale.py", "test_distributed.py",
+              "test_kill_resume.py", "test_demo.py", "test_streaming.py", "test_wheel.py", "test_cli.py",
+              "test_panel_browser.py", "test_quick.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        name = item.path.name
+        for lesson, files in LESSON_FILES.items():
+            if name in files or (name.endswith(".ipynb") and name.startswith(files[0])):
+                item.add_marker(lesson)
+        if name in BROWSER_FILES:
+            item.add_marker("browser")
+        if name in SLOW_FILES or name.endswith(".ipynb"):
+            item.add_marker("slow")

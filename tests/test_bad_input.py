@@ -393,6 +393,7 @@ raise SystemExit(main(sys.argv[2:]))
 """
 
 
+@pytest.mark.slow
 def test_a_write_that_fails_midway_keeps_whole_lines_only(c):
     """A file-size limit stands in for a full disk: the second prediction is cut after a few
     bytes; OUT (a link here) keeps the first one whole, and no half line."""
@@ -764,6 +765,7 @@ CHECK_DATA = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("change, message, more, by_content", CHECK_DATA)
 def test_check_data_names_a_changed_file(c, capsys, change, message, more, by_content):
     root = _dataset_copy(c, f"changed{len(list(c.tmp.glob('changed*')))}")

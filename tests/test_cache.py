@@ -52,6 +52,7 @@ WRITER = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_two_processes_filling_one_cache_keep_both_entries(tmp_path):
     path = tmp_path / "shared.pt"
     procs = [subprocess.Popen([sys.executable, "-c", WRITER, str(path), who]) for who in ("p1", "p2")]
@@ -113,6 +114,7 @@ REMEMBERER = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_processes_asking_at_once_compute_a_remembered_value_once(tmp_path):
     log = tmp_path / "computed.txt"
     env = {**os.environ, "IT2P_CACHE": str(tmp_path / "cache")}

@@ -145,6 +145,7 @@ def test_hourglass_refuses_the_package():
 
 
 # ---- the training loop
+@pytest.mark.slow
 def test_training_loop_passes_on_reference_and_fills_the_run(dataset, passes):
     run = {}
     passes(lesson03.check_training_loop, notebook_answer("03", "train_t2p"), dataset, run)

@@ -1,6 +1,7 @@
 """The grounded question chooser: features from F_T, the network, its training, its use."""
 import os
 
+import pytest
 import torch
 
 from it2p_lite import data as D
@@ -50,6 +51,7 @@ def test_targets_leave_out_this_on_ambiguous_commands():
     assert targets("pick up the red block", ["this"], ambiguous=False)[0] == 1
 
 
+@pytest.mark.slow
 def test_chooser_trains_with_the_common_loop(dataset, tmp_path, monkeypatch):
     from it2p_lite.training.loop import TrainConfig, train
     monkeypatch.setenv("IT2P_CACHE", str(tmp_path / "cache"))

@@ -109,6 +109,7 @@ def test_gate_activations_replay_torch_lstm_word_by_word():
         assert g[name].shape == (6, 4) and bool(((g[name] > 0) & (g[name] < 1)).all())
 
 
+@pytest.mark.slow
 def test_training_brightness_is_the_training_images_and_lighting_is_restored(dataset):
     import numpy as np
     from it2p_lite import evaluate as E

@@ -59,6 +59,7 @@ def _whole_json_lines(path):
     return [json.loads(x) for x in text.splitlines()]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "Ctrl-C"])
 def test_a_signal_leaves_out_as_it_was_and_the_lines_done_in_out_partial(dataset, tmp_path, sig):
     cases, out = _cases(dataset, tmp_path / "IN.jsonl", 400), tmp_path / "OUT.jsonl"
@@ -78,6 +79,7 @@ def test_a_signal_leaves_out_as_it_was_and_the_lines_done_in_out_partial(dataset
     assert sorted(p.name for p in tmp_path.iterdir()) == ["IN.jsonl", "OUT.jsonl", "OUT.jsonl.partial"]
 
 
+@pytest.mark.slow
 def test_after_sigkill_the_next_run_leaves_only_out(dataset, tmp_path):
     """A killed run leaves OUT.partial (named, not hidden); a second run into the same OUT
     meanwhile is refused in one line; the next run replaces OUT.partial and renames it."""
@@ -146,6 +148,7 @@ def test_errors_of_the_batched_step_name_their_line_and_keep_the_lines_before(da
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_pipes_are_refused_without_waiting_and_a_shell_pipe_is_read(dataset, tmp_path, capsys):
     fifo = tmp_path / "cases.jsonl"
     os.mkfifo(fifo)
@@ -174,6 +177,7 @@ def test_pipes_are_refused_without_waiting_and_a_shell_pipe_is_read(dataset, tmp
     assert (tmp_path / "good.jsonl").read_text().count("\n") == 1  # the link was not written
 
 
+@pytest.mark.slow
 def test_a_pipe_in_the_dataset_folder_is_named_not_waited_on(dataset, tmp_path):
     root = tmp_path / "it2p-baxter"
     shutil.copytree(dataset.root, root)
@@ -338,6 +342,7 @@ def test_a_full_disk_is_one_line_from_the_command_line(tmp_path, capsys, monkeyp
     assert_cli_error(capsys.readouterr().err, f"{tmp_path / 'x.pt'}: No space left on device")
 
 
+@pytest.mark.slow
 def test_bounded_caches_past_their_bound_give_the_same_predictions(dataset, tmp_path, monkeypatch):
     """A run with many more distinct commands than each bounded cache keeps (LSTM states,
     maps, augmented maps, the choosers' scores, the micro-batch) predicts what the default

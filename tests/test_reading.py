@@ -100,6 +100,7 @@ def test_typed_variants_change_what_their_kind_says(dataset):
         E.typed_variants(cmds, "shouted")
 
 
+@pytest.mark.slow
 def test_reading_brings_typed_commands_back_to_the_datasets_accuracy(dataset):
     from it2p_lite.weights import load_t2p
     t2p, cmds = load_t2p(), dataset.test_commands()[::20]

@@ -102,6 +102,7 @@ def test_yes_no_person(dataset):
     assert (no.text, no.ok, no.done) == ("no", True, False)     # the dialogue goes on
 
 
+@pytest.mark.slow
 def test_the_yes_no_person_and_negated_commands_never_get_an_excluded_block(dataset):
     """On three test images: no pick of a block whose colour was said "no" to or
     excluded by the command; the yes/no person is helped as often as the paper's."""

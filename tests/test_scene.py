@@ -174,6 +174,7 @@ def browser():
         pytest.skip("Chromium is not installed (apt-get install chromium)")
 
 
+@pytest.mark.slow
 def test_browser_screenshot_shows_the_robot_and_the_blocks(srv, browser, tmp_path):
     sc = S.Scene(S.connect(srv))
     blocks = [("red", (40, 60)), ("yellow", (200, 80)), ("green", (125, 125)), ("blue", (60, 200))]

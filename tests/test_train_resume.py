@@ -12,6 +12,7 @@ class Interrupt(Exception):
     pass
 
 
+@pytest.mark.slow
 def test_resume_after_interruption_equals_uninterrupted_run(dataset, tmp_path):
     cfg = TrainConfig(epochs=2, max_train_images=8, commands_per_image=4, warmup_steps=2,
                       eval_every=99)
