@@ -9,6 +9,7 @@ __version__ = "0.1.0"
 
 #: Every module of the package, lowest first: a module may import only those before it.
 LAYERS = (
+    "settings",                         # the environment's IT2P_* variables, read in one place
     "printable",                        # user-supplied text, safe to print
     "files",                            # what a path is (a FIFO, a folder, a loop)
     "vocabulary",                       # 05: the questions, defined once

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import torch
 
+from . import settings
 from .data import hash_folder
 from .files import held_lock, open_regular, read_regular
 
@@ -35,7 +36,7 @@ FORMAT = 3  #: bump when what an entry holds changes (3: each entry's digest)
 
 def cache_dir() -> Path:
     """The cache's folder: ``IT2P_CACHE`` if set, else ``~/.cache/it2p-lite``."""
-    return Path(os.environ.get("IT2P_CACHE") or Path.home() / ".cache" / "it2p-lite")
+    return settings.cache_folder()
 
 
 def model_digest(model: torch.nn.Module) -> str:

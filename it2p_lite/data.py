@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import image_files, safe_pickle
+from . import image_files, safe_pickle, settings
 from .files import NotAFileError, not_a_file, open_regular, read_regular
 from .safe_pickle import PickleRefused
 from .vocabulary import PAPER
@@ -62,8 +62,8 @@ def find_data_root(root: str | os.PathLike | None = None) -> Path:
     the repository: its ``data/it2p-baxter/`` and ``../shared/it2p-baxter``."""
     if root is not None:
         candidates = [Path(root)]
-    elif os.environ.get("IT2P_DATA"):
-        candidates = [Path(os.environ["IT2P_DATA"])]
+    elif settings.data_folder() is not None:
+        candidates = [settings.data_folder()]
     else:
         candidates = list(dict.fromkeys([Path("data") / "it2p-baxter", _REPO_DEFAULT, _SHARED_DEFAULT]))
     for c in candidates:

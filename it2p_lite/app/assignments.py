@@ -32,7 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from .. import cache
+from .. import cache, settings
 from ..data import DataError, find_data_root
 from ..printable import printable
 from . import sandbox, submissions
@@ -131,11 +131,11 @@ def _sandbox_env(threads: int | None, sandboxed: bool, home: str) -> tuple[dict,
     """(the environment of a submission's run, the folders it reads, the folders it sees as
     throw-away overlays): the dataset read-only, the disk cache as an overlay (it reads what
     the teacher's runs kept; what it writes is gone with it)."""
-    env = {"IT2P_FAST": os.environ.get("IT2P_FAST", ""), "IT2P_OFFLINE": "1",
+    env = {"IT2P_FAST": "", **settings.passed_on("IT2P_FAST"), "IT2P_OFFLINE": "1",
            "MPLCONFIGDIR": f"{home}/.matplotlib", "IPYTHONDIR": f"{home}/.ipython",
            "JUPYTER_RUNTIME_DIR": f"{home}/.jupyter/runtime", "JUPYTER_PLATFORM_DIRS": "1",
            "TMPDIR": "/tmp" if sandboxed else home}
-    threads = threads or os.environ.get("IT2P_THREADS")  # the user's, when grade chose none
+    threads = threads or settings.threads_set()  # the user's, when grade chose none
     if threads:
         env.update(IT2P_THREADS=str(threads), OMP_NUM_THREADS=str(threads))
     readable, overlays = [], []
@@ -228,7 +228,7 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
                               "apt-get install bubblewrap); --unsandboxed grades without one, "
                               "where a submission can read and change the teacher's files")
     threads = None
-    if jobs > 1 and not os.environ.get("IT2P_THREADS"):
+    if jobs > 1 and not settings.threads_set():
         threads = max(1, len(os.sched_getaffinity(0)) // jobs)
     kept = _kept_by_hand(Path(csv_path))
     run_env = _sandbox_env(threads, sandboxed, sandbox.HOME)  # the same for every sandbox

@@ -17,6 +17,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .. import data as D
+from .. import settings
 from ..data import file_sha256
 
 UPSTREAM = "https://raw.githubusercontent.com/hiddenmaze/InteractivePickup/master/data/"
@@ -34,7 +35,7 @@ def expected_files() -> dict[str, str]:
 
 def offline_by_default() -> bool:
     """True when ``IT2P_OFFLINE`` is set (not empty, not 0): no download from the internet."""
-    return os.environ.get("IT2P_OFFLINE", "") not in ("", "0")
+    return settings.offline()
 
 
 def _is_local(base: str) -> bool:

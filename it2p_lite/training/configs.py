@@ -6,7 +6,6 @@ Introduced in lesson 03 (``notebooks/03_text2pickup.ipynb``).
 from __future__ import annotations
 
 import math
-import os
 import random
 from dataclasses import dataclass, field
 
@@ -20,23 +19,8 @@ class TrainingError(RuntimeError):
     """A run directory's checkpoint cannot be resumed (damaged, or another configuration)."""
 
 
-def fast_mode() -> bool:
-    """True when ``IT2P_FAST`` is set (CI and quick runs): loops shrink."""
-    return os.environ.get("IT2P_FAST", "") not in ("", "0")
-
-
-THREADS = 2  #: torch threads of the lessons and the tests (the 2 cores of the course's laptop)
-
-
-def lesson_threads() -> int:
-    """The torch threads a lesson or the test suite uses: ``IT2P_THREADS`` when set
-    (``grade --jobs N`` sets it to cores / N for the kernels it starts), else ``THREADS``."""
-    value = os.environ.get("IT2P_THREADS", "").strip()
-    if not value:
-        return THREADS
-    if not value.isdigit() or int(value) < 1:
-        raise ValueError(f"IT2P_THREADS must be a whole number of at least 1, got {value!r}")
-    return int(value)
+# read in ``settings``, the package's one reader of the environment; here too for the lessons
+from ..settings import THREADS, fast_mode, lesson_threads  # noqa: E402,F401
 
 
 @dataclass
