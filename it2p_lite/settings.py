@@ -6,7 +6,10 @@ The variables, each also in ``docs/design.md``'s table (``VARIABLES``):
 """
 from __future__ import annotations
 
+import functools
+import inspect
 import os
+from contextlib import contextmanager
 from pathlib import Path
 
 #: name -> what it sets (and its default). docs/design.md has the same table.
@@ -70,3 +73,33 @@ def passed_on(*names: str) -> dict[str, str]:
     if unknown:
         raise ValueError(f"not a setting of the package: {', '.join(unknown)}")
     return {n: os.environ[n] for n in names if n in os.environ}
+
+
+@contextmanager
+def torch_threads(n: int | None = None):
+    """torch's threads set to ``n`` (default :func:`lesson_threads`) while the block runs,
+    and the caller's number given back after it: the one way the package sets them."""
+    import torch  # here, not at the top: this module loads no torch until asked to
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(n or lesson_threads())
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def on_threads(parameter: str = "threads"):
+    """A function decorated so that it runs under :func:`torch_threads` of its argument
+    ``parameter`` (``bench``'s measurements: ``threads=2``), the caller's threads kept."""
+    def decorate(fn):
+        signature = inspect.signature(fn)
+
+        @functools.wraps(fn)
+        def run(*args, **kwargs):
+            bound = signature.bind(*args, **kwargs)
+            bound.apply_defaults()
+            with torch_threads(bound.arguments[parameter]):
+                return fn(*args, **kwargs)
+        return run
+    return decorate

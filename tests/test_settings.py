@@ -64,3 +64,19 @@ def test_what_each_setting_reads(monkeypatch, tmp_path):
     assert settings.passed_on("IT2P_CACHE") == {"IT2P_CACHE": str(tmp_path / "c")}
     with pytest.raises(ValueError, match="not a setting"):
         settings.passed_on("HOME")
+
+
+def test_torch_threads_are_set_for_a_block_and_given_back():
+    import torch
+    before = torch.get_num_threads()
+    with settings.torch_threads(before + 1):
+        assert torch.get_num_threads() == before + 1
+    assert torch.get_num_threads() == before
+
+    @settings.on_threads()
+    def measured(x, threads=1):
+        assert torch.get_num_threads() == threads
+        raise RuntimeError(x)
+    with pytest.raises(RuntimeError, match="boom"):
+        measured("boom", threads=before + 1)
+    assert torch.get_num_threads() == before  # given back on an error too

@@ -12,6 +12,7 @@ import statistics
 import time
 
 from .. import data as D
+from ..settings import on_threads
 
 T_SAMPLES = 100  #: uncertainty.T_SAMPLES (not imported here: `bench --ik` needs no torch)
 
@@ -62,6 +63,7 @@ def _p(times, q: int) -> float:
     return round(float(statistics.quantiles(times, n=10, method="inclusive")[8]), 1)
 
 
+@on_threads()
 def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
               threads: int = 2, image: int = 15, command: str = "pick up the left yellow block",
               fused: str = "float32"):
@@ -77,7 +79,6 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
 
     from ..interaction.maps import canonical_commands
     from .predict import Predictor
-    torch.set_num_threads(threads)
     im = D.read_image(D.find_data_root() / "train_img" / f"{image:04d}.jpg")
     fast, exact = Predictor(samples=samples, fused=fused), Predictor(samples=samples, quick=False)
     model = fast.model
@@ -133,6 +134,7 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
     return out
 
 
+@on_threads()
 def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2,
                  fused: str = "float32") -> dict:
     """Cases a second of ``predict_cases`` on the first ``lines`` unambiguous test commands
@@ -142,11 +144,8 @@ def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2,
     import tempfile
     from pathlib import Path
 
-    import torch
-
     from ..evaluate import case_set
     from .predict import Predictor, predict_cases
-    torch.set_num_threads(threads)
     ds = D.load_dataset()
     cases = case_set(ds, "unambiguous")[:lines]
     with tempfile.TemporaryDirectory() as tmp:
@@ -202,17 +201,15 @@ def _rss_mb() -> float:
     return float("nan")
 
 
+@on_threads()
 def stream_memory(lines: int, samples: int = 1, threads: int = 2) -> dict:
     """Run ``predict_cases`` over a ``lines``-line cases file (the 994 test commands, round
     and round) and record the resident memory after 1%, 10%, 50% and 100% of the lines."""
     import tempfile
     from pathlib import Path
 
-    import torch
-
     from ..evaluate import case_set
     from .predict import Predictor, predict_cases
-    torch.set_num_threads(threads)
     ds = D.load_dataset()
     cases = case_set(ds, "unambiguous")
     with tempfile.TemporaryDirectory() as tmp:

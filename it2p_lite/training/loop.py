@@ -27,6 +27,7 @@ from tqdm import tqdm
 from .. import cache
 from .. import data as D
 from ..files import held_lock
+from ..settings import torch_threads
 from ..hourglass import CONFIGS
 from ..vocabulary import PAPER, Vocabulary
 from ..weights import WEIGHTS_DIR, load_t2p, model_config_digest, sha256
@@ -92,12 +93,10 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
     (``tasks.GroundedTask``)."""
     check_config(cfg)
     group = DP.setup(cfg.device)
-    threads = torch.get_num_threads()  # the caller's, given back (a lesson's kernel keeps its own)
-    try:
-        with _run_folder_lock(Path(run_dir), group.is_main):
+    try:  # the caller's threads given back after (a lesson's kernel keeps its own)
+        with torch_threads(cfg.threads), _run_folder_lock(Path(run_dir), group.is_main):
             return _train(cfg, Path(run_dir), ds, progress, log, group, vocabulary, questions)
     finally:
-        torch.set_num_threads(threads)
         DP.teardown(group)
 
 
