@@ -80,3 +80,22 @@ def test_torch_threads_are_set_for_a_block_and_given_back():
     with pytest.raises(RuntimeError, match="boom"):
         measured("boom", threads=before + 1)
     assert torch.get_num_threads() == before  # given back on an error too
+
+
+def test_each_networks_training_defaults_live_in_its_config(monkeypatch):
+    """``train``'s command line starts from ``training.configs``' defaults (issue 31: they were
+    hard-coded in the CLI), then its flags; the shipped manifest's runs used them."""
+    import json
+
+    from it2p_lite.app.cli import parser, train_config
+    from it2p_lite.training.configs import MODEL_TRAINING, training_defaults
+    from it2p_lite.weights import WEIGHTS_DIR
+    shipped = json.loads((WEIGHTS_DIR / "manifest.json").read_text())
+    monkeypatch.delenv("IT2P_FAST", raising=False)  # fast mode shrinks every run
+    for model, differs in MODEL_TRAINING.items():
+        cfg = train_config(parser().parse_args(["train", model]))
+        assert all(getattr(cfg, k) == v for k, v in training_defaults(model).items())
+        if model in shipped:
+            assert all(shipped[model]["config"][k] == v for k, v in differs.items()), model
+    assert train_config(parser().parse_args(["train", "chooser", "--lr", "0.1"])).lr == 0.1
+    assert training_defaults("t2p", "paper")["epochs"] == 300

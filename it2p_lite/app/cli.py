@@ -118,27 +118,20 @@ def _reproduce(args) -> int:
 
 
 def train_config(args):
-    """The ``TrainConfig`` of a ``train`` command line: the model's defaults (the paper's
-    training for ``t2p --config paper``), then the flags given."""
-    from ..training.configs import PAPER_TRAINING, TrainConfig, fast_mode
+    """The ``TrainConfig`` of a ``train`` command line: the model's defaults
+    (``training.configs.training_defaults``), then the flags given, then fast mode's."""
+    from ..training.configs import FAST_TRAINING, TrainConfig, fast_mode, training_defaults
     cfg = TrainConfig(model=args.model, size=args.config, seed=args.seed, device=args.device,
                       threads=command_threads(args), question_loss=args.question_loss,
-                      amp=args.amp, answered=args.answered, held_out=args.held_out)
-    if args.config == "paper" and args.model == "t2p":
-        for key, value in PAPER_TRAINING.items():
-            setattr(cfg, key, value)
-    elif args.model == "baseline":
-        cfg.epochs = 150
-    elif args.model == "qgn":
-        cfg.epochs = 30
-    elif args.model == "chooser":
-        cfg.epochs, cfg.lr = 40, 5e-3
+                      amp=args.amp, answered=args.answered, held_out=args.held_out,
+                      **training_defaults(args.model, args.config))
     for key in ("epochs", "images_per_batch", "commands_per_image", "lr", "max_train_images",
                 "eval_every"):
         if getattr(args, key) is not None:
             setattr(cfg, key, getattr(args, key))
     if fast_mode():
-        cfg.epochs, cfg.max_train_images = 1, 16
+        for key, value in FAST_TRAINING.items():
+            setattr(cfg, key, value)
     return cfg
 
 

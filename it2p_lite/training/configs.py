@@ -55,6 +55,21 @@ class TrainConfig:
 PAPER_TRAINING = {"epochs": 300, "images_per_batch": 8, "commands_per_image": 1, "lr": 1e-5,
                   "weight_decay": 0.0, "warmup_steps": 0}
 
+#: Each network's training where it differs from ``TrainConfig``'s (F_T's lite run): the
+#: shipped weights were trained so (their manifest records each run's whole config).
+MODEL_TRAINING = {"t2p": {}, "baseline": {"epochs": 150}, "qgn": {"epochs": 30},
+                  "chooser": {"epochs": 40, "lr": 5e-3}}
+#: What fast mode (``IT2P_FAST``) shrinks a ``train`` command to.
+FAST_TRAINING = {"epochs": 1, "max_train_images": 16}
+
+
+def training_defaults(model: str, size: str = "lite") -> dict:
+    """The settings a ``train`` of ``model`` starts from before its flags: the paper's
+    training for F_T at ``size="paper"``, else ``MODEL_TRAINING``'s."""
+    if model == "t2p" and size == "paper":
+        return dict(PAPER_TRAINING)
+    return dict(MODEL_TRAINING.get(model, {}))
+
 
 def check_config(cfg: TrainConfig):
     """A one-line error for settings no run can use, or a device this machine or this
