@@ -105,6 +105,15 @@ def test_after_sigkill_the_next_run_leaves_only_out(dataset, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["IN.jsonl", "OUT.jsonl", "two.jsonl"]
 
 
+def test_out_partial_given_as_the_cases_file_is_refused_and_kept(dataset, tmp_path, capsys):
+    out = tmp_path / "OUT.jsonl"
+    partial = _cases(dataset, tmp_path / "OUT.jsonl.partial", 2)
+    before = partial.read_bytes()
+    assert cli.main(["predict", "--cases", str(partial), "--out", str(out), "--samples", "2"]) == 2
+    assert_cli_error(capsys.readouterr().err, f"{partial}: is the cases file {partial} itself")
+    assert partial.read_bytes() == before and not out.exists()
+
+
 def test_a_bad_first_line_leaves_out_as_it_was(dataset, tmp_path, capsys):
     cases = _cases(dataset, tmp_path / "IN.jsonl", 2, first="{not json")
     out = tmp_path / "OUT.jsonl"

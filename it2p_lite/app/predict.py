@@ -430,6 +430,8 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
     n, base, name = 0, os.getcwd(), printable(cases)
     with _open_cases(cases) as fin:
         _refuse_same_file(fin, cases, out)
+        for partial in {os.fspath(out) + PARTIAL_SUFFIX, os.path.realpath(out) + PARTIAL_SUFFIX}:
+            _refuse_same_file(fin, cases, partial)  # the lines of a run cut short, as cases
         fout = _Output(out)
         complete = False
         try:
