@@ -171,9 +171,11 @@ def test_pipes_are_refused_without_waiting_and_a_shell_pipe_is_read(dataset, tmp
     good = _cases(dataset, tmp_path / "good.jsonl", 1)
     assert cli.main(["predict", "--cases", str(good), "--out", str(out_fifo), "--samples", "2"]) == 2
     assert_cli_error(capsys.readouterr().err, "a pipe that no process reads")
+    elsewhere = tmp_path / "elsewhere.txt"
+    elsewhere.write_text("someone's file\n")
     for planted in ("fifo", "link"):  # OUT.partial planted as a pipe, or a link to elsewhere
         partial = tmp_path / "OUT.jsonl.partial"
-        os.mkfifo(partial) if planted == "fifo" else partial.symlink_to(tmp_path / "good.jsonl")
+        os.mkfifo(partial) if planted == "fifo" else partial.symlink_to(elsewhere)
         assert cli.main(["predict", "--cases", str(good), "--out", str(out), "--samples", "2"]) == 2
         assert_cli_error(capsys.readouterr().err, f"{partial}: is not a regular file; remove it")
         partial.unlink()
@@ -183,7 +185,7 @@ def test_pipes_are_refused_without_waiting_and_a_shell_pipe_is_read(dataset, tmp
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert len(_whole_json_lines(out)) == 1
-    assert (tmp_path / "good.jsonl").read_text().count("\n") == 1  # the link was not written
+    assert elsewhere.read_text() == "someone's file\n"  # the link was not written through
 
 
 @pytest.mark.slow
