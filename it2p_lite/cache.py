@@ -22,7 +22,7 @@ import json
 import os
 import tempfile
 import warnings
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import torch
@@ -90,7 +90,12 @@ def read(path: Path, names: tuple[str, str]) -> dict:
     """{(image digest, command): (tensor, tensor)} of a cache file; {} when there is none
     or it cannot be read (cut short, another format): its entries are then recomputed. An
     entry whose digest (:func:`entry_digest`) does not match is left out, with a warning."""
-    path = Path(path)
+    return {k: (a, b) for k, (a, b, _) in _checked_entries(Path(path), names).items()}
+
+
+def _checked_entries(path: Path, names: tuple[str, str]) -> dict:
+    """{(image digest, command): (tensor, tensor, its digest)} of the entries whose digest
+    matches (``read``'s, with the digests, so that ``write`` need not hash them again)."""
     if not path.exists():
         return {}
     try:
@@ -101,14 +106,14 @@ def read(path: Path, names: tuple[str, str]) -> dict:
         out, bad = {}, 0
         for d, c, a, b, digest in rows:
             if digest == entry_digest(d, c, a, b):
-                out[(d, c)] = (a, b)
+                out[(d, c)] = (a, b, digest)
             else:
                 bad += 1
     except Exception:  # noqa: BLE001 - any damage means: recompute
         return {}
     if bad:
         warnings.warn(f"{path}: {bad} cache entr{'y' if bad == 1 else 'ies'} did not match "
-                      "their digest; recomputed", CacheWarning, stacklevel=2)
+                      "their digest; recomputed", CacheWarning, stacklevel=3)
     return out
 
 
@@ -117,19 +122,16 @@ def _locked(path: Path, required: bool = True):
     """Hold ``path``'s lock file (exclusive; removed when let go, ``files.held_lock``) and
     yield True; with ``required=False``, where the folder cannot be written, yield False and
     hold nothing."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        held = held_lock(path.with_name(path.name + ".lock"))
-        held.__enter__()
-    except OSError:
-        if required:
-            raise
-        yield False
-        return
-    try:
+    with ExitStack() as stack:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            stack.enter_context(held_lock(path.with_name(path.name + ".lock")))
+        except OSError:
+            if required:
+                raise
+            yield False
+            return
         yield True
-    finally:
-        held.__exit__(None, None, None)
 
 
 def _replace(path: Path, mode: str, dump) -> None:
@@ -154,11 +156,11 @@ def write(path: Path, entries: dict, names: tuple[str, str]) -> bool:
     path = Path(path)
     try:
         with _locked(path):
-            merged = {**read(path, names), **entries}
-            items = sorted(merged.items())
+            new = {k: (a, b, entry_digest(*k, a, b)) for k, (a, b) in entries.items()}
+            items = sorted({**_checked_entries(path, names), **new}.items())
             data = {"images": [k[0] for k, _ in items], "commands": [k[1] for k, _ in items],
                     names[0]: [v[0] for _, v in items], names[1]: [v[1] for _, v in items],
-                    "digests": [entry_digest(*k, *v) for k, v in items]}
+                    "digests": [v[2] for _, v in items]}
             buf = io.BytesIO()  # torch.save on a full disk raises RuntimeError, a write OSError
             torch.save(data, buf)
             _replace(path, "wb", lambda f: f.write(buf.getbuffer()))

@@ -62,8 +62,8 @@ def find_data_root(root: str | os.PathLike | None = None) -> Path:
     the repository: its ``data/it2p-baxter/`` and ``../shared/it2p-baxter``."""
     if root is not None:
         candidates = [Path(root)]
-    elif settings.data_folder() is not None:
-        candidates = [settings.data_folder()]
+    elif (given := settings.data_folder()) is not None:
+        candidates = [given]
     else:
         candidates = list(dict.fromkeys([Path("data") / "it2p-baxter", _REPO_DEFAULT, _SHARED_DEFAULT]))
     for c in candidates:

@@ -70,25 +70,31 @@ def read_regular(path) -> bytes:
         return f.read()
 
 
+def open_locked(path, flags: int, wait: bool = True) -> int:
+    """``os.open(path, flags)`` locked (exclusive ``flock``): the descriptor, once the file
+    locked is still the one of that name (a holder that lets go may remove or rename it; then
+    the new one is opened). With ``wait=False`` a lock another process holds raises
+    ``BlockingIOError`` at once."""
+    while True:
+        fd = os.open(path, flags | os.O_CLOEXEC, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+            st, now = os.fstat(fd), os.stat(path)
+            if (st.st_dev, st.st_ino) == (now.st_dev, now.st_ino):
+                return fd
+        except FileNotFoundError:
+            pass  # removed as its holder let go: take a new one
+        except BaseException:
+            os.close(fd)
+            raise
+        os.close(fd)
+
+
 @contextmanager
 def held_lock(lock_path, wait: bool = True):
-    """Hold the lock file ``lock_path`` (exclusive, ``flock``) while the block runs, then
-    remove it: no lock file is left behind. With ``wait=False`` a lock another process holds
-    raises ``BlockingIOError`` at once. The file locked is checked to be still the one of that
-    name (its holder removes it as it lets go), so two processes never both hold it."""
-    while True:
-        lock = open(lock_path, "a")
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
-            st, now = os.fstat(lock.fileno()), os.stat(lock_path)
-            if (st.st_dev, st.st_ino) == (now.st_dev, now.st_ino):
-                break
-        except FileNotFoundError:
-            pass  # removed by the holder as it let go: take a new one
-        except BaseException:
-            lock.close()
-            raise
-        lock.close()
+    """Hold the lock file ``lock_path`` (:func:`open_locked`) while the block runs, then
+    remove it: no lock file is left behind, and two processes never both hold it."""
+    fd = open_locked(lock_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, wait)
     try:
         yield
     finally:
@@ -96,4 +102,4 @@ def held_lock(lock_path, wait: bool = True):
             os.unlink(lock_path)
         except OSError:
             pass
-        lock.close()  # lets the lock go
+        os.close(fd)  # lets the lock go

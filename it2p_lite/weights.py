@@ -58,18 +58,21 @@ def manifest(directory: Path | None = None) -> dict:
 MODEL_CONFIG_KEYS = tuple(f.name for f in fields(ModelConfig))
 
 
+def _json_digest(value) -> str:
+    """sha256 of ``value``'s canonical JSON (sorted keys, no spaces)."""
+    text = json.dumps(value, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def model_config_digest(model_config: dict) -> str:
     """The sha256 a manifest records for a ``model_config`` (its canonical JSON)."""
-    text = json.dumps(model_config, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
+    return _json_digest(model_config)
 
 
 def record_digest(record: dict) -> str:
     """The sha256 a calibrated record (a threshold) carries of itself: that of its canonical
     JSON without its own ``sha256`` key. A hand-edited value no longer matches it."""
-    rest = {k: v for k, v in record.items() if k != "sha256"}
-    text = json.dumps(rest, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
+    return _json_digest({k: v for k, v in record.items() if k != "sha256"})
 
 
 def with_digest(record: dict) -> dict:

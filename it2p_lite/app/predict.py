@@ -19,7 +19,6 @@ in ``OUT.partial`` (its error line says so). OUT is never the cases file itself.
 from __future__ import annotations
 
 import errno
-import fcntl
 import json
 import os
 import re
@@ -28,7 +27,7 @@ import stat
 import torch
 
 from .. import data as D
-from ..files import NotAFileError, open_regular
+from ..files import NotAFileError, open_locked, open_regular
 from ..printable import printable
 from ..reading import read_command
 from ..interaction.exclusion import hear
@@ -261,6 +260,11 @@ def _open_file_named(path) -> int | None:
 PARTIAL_SUFFIX = ".partial"  #: the lines of a run that stopped early: OUT.jsonl.partial
 
 
+def _partial_of(out) -> str:
+    """``OUT.partial``: beside OUT as the user named it, or beside the file OUT links to."""
+    return (os.path.realpath(out) if os.path.islink(out) else os.fspath(out)) + PARTIAL_SUFFIX
+
+
 class _Output:
     """The predictions file. Lines are written to ``OUT.partial`` beside OUT (beside the file a
     link points to), locked against a second run into the same OUT; ``close(complete=True)``
@@ -290,10 +294,7 @@ class _Output:
                                      "that no process reads)") from None
                 os.set_blocking(self.fd, True)
                 return
-            self.target = os.path.realpath(path)
-            self.partial = self.target + PARTIAL_SUFFIX
-            if not os.path.islink(path):  # named as the user named OUT
-                self.partial = os.fspath(path) + PARTIAL_SUFFIX
+            self.target, self.partial = os.path.realpath(path), _partial_of(path)
             self.fd = self._open_locked(path)
         except OSError as e:
             if self.partial is not None and e.errno in (errno.ELOOP, errno.ENXIO):  # a link, a pipe
@@ -314,34 +315,20 @@ class _Output:
             raise
 
     def _open_locked(self, path) -> int:
-        """``OUT.partial`` opened (never through a link, never waiting on a pipe) and locked;
-        still the file of that name once locked (a run ending then renames it to OUT)."""
+        """``OUT.partial`` opened (never through a link, never waiting on a pipe) and locked
+        (``files.open_locked``): a second run into the same OUT is refused."""
         flags = os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK
-        for _ in range(100):
-            fd = os.open(self.partial, flags, 0o666)
-            try:
-                st = os.fstat(fd)
-                if not stat.S_ISREG(st.st_mode):
-                    raise CasesError(f"{printable(self.partial)}: is not a regular file; remove "
-                                     "it (predict writes its lines there before they become OUT)")
-                try:
-                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except BlockingIOError:
-                    raise CasesError(f"{printable(path)}: another predict is writing it (its "
-                                     f"lines are in {printable(self.partial)}); wait for it or "
-                                     "choose another OUT") from None
-                try:
-                    now = os.lstat(self.partial)
-                except FileNotFoundError:
-                    now = None
-                if now is not None and (now.st_dev, now.st_ino) == (st.st_dev, st.st_ino):
-                    return fd
-            except BaseException:
-                os.close(fd)
-                raise
-            os.close(fd)  # renamed or removed meanwhile: open the new one
-        raise CasesError(f"{printable(self.partial)}: keeps changing; is another program "
-                         "writing it?")
+        try:
+            fd = open_locked(self.partial, flags, wait=False)
+        except BlockingIOError:
+            raise CasesError(f"{printable(path)}: another predict is writing it (its lines are "
+                             f"in {printable(self.partial)}); wait for it or choose another "
+                             "OUT") from None
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise CasesError(f"{printable(self.partial)}: is not a regular file; remove it "
+                             "(predict writes its lines there before they become OUT)")
+        return fd
 
     def write_line(self, text: str, where: str) -> None:
         """Write one line (unbuffered); on a write error (disk full) raise :class:`CasesError`."""
@@ -430,8 +417,7 @@ def predict_cases(cases: str | os.PathLike, out: str | os.PathLike, samples: int
     n, base, name = 0, os.getcwd(), printable(cases)
     with _open_cases(cases) as fin:
         _refuse_same_file(fin, cases, out)
-        for partial in {os.fspath(out) + PARTIAL_SUFFIX, os.path.realpath(out) + PARTIAL_SUFFIX}:
-            _refuse_same_file(fin, cases, partial)  # the lines of a run cut short, as cases
+        _refuse_same_file(fin, cases, _partial_of(out))  # the lines of a run cut short, as cases
         fout = _Output(out)
         complete = False
         try:

@@ -13,14 +13,12 @@ import numpy as np
 import torch
 
 from ..hourglass import CONFIGS
+# read in ``settings``, the package's one reader of the environment; here too for the lessons
+from ..settings import THREADS, fast_mode, lesson_threads  # noqa: F401
 
 
 class TrainingError(RuntimeError):
     """A run directory's checkpoint cannot be resumed (damaged, or another configuration)."""
-
-
-# read in ``settings``, the package's one reader of the environment; here too for the lessons
-from ..settings import THREADS, fast_mode, lesson_threads  # noqa: E402,F401
 
 
 @dataclass

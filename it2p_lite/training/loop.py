@@ -15,7 +15,7 @@ import random
 import sys
 import tempfile
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import asdict
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -104,20 +104,16 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, ds: D.Dataset | None = N
 def _run_folder_lock(run_dir: Path, is_main: bool):
     """``run_dir/train.lock`` held while a run trains (by its main process): a second run
     into the same folder is refused at once, not left to overwrite the first's checkpoint."""
-    if not is_main:
+    with ExitStack() as stack:
+        if is_main:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            try:
+                stack.enter_context(held_lock(run_dir / "train.lock", wait=False))
+            except BlockingIOError:
+                raise TrainingError(f"{run_dir}: another train run is using this folder (it "
+                                    "holds train.lock); wait for it to end or give another "
+                                    "--run-dir") from None
         yield
-        return
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        held = held_lock(run_dir / "train.lock", wait=False)
-        held.__enter__()
-    except BlockingIOError:
-        raise TrainingError(f"{run_dir}: another train run is using this folder (it holds "
-                            "train.lock); wait for it to end or give another --run-dir") from None
-    try:
-        yield
-    finally:
-        held.__exit__(None, None, None)
 
 
 def remembered_history(cfg: TrainConfig, ds: D.Dataset | None = None) -> list[dict]:
