@@ -29,7 +29,7 @@ LAYERS = (
     "interaction.ask_or_act", "interaction.impossible", "interaction.exclusion", "interaction.policy", "interaction.quick",
     "interaction.loop", "interaction.negation_cases",
     "interaction.evaluation", "interaction.panel",
-    "pick.kinematics", "pick.server", "pick.scene",  # 08
+    "pick.kinematics", "pick.server", "pick.page", "pick.scene",  # 08
     "training.configs", "training.distributed", "training.map_cache", "training.calibration",
     "training.tasks", "training.loop",
     "app.fetch", "app.predict", "app.agreement", "app.calibrate", "app.reproduce", "app.demo", "app.bench",

@@ -5,6 +5,7 @@ import torch
 
 from it2p_lite import data as D
 from it2p_lite.training.configs import lesson_threads
+from helpers import meshcat_servers
 
 # The tests never download: fetch-data refuses every non-local address (an explicit setting
 # of it2p_lite.app.fetch, not a guess from pytest's variables).
@@ -52,22 +53,6 @@ def passes(capsys):
     return check
 
 
-def _meshcat_servers():
-    """(pid, parent pid it watches) of every it2p meshcat server process on this machine."""
-    found = []
-    for d in os.listdir("/proc"):
-        if not d.isdigit():
-            continue
-        try:
-            with open(f"/proc/{d}/cmdline", "rb") as f:
-                argv = f.read().split(b"\0")
-        except OSError:
-            continue
-        if b"it2p_lite.pick.server" in argv and b"--serve" in argv:
-            found.append((int(d), int(argv[argv.index(b"--serve") + 3])))
-    return found
-
-
 def _alive(pid):
     try:
         os.kill(pid, 0)
@@ -87,7 +72,7 @@ def _no_meshcat_server_survives():
         sys.modules["it2p_lite.pick.server"].stop_all()
     deadline = time.monotonic() + 5
     while True:
-        left = [(pid, parent) for pid, parent in _meshcat_servers()
+        left = [(pid, parent) for pid, parent in meshcat_servers()
                 if parent == os.getpid() or not _alive(parent)]
         if not left or time.monotonic() > deadline:
             break
@@ -113,15 +98,16 @@ LESSON_FILES = {
     "lesson07": ("07_", "test_checks_07.py", "test_ask_or_act.py", "test_grounded.py", "test_impossible.py",
                  "test_truthful.py", "test_panel.py", "test_panel_browser.py", "test_negation.py",
                  "test_saying_no.py", "test_reading.py"),
-    "lesson08": ("08_", "test_checks_08.py", "test_scene.py", "test_demo.py"),
+    "lesson08": ("08_", "test_checks_08.py", "test_scene.py", "test_page.py", "test_demo.py",
+                 "test_panel_browser.py"),
 }
 #: Files whose tests drive a real browser (headless Chromium).
-BROWSER_FILES = ("test_panel_browser.py", "test_scene.py")
+BROWSER_FILES = ("test_panel_browser.py", "test_scene.py", "test_site.py")
 #: Files whose tests take long (tens of seconds each or more, measured with --durations):
 #: grading whole classes, training, subprocesses of the command line, every notebook.
 SLOW_FILES = ("test_assignments.py", "test_hostile_class.py", "test_train_scale.py", "test_distributed.py",
               "test_kill_resume.py", "test_demo.py", "test_streaming.py", "test_wheel.py", "test_cli.py",
-              "test_panel_browser.py", "test_quick.py")
+              "test_panel_browser.py", "test_quick.py", "test_site.py")
 
 
 def pytest_collection_modifyitems(config, items):

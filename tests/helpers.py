@@ -76,3 +76,35 @@ def notebook_answer(lesson: str, name: str):
             exec(compile(src, f"{nb.name}:{name}", "exec"), space)  # noqa: S102 - our notebook
             return space[name]
     raise LookupError(f"no solution cell defines {name} in {nb.name}")
+
+
+HUES = {"red": 0, "yellow": 27, "green": 65, "blue": 110, "purple": 140}  # OpenCV hue, 0-180
+
+
+def colour_pixels(png):
+    """How many pixels of each block colour, and dark (robot) pixels, a screenshot holds."""
+    import cv2
+    im = cv2.imread(str(png))
+    hsv = cv2.cvtColor(im, cv2.COLOR_BGR2HSV).astype(int)
+    counts = {}
+    for name, h in HUES.items():
+        d = np.minimum(abs(hsv[..., 0] - h), 180 - abs(hsv[..., 0] - h))
+        counts[name] = int(((d < 8) & (hsv[..., 1] > 120) & (hsv[..., 2] > 60)).sum())
+    counts["dark"] = int((im.max(axis=2) < 70).sum())
+    return counts
+
+
+def meshcat_servers():
+    """(pid, parent pid it watches) of every it2p meshcat server process on this machine."""
+    found = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue
+        if b"it2p_lite.pick.server" in argv and b"--serve" in argv:
+            found.append((int(d), int(argv[argv.index(b"--serve") + 3])))
+    return found

@@ -1,18 +1,29 @@
-"""The panel as a student uses it: JupyterLab runs headless on 127.0.0.1, headless Chromium
-driven by Playwright opens a notebook that builds the lesson's panel, types a command into
-its text box, presses "Go", clicks an answer button and reads what the robot says and where
-it picks; then types a command naming a colour the image has no block of. What is clicked is compared with the same dialogue played through the Python calls
-(``Conversation``), and the pick with the block the person meant."""
+"""The course in a real browser, as a student sees it: JupyterLab runs headless on 127.0.0.1
+and headless Chromium, driven by Playwright, opens
+
+* a notebook that builds lesson 07's panel: it types a command into its text box, presses
+  "Go", clicks an answer button and reads what the robot says and where it picks; then types a
+  command naming a colour the image has no block of. What is clicked is compared with the same
+  dialogue played through the Python calls (``Conversation``), and the pick with the block the
+  person meant;
+* lesson 08 as saved, trusted, with no meshcat server running: its embedded viewer draws the
+  robot and the blocks (a screenshot compared with a reference).
+
+No output of either holds a localhost address."""
 import json
 import os
 import re
 import secrets
+import shutil
 import socket
 import subprocess
 import sys
 import time
 import urllib.request
+from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 from playwright.sync_api import TimeoutError as PlaywrightTimeout
 from playwright.sync_api import sync_playwright
@@ -21,6 +32,7 @@ from it2p_lite import data as D
 from it2p_lite.interaction.panel import Conversation
 from it2p_lite.interaction.robot import Robot
 from it2p_lite.pick import scene as S
+from helpers import colour_pixels, meshcat_servers
 
 
 IMAGE = 15
@@ -30,7 +42,13 @@ from it2p_lite.interaction.robot import Robot
 ds = D.load_dataset()
 p = panel.Panel(Robot(), ds, images=[{IMAGE}])   # the shipped policy, as predict uses it
 p.widget"""
-WAIT_MS = 180_000  # a bound on every wait (the kernel loads torch and the networks)
+LESSON_08 = Path(__file__).resolve().parents[1] / "notebooks" / "08_pixel_to_pick.ipynb"
+#: What the viewer of lesson 08 shows once its pick has played (made by this test; see below).
+VIEWER_REFERENCE = Path(__file__).resolve().parent / "references" / "lesson08_viewer.png"
+LOCALHOST = re.compile(r"127\.0\.0\.1|localhost|0\.0\.0\.0")
+WAIT_MS = 180_000
+PLAYED_MS = 8_000      # the pick's animation lasts about 3.5 s (70 steps of 50 ms)
+MAX_DIFFERENCE = 6.0   # mean grey-level difference from the reference (0-255)  # a bound on every wait (the kernel loads torch and the networks)
 
 
 def _free_port() -> int:
@@ -52,10 +70,19 @@ def lab(tmp_path):
                                       "language": "python"}},
           "nbformat": 4, "nbformat_minor": 5}
     (tmp_path / "panel.ipynb").write_text(json.dumps(nb))
+    shutil.copy(LESSON_08, tmp_path / LESSON_08.name)
     port, token = _free_port(), secrets.token_hex(16)
     env = dict(os.environ, JUPYTER_CONFIG_DIR=str(tmp_path / "config"),
+               JUPYTER_DATA_DIR=str(tmp_path / "data"),   # its notebook signatures too
                JUPYTERLAB_SETTINGS_DIR=str(tmp_path / "settings"),
                JUPYTERLAB_WORKSPACES_DIR=str(tmp_path / "workspaces"))
+    # no "Jupyter news?" toast over the outputs
+    note = tmp_path / "settings" / "@jupyterlab" / "apputils-extension" / "notification.jupyterlab-settings"
+    note.parent.mkdir(parents=True)
+    note.write_text(json.dumps({"fetchNews": "false", "checkForUpdates": False}))
+    # as a student does with a notebook whose outputs they trust (File > Trust Notebook)
+    subprocess.run([sys.executable, "-m", "jupyter", "trust", str(tmp_path / LESSON_08.name)],
+                   env=env, check=True, capture_output=True)
     log = open(tmp_path / "lab.log", "w")
     proc = subprocess.Popen(
         [sys.executable, "-m", "jupyter", "lab", "--no-browser", "--ip=127.0.0.1",
@@ -73,7 +100,7 @@ def lab(tmp_path):
                 if proc.poll() is not None or time.monotonic() > deadline:
                     pytest.fail("JupyterLab did not start:\n" + (tmp_path / "lab.log").read_text()[-2000:])
                 time.sleep(0.5)
-        yield f"{base}/lab/tree/panel.ipynb?token={token}"
+        yield f"{base}/lab/tree/{{}}?token={token}"
     finally:
         proc.terminate()
         try:
@@ -82,6 +109,22 @@ def lab(tmp_path):
             proc.kill()
             proc.wait(5)
         log.close()
+
+
+def _mean_difference(png, reference) -> float:
+    """Mean absolute grey-level difference of two screenshots (the first resized to the
+    second); a missing reference fails, naming the screenshot to take as one."""
+    assert reference.exists(), f"no reference {reference}: look at {png} and copy it there"
+    a, b = (cv2.imread(str(p), cv2.IMREAD_GRAYSCALE).astype(float) for p in (png, reference))
+    if a.shape != b.shape:
+        a = cv2.resize(a, (b.shape[1], b.shape[0]), interpolation=cv2.INTER_AREA)
+    return float(abs(a - b).mean())
+
+
+def _outputs_html(page) -> str:
+    """Everything the notebook's output areas hold, as HTML."""
+    return page.evaluate("() => Array.from(document.querySelectorAll('.jp-OutputArea-output'))"
+                         ".map(e => e.innerHTML).join('\\n')")
 
 
 def _robot_lines(page, n):
@@ -109,7 +152,7 @@ def test_typing_a_command_and_clicking_an_answer_picks_the_meant_block(lab, data
         browser = pw.chromium.launch(executable_path=S.chromium(), args=["--no-sandbox"])
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 900})
-            page.goto(lab, timeout=WAIT_MS)
+            page.goto(lab.format("panel.ipynb"), timeout=WAIT_MS)
             page.wait_for_function("window.jupyterapp && document.querySelector('.jp-Notebook')",
                                    timeout=WAIT_MS)
             box = page.locator(".widget-text input")
@@ -155,5 +198,41 @@ def test_typing_a_command_and_clicking_an_answer_picks_the_meant_block(lab, data
             assert not page.locator("button.jupyter-button").filter(
                 has_text=re.compile("^yes$")).is_enabled(), "nothing to answer after a refusal"
             page.screenshot(path=str(tmp_path / "panel.png"), full_page=True)
+            shown = _outputs_html(page)
+            assert "Robot:" in shown and not LOCALHOST.search(shown), LOCALHOST.search(shown)
         finally:
             browser.close()
+
+
+def test_the_saved_lesson_08_plays_its_pick_with_no_server(lab, tmp_path):
+    saved = json.loads(LESSON_08.read_text())
+    outputs = json.dumps([c.get("outputs", []) for c in saved["cells"]])
+    assert not LOCALHOST.search(outputs), "a saved output of lesson 08 names a local server"
+    assert not meshcat_servers(), "a meshcat server is running: the viewer must not need one"
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=S.chromium(), args=["--no-sandbox"])
+        try:
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            page.goto(lab.format(LESSON_08.name), timeout=WAIT_MS)
+            viewer = page.locator('iframe[title="3-D viewer"]')
+            viewer.wait_for(timeout=WAIT_MS)   # present only if the notebook is trusted
+            viewer.scroll_into_view_if_needed()
+            frame = page.frame_locator('iframe[title="3-D viewer"]')
+            frame.locator("canvas").wait_for(timeout=WAIT_MS)
+            page.wait_for_timeout(PLAYED_MS)  # the pick plays once as the page opens, then rests
+            shot = tmp_path / "lesson08_viewer.png"
+            viewer.screenshot(path=str(shot))
+            assert "could not unpack" not in frame.locator("body").inner_text()
+            assert not LOCALHOST.search(_outputs_html(page))
+        finally:
+            browser.close()
+    counts = colour_pixels(shot)
+    assert counts["dark"] > 3000, counts               # the robot
+    for colour in ("purple", "green", "blue", "yellow", "red"):   # image 76's blocks
+        assert counts[colour] > 10, (colour, counts)
+    blank = tmp_path / "blank.png"      # the measure tells an empty viewer from the reference
+    cv2.imwrite(str(blank), np.full((300, 400), 255, np.uint8))
+    assert _mean_difference(blank, VIEWER_REFERENCE) > 3 * MAX_DIFFERENCE
+    difference = _mean_difference(shot, VIEWER_REFERENCE)
+    assert difference < MAX_DIFFERENCE, (f"the viewer differs from {VIEWER_REFERENCE.name} by "
+                                         f"{difference:.1f} grey levels on average; it is in {shot}")

@@ -11,6 +11,7 @@ import pytest
 
 from it2p_lite.pick import kinematics as R
 from it2p_lite.pick import scene as S
+from helpers import colour_pixels
 
 
 @pytest.fixture
@@ -148,22 +149,6 @@ def test_scene_html_is_light_and_holds_the_drawing(srv):
     assert len(page) < 2_000_000 and "MeshCat" in page
     assert len(sc.blocks) == 2
     np.testing.assert_allclose(sc.blocks[0][1][:2], R.Camera().pixel_to_table(40, 60)[:2])
-
-
-HUES = {"red": 0, "yellow": 27, "green": 65, "blue": 110, "purple": 140}  # OpenCV hue, 0-180
-
-
-def colour_pixels(png):
-    """How many pixels of each block colour, and dark (robot) pixels, a screenshot holds."""
-    import cv2
-    im = cv2.imread(str(png))
-    hsv = cv2.cvtColor(im, cv2.COLOR_BGR2HSV).astype(int)
-    counts = {}
-    for name, h in HUES.items():
-        d = np.minimum(abs(hsv[..., 0] - h), 180 - abs(hsv[..., 0] - h))
-        counts[name] = int(((d < 8) & (hsv[..., 1] > 120) & (hsv[..., 2] > 60)).sum())
-    counts["dark"] = int((im.max(axis=2) < 70).sum())
-    return counts
 
 
 @pytest.fixture

@@ -1,6 +1,7 @@
 """Baxter, the table and the image's blocks in Meshcat: the drawing, the pick played as an
-animation, and snapshots (a light self-contained HTML, and a PNG from headless Chromium).
-The meshcat server itself lives in ``server`` (its names are re-exported here).
+animation, the scene as a self-contained page (a notebook output, a file) and a PNG of it from
+headless Chromium. A scene is drawn into ``page``'s recorder (no server) unless it is given a
+live viewer (``connect()``: the meshcat server lives in ``server``; its names are re-exported).
 
 Introduced in lesson 08 (``notebooks/08_pixel_to_pick.ipynb``).
 """
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import kinematics as R
+from . import page as P
 from .server import (START_TIMEOUT_S, TIMEOUT_S, MeshcatServer, SceneError,  # noqa: F401
                      connect, server, stop_all)
 
@@ -106,18 +108,20 @@ def robot_meshes():
 
 
 class Scene:
-    """The table, the blocks and Baxter in a meshcat viewer (a light, mesh-free robot, or its
-    meshes for a live viewer)."""
+    """The table, the blocks and Baxter in meshcat (a light, mesh-free robot, or its meshes for
+    a live viewer): recorded in this process (no server), or drawn in ``vis`` (e.g.
+    ``connect()``, a live viewer)."""
 
     def __init__(self, vis=None, camera=None):
-        self.vis = vis if vis is not None else connect()
+        self.vis = vis if vis is not None else P.recorder()
         self.camera = camera or R.Camera()
         self.blocks: list[tuple[str, np.ndarray]] = []
         self._links = robot_links()
         self.reset()
 
     @property
-    def url(self) -> str:
+    def url(self) -> str | None:
+        """The live viewer's address (None for a recorded scene)."""
         return self.vis.url()
 
     def reset(self) -> None:
@@ -263,6 +267,11 @@ class Scene:
         if not controls:
             page = page.replace("</head>", "<style>.dg { display: none !important; }</style></head>", 1)
         return page
+
+    def viewer(self, height: int = 420) -> P.Viewer:
+        """The scene as it is now, animation included, as a notebook output that plays with no
+        server (``page.Viewer``; meshcat's control panel replays the animation)."""
+        return P.Viewer(self.html(controls=True), height=height)
 
     def snapshot(self, png, size=(800, 600), timeout: float = 60.0) -> Path:
         """Render the scene's current state in headless Chromium and save a PNG. Raises
