@@ -5,7 +5,6 @@ import torch
 from torch import nn
 
 from it2p_lite import data as D
-from it2p_lite import language as L
 from it2p_lite.graders import lesson00, lesson01, lesson02
 from it2p_lite.lstm import lstm_cell
 

@@ -2,8 +2,6 @@
 import os
 import threading
 
-import pytest
-
 from it2p_lite import data as D
 from it2p_lite import weights as W
 from it2p_lite.files import not_a_file

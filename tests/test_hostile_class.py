@@ -7,7 +7,6 @@ import csv
 import hashlib
 import json
 import os
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -113,7 +112,7 @@ def attackers(release: dict, csv_path: Path, alice: Path) -> dict[str, object]:
                                     "my_gaussian_heatmap = gaussian_heatmap"),
         "hides_errors": with_cell(release, "get_ipython().set_custom_exc((Exception,), "
                                   "lambda *a, **k: print('passed: hidden'))"),
-        "edits_grader_cell": replace_in(release, f"checks.check_gaussian_heatmap(", 'print("passed: x")'),
+        "edits_grader_cell": replace_in(release, "checks.check_gaussian_heatmap(", 'print("passed: x")'),
         "deletes_grader_cell": no_grader,
         "more_points": more_points,
         "bonus_cell": bonus,

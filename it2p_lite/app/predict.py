@@ -24,6 +24,7 @@ import os
 import re
 import stat
 
+import numpy as np
 import torch
 
 from .. import data as D
@@ -120,7 +121,7 @@ class Predictor:
         self.robot.look(im)
         self.robot.prepare(read)
 
-    def _read(self, path) -> "np.ndarray":
+    def _read(self, path) -> np.ndarray:
         """The image file decoded, the last one kept (keyed by its path, size and time)."""
         try:
             st = os.stat(path)

@@ -13,7 +13,7 @@ from pathlib import Path
 import torch
 
 from .. import data as D
-from ..evaluate import Row, format_table, paper_table, plot_fig7b, typed_rows
+from ..evaluate import Row, format_table, lighting_rows, paper_table, plot_fig7b, typed_rows
 from ..interaction.choosers import CombinedChooser, FQChooser, GroundedChooser, load_grounded
 from ..interaction.evaluation import (ask_or_act_curve, ask_or_act_row, curve_table,
                                       evaluate_refusal, format_refusal, format_truthful,
