@@ -34,6 +34,6 @@ LAYERS = (
     "training.tasks", "training.loop",
     "app.fetch", "app.predict", "app.agreement", "app.calibrate", "app.reproduce", "app.demo", "app.bench",
     "app.sandbox", "app.notebook_runner", "app.tampering", "app.submissions",  # grading a class
-    "app.assignments", "app.lesson_times", "app.cli",
+    "app.assignments", "app.lesson_times", "app.site", "app.cli",
     "graders.common", *(f"graders.lesson{k:02d}" for k in range(9)),
 )

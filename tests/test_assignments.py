@@ -184,6 +184,17 @@ def test_grading_gives_full_marks_to_the_source_and_the_points_expected_to_a_pla
 def test_a_release_of_one_lesson_writes_that_lesson_only(released, tmp_path):
     one, = A.release("notebooks", tmp_path, only=["00"])
     assert one.name == LESSONS[0].name and one.read_text() == released[0].read_text()
+    readme = (tmp_path / "README.md").read_text()
+    assert f"- `{LESSONS[0].name}`" in readme and "python -m it2p_lite site" in readme
+
+
+def test_the_release_tells_students_where_the_site_is(tmp_path):
+    A.release("notebooks", tmp_path, only=["00"], site="https://example.org/it2p-lite/")
+    assert "at <https://example.org/it2p-lite/>" in (tmp_path / "README.md").read_text()
+    for bad in ("javascript:alert(1)", "https://a b", "ftp://x", "https://x/\x1b[2J", "file:///etc"):
+        with pytest.raises(A.AssignmentError, match="not a web address"):
+            A.release("notebooks", tmp_path / "bad", only=["00"], site=bad)
+    assert not (tmp_path / "bad").exists()
 
 
 def test_bad_assignment_input_gets_one_line(tmp_path):

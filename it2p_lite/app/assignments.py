@@ -24,6 +24,7 @@ import csv
 import html
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -106,9 +107,17 @@ def _chosen(source, only) -> list[Path]:
     return chosen
 
 
+#: A web address a release may point students to: http(s), printable, no spaces or quotes.
+SITE_URL = re.compile(r"https?://[A-Za-z0-9.-]+(:\d+)?(/[A-Za-z0-9._~!$&'()*+,;=:@%/-]*)?")
+
+
 def release(source: str | os.PathLike = "notebooks", out: str | os.PathLike = "release",
-            only=None) -> list[Path]:
-    """Write the student version of the lessons (all, or those ``only`` names: "00", ...)."""
+            only=None, site: str | None = None) -> list[Path]:
+    """Write the student version of the lessons (all, or those ``only`` names: "00", ...;
+    their paths are returned) and a README.md that tells students what they are and where the course's website is
+    (``site``: its address; ``python -m it2p_lite site`` builds it)."""
+    if site is not None and not SITE_URL.fullmatch(site):
+        raise AssignmentError(f"--site {printable(site)}: not a web address (http:// or https://)")
     out = Path(out)
     written = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -118,7 +127,20 @@ def release(source: str | os.PathLike = "notebooks", out: str | os.PathLike = "r
             target = out / f"{lesson}.ipynb"
             shutil.copy(root / "release" / lesson / f"{lesson}.ipynb", target)
             written.append(target)
+    (out / "README.md").write_text(_release_readme([p.stem for p in written], site), encoding="utf-8")
     return written
+
+
+def _release_readme(lessons: list[str], site: str | None) -> str:
+    where = (f"Read the lessons with their figures, equations and the 3-D pick at <{site}>\n"
+             "(the exercises' answers are not there). " if site else
+             "Your teacher may publish the lessons as a website (`python -m it2p_lite site`). ")
+    return ("# it2p-lite: your lessons\n\n"
+            "Each notebook is one lesson. Write your answers where it says YOUR CODE HERE or\n"
+            "YOUR ANSWER HERE, run the grader cell after each exercise, and hand the notebooks in\n"
+            "under their own names. Set up once with `pip install -r environment.txt && pip\n"
+            "install -e .` in the course's folder, then `jupyter lab`.\n\n"
+            f"{where}\n\n" + "".join(f"- `{name}.ipynb`\n" for name in lessons))
 
 
 def _releases(root: Path, chosen: list[Path]) -> dict[str, dict]:

@@ -1,6 +1,7 @@
 """``python -m it2p_lite COMMAND``: demo, reproduce, train, calibrate, predict, bench,
-check-data, fetch-data. Paths default to the working directory (``figures/``, ``runs/``,
-``data/``), never to where the package is installed."""
+release, grade, time-lessons, site, check-data, fetch-data. Paths default to the working
+directory (``figures/``, ``runs/``, ``data/``, ``build/``), never to where the package is
+installed."""
 from __future__ import annotations
 
 import argparse
@@ -223,8 +224,8 @@ def _fetch(args) -> int:
 
 def _release(args) -> int:
     from .assignments import release
-    written = release(args.source, args.out, args.lessons)
-    for path in written:
+    written = release(args.source, args.out, args.lessons, args.site)
+    for path in [*written, Path(args.out) / "README.md"]:
         print(f"wrote {printable(path)}")
     return 0
 
@@ -261,6 +262,11 @@ def _grade(args) -> int:
 def _time_lessons(args) -> int:
     from .lesson_times import main as time_main
     return time_main(args)
+
+
+def _site(args) -> int:
+    from .site import main as site_main
+    return site_main(args)
 
 
 def _bench(args) -> int:
@@ -396,6 +402,8 @@ def parser() -> argparse.ArgumentParser:
     rl.add_argument("--source", default="notebooks", help="the lessons (default notebooks/)")
     rl.add_argument("--out", default="release", help="where they go (default release/)")
     rl.add_argument("--lessons", nargs="*", default=None, metavar="NN", help="only these lessons")
+    rl.add_argument("--site", default=None, metavar="URL",
+                    help="the course's website, named in the release's README.md (see site)")
     rl.set_defaults(fn=_release)
 
     gr = sub.add_parser("grade", help="autograde a folder of submissions (nbgrader): points per "
@@ -429,6 +437,15 @@ def parser() -> argparse.ArgumentParser:
                     help="one cache for all lessons (default: each from an empty cache)")
     tl.add_argument("--cache", default=None, help=argparse.SUPPRESS)
     tl.set_defaults(fn=_time_lessons)
+
+    si = sub.add_parser("site", help="the course as a static website: the README and the lessons "
+                                     "with their committed outputs (Sphinx; nothing is run)")
+    si.add_argument("--out", type=writable_folder, default=str(Path("build") / "site"),
+                    help="where it goes (default build/site/, replaced whole)")
+    si.add_argument("--answers", action="store_true",
+                    help="keep the exercises' reference answers (a teacher's copy; by default "
+                         "they are cleared as in the student release)")
+    si.set_defaults(fn=_site)
 
     c = sub.add_parser("check-data", help="validate a dataset folder")
     c.add_argument("root", nargs="?", default=None)
