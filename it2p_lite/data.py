@@ -15,9 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import image_files, safe_pickle, settings
-from .files import NotAFileError, not_a_file, open_regular, read_regular
-from .safe_pickle import PickleRefused
+from . import settings
+from .infra import image_files, safe_pickle
+from .infra.files import (NotAFileError, file_sha256, hash_folder, not_a_file,
+                          open_regular, read_regular)
+from .infra.safe_pickle import PickleRefused
 from .vocabulary import PAPER
 
 IMAGE_SIZE = 250  #: side of the dataset's square camera images (px)
@@ -72,26 +74,6 @@ def find_data_root(root: str | os.PathLike | None = None) -> Path:
     tried = ", ".join(str(c) for c in candidates)
     raise DataError(f"no dataset found (tried {tried}); set IT2P_DATA to the folder that "
                     "holds train_img/, or run `python -m it2p_lite fetch-data`")
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    """Hex sha256 digest of a file (used for the dataset and the shipped weights)."""
-    h = hashlib.sha256()
-    with open_regular(path) as f:  # a named pipe or a device raises NotAFileError, not a hang
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def hash_folder(h, root: str | os.PathLike, skip: tuple[str, ...] = ()) -> None:
-    """Feed every file under ``root`` to the hash ``h`` in path order: its path relative to
-    ``root``, its size and its bytes (files inside a folder named in ``skip`` left out)."""
-    root = Path(root)
-    for f in sorted(root.rglob("*")):
-        rel = f.relative_to(root)
-        if f.is_file() and not any(part in skip for part in rel.parts):
-            h.update(f"{rel.as_posix()}:{f.stat().st_size};".encode())
-            h.update(f.read_bytes())
 
 
 # ---------------------------------------------------------------- safe question files

@@ -21,8 +21,8 @@ from pathlib import Path
 import torch
 
 from .baseline import Baseline
-from .data import file_sha256 as sha256  # noqa: F401 - the package's one file digest
-from .files import not_a_file, read_regular
+from .infra.files import file_sha256 as sha256  # noqa: F401 - the package's one file digest
+from .infra.files import not_a_file, read_regular
 from .hourglass import ModelConfig, Text2Pickup
 from .questions import QuestionNet
 

@@ -1,4 +1,4 @@
-"""The one disk cache (``it2p_lite.cache``): keyed by what made its entries, atomic, merged
+"""The one disk cache (``it2p_lite.infra.cache``): keyed by what made its entries, atomic, merged
 under a lock when two processes fill it at once, recomputed when damaged."""
 import copy
 import dataclasses
@@ -10,7 +10,7 @@ import textwrap
 import pytest
 import torch
 
-from it2p_lite import cache
+from it2p_lite.infra import cache
 from it2p_lite.training.map_cache import heatmap_cache
 from it2p_lite.weights import load_t2p
 
@@ -45,7 +45,7 @@ def test_entries_are_merged_and_a_damaged_file_reads_as_empty(tmp_path):
 
 WRITER = textwrap.dedent("""
     import sys, torch
-    from it2p_lite import cache
+    from it2p_lite.infra import cache
     path, who = sys.argv[1], sys.argv[2]
     for k in range(25):
         cache.write(path, {(who, str(k)): (torch.full((64,), float(k)), torch.zeros(1))}, ("a", "b"))
@@ -104,7 +104,7 @@ def test_a_value_is_still_returned_where_the_cache_cannot_be_written(tmp_path, m
 
 REMEMBERER = textwrap.dedent("""
     import sys, time
-    from it2p_lite import cache
+    from it2p_lite.infra import cache
     def compute():
         with open(sys.argv[1], "a") as f:
             f.write("computed\\n")

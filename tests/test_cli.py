@@ -288,7 +288,7 @@ def test_the_clis_policy_names_are_the_packages():
 
 def test_the_fused_choices_are_the_decoders():
     from it2p_lite.app.cli import FUSED
-    from it2p_lite.interaction import fused
+    from it2p_lite.fast import fused
     assert FUSED == fused.FUSED
 
 

@@ -4,7 +4,7 @@ import threading
 
 from it2p_lite import data as D
 from it2p_lite import weights as W
-from it2p_lite.files import not_a_file
+from it2p_lite.infra.files import not_a_file
 
 
 def _odd_paths(tmp_path):

@@ -1,11 +1,11 @@
-"""F_T's top-down path folded for inference (``interaction.fused``): the same function as
+"""F_T's top-down path folded for inference (``fast.fused``): the same function as
 ``Text2Pickup.decode`` with masks, in float32 to rounding and in bfloat16 close enough that
 the mean map's argmax does not move; the robot's samples through it."""
 import pytest
 import torch
 
 from it2p_lite.hourglass import ModelConfig, Text2Pickup
-from it2p_lite.interaction.fused import FusedDecoder, fused_decoder
+from it2p_lite.fast.fused import FusedDecoder, fused_decoder
 from it2p_lite.interaction.robot import Robot
 from it2p_lite.language import CommandBank
 from it2p_lite.uncertainty import dropout_masks, mc_dropout_heatmaps
@@ -74,7 +74,7 @@ def test_the_robot_draws_the_same_samples_through_it():
     net = load_t2p()
     g = torch.Generator().manual_seed(2)
     im = (torch.rand(90, 120, 3, generator=g) * 255).to(torch.uint8).numpy()
-    plain, fused = Robot(net, samples=20), Robot(net, samples=20, fused="float32")
+    plain, fused = Robot(net, samples=20), Robot(net, samples=20, decoder=fused_decoder(net, "float32"))
     for r in (plain, fused):
         r.look(im)
     a, b = plain.sample_heat(COMMANDS[0]), fused.sample_heat(COMMANDS[0])
@@ -95,7 +95,7 @@ def test_bfloat16_robot_keeps_the_extended_maps_in_float32_and_redoes_close_call
         def __call__(self, *args):
             return False
 
-    plain, fast = Robot(net, samples=20), Robot(net, samples=20, early_stop=Never(), fused="bfloat16")
+    plain, fast = Robot(net, samples=20), Robot(net, samples=20, early_stop=Never(), decoder=fused_decoder(net, "bfloat16"))
     assert fast.decoder.dtype == torch.bfloat16 and fast.exact_decoder.dtype == torch.float32
     for r in (plain, fast):
         r.look(im)
@@ -115,13 +115,11 @@ def test_bad_choices_get_one_line():
         fused_decoder(random_net(True), "half")
     with pytest.raises(ValueError, match="dtype must be float32 or bfloat16"):
         FusedDecoder(random_net(True), torch.float16)
-    with pytest.raises(ValueError, match="fused must be"):
-        Robot(random_net(True), fused="auto")
 
 
 @torch.no_grad()
 def test_the_one_call_convolution_and_its_fallback_agree(monkeypatch):
-    from it2p_lite.interaction import fused
+    from it2p_lite.fast import fused
     g = torch.Generator().manual_seed(4)
     cl = torch.channels_last
     x = torch.randn(6, 32, 8, 8, generator=g).to(torch.bfloat16).contiguous(memory_format=cl)

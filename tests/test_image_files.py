@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from it2p_lite import image_files
+from it2p_lite.infra import image_files
 
 KINDS = [(prog, rst, samp, gray) for prog in (0, 1) for rst in (0, 2)
          for samp in (cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444,

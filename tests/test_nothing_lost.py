@@ -13,7 +13,7 @@ import time
 import pytest
 import torch
 
-from it2p_lite import cache, files
+from it2p_lite.infra import cache, files
 from it2p_lite import data as D
 from it2p_lite import weights as W
 from it2p_lite.app import cli

@@ -1,4 +1,4 @@
-"""The fast turn (``interaction.quick``, ``Robot.sample_heat``): the same MC samples as the
+"""The fast turn (``fast.quick``, ``Robot.sample_heat``): the same MC samples as the
 lessons' path, an early stop only when its rule says so, and the agreement check."""
 import json
 import math
@@ -8,7 +8,7 @@ import torch
 
 from it2p_lite import data as D
 from it2p_lite.interaction import maps as M
-from it2p_lite.interaction.quick import QuickStop, pixel_z, question_lead
+from it2p_lite.fast.quick import QuickStop, pixel_z, question_lead
 from it2p_lite.interaction.robot import Robot
 from it2p_lite.uncertainty import dropout_masks, mc_dropout_heatmaps, mean_and_std
 from it2p_lite.weights import load_t2p

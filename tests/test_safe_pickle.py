@@ -4,7 +4,7 @@ import pickle
 
 import pytest
 
-from it2p_lite import safe_pickle
+from it2p_lite.infra import safe_pickle
 
 from helpers import RunsCommand
 

@@ -1,6 +1,6 @@
-"""``python -m it2p_lite bench --agreement``: do the fast turn's decisions (``interaction.quick``:
+"""``python -m it2p_lite bench --agreement``: do the fast turn's decisions (``fast.quick``:
 fewer MC samples when they settle the turn, F_T's top-down rows in shared batches, folded
-``interaction.fused``, in float32 or bfloat16) agree
+``fast.fused``, in float32 or bfloat16) agree
 with the lessons' path (all T = 100 samples, float32, ``uncertainty.mc_dropout_heatmaps``)?
 
 On the 1,259 test cases (994 unambiguous commands, 265 ambiguous simulator cases) it compares
@@ -18,7 +18,8 @@ from .. import data as D
 from ..interaction.evaluation import ask_or_act_cases, ask_or_act_row
 from ..interaction.grounded import rows_read
 from ..interaction.policy import shipped_policy
-from ..interaction.quick import FIRST_SAMPLES, QuickStop
+from ..fast.fused import fused_decoder
+from ..fast.quick import FIRST_SAMPLES, QuickStop
 from ..interaction.robot import Robot
 
 
@@ -50,7 +51,8 @@ def agreement(ds: D.Dataset | None = None, cases=None, first: int = FIRST_SAMPLE
     cases = ask_or_act_cases(ds) if cases is None else cases
     ref_policy, fast_policy = shipped_policy(), shipped_policy()
     reference = Robot(t2p)
-    fast = Robot(reference.t2p, early_stop=QuickStop(fast_policy, first=first), fused=fused,
+    fast = Robot(reference.t2p, early_stop=QuickStop(fast_policy, first=first),
+                 decoder=None if fused is None else fused_decoder(reference.t2p, fused),
                  augmented_rows=rows_read)
     t0 = time.perf_counter()
     ref = decisions(reference, ref_policy, ds, cases)

@@ -33,9 +33,10 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from .. import cache, settings
+from .. import settings
+from ..infra import cache
 from ..data import DataError, find_data_root
-from ..printable import printable
+from ..infra.printable import printable
 from . import sandbox, submissions
 from .sandbox import Limits
 

@@ -70,8 +70,8 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
     """p50 and p90 (ms) over ``repeats`` timed rounds after ``warmup`` untimed ones, all in one
     run, each round timing each of: the paper's way (T full forward passes of F_T one after
     another, dropout on, then M_p's argmax), our turn (M_p and M_u of eqs. 3-5 and the argmax;
-    ``interaction.quick``'s early stop, F_T's top-down rows batched and folded,
-    ``interaction.fused`` in ``fused``) and our turn with the policy's question (act or
+    ``fast.quick``'s early stop, F_T's top-down rows batched and folded,
+    ``fast.fused`` in ``fused``) and our turn with the policy's question (act or
     ask, and the question ranking of F_Q x grounded), and both of ours on the lessons' path
     (all T samples, ``mc_dropout_heatmaps``). Our turns are on a scene already seen (its
     bottom-up features and canonical maps kept, as in a dialogue); ``first_turn_*`` on a new one."""

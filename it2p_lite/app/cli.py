@@ -15,12 +15,12 @@ import warnings
 from pathlib import Path
 
 from .. import data as D
-from ..printable import printable
+from ..infra.printable import printable
 from .fetch import UPSTREAM, fetch_data
 
 #: ``interaction.policy.POLICY_NAMES``, written out so that parsing imports no torch
 PREDICT_POLICIES = ("shipped", "multi-turn", "one-question", "fq", "act")
-FUSED = ("float32", "bfloat16")  #: interaction.fused.FUSED (not imported: the CLI starts without torch)
+FUSED = ("float32", "bfloat16")  #: fast.fused.FUSED (not imported: the CLI starts without torch)
 
 # The commands' modules are imported when a command runs: check-data, fetch-data and
 # bench --ik load no torch.
@@ -384,7 +384,7 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--repeats", type=positive_int, default=20)
     b.add_argument("--threads", type=positive_int, default=None, help=THREADS_HELP)
     b.add_argument("--fused", choices=FUSED, default="float32",
-                   help="the fast turn's top-down path (interaction.fused; default float32: the same "
+                   help="the fast turn's top-down path (fast.fused; default float32: the same "
                         "maps; bfloat16: faster where the CPU has it)")
     b.add_argument("--stream", type=positive_int, default=None, metavar="N",
                    help="instead: predict's memory over an N-line cases file (use --samples 1)")

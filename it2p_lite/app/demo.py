@@ -30,7 +30,7 @@ from ..language import tokenize
 from ..negation import NO, YES
 from ..pick import kinematics as R
 from ..pick import scene as S
-from ..printable import printable
+from ..infra.printable import printable
 from ..vocabulary import PAPER
 
 DEFAULT_IMAGE = 76

@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 from .. import data as D
 from .. import settings
-from ..data import file_sha256
+from ..infra.files import file_sha256
 
 UPSTREAM = "https://raw.githubusercontent.com/hiddenmaze/InteractivePickup/master/data/"
 DIGESTS = D.DIGESTS

@@ -9,7 +9,7 @@ gives one output line, in order: ``{"x": column, "y": row, "questions": [labels,
 back); the robot's policy (``interaction.policy.shipped_policy`` by default) ranks the
 questions and decides (``Policy.decide``). M_p and M_u
 come from the first of the T samples when they settle the pick, act-or-ask and the question
-(``interaction.quick``; ``quick=False``: always all T). Lines are read (at most
+(``fast.quick``; ``quick=False``: always all T). Lines are read (at most
 ``MAX_LINE_BYTES`` each) in micro-batches of ``BATCH_LINES`` and written in order; lines of
 the same image share its decode and F_T's bottom-up pass, and memory stays flat on any
 file size. The lines go to ``OUT.partial`` beside OUT, renamed over OUT when every line is
@@ -28,16 +28,18 @@ import numpy as np
 import torch
 
 from .. import data as D
-from ..files import NotAFileError, open_locked, open_regular
-from ..printable import printable
+from ..infra.files import NotAFileError, open_locked, open_regular
+from ..infra.printable import printable
 from ..reading import read_command
 from ..interaction.exclusion import hear
 from ..interaction.grounded import rows_read
 from ..interaction.policy import Policy, pick_text, shipped_policy
-from ..interaction.quick import QuickStop
+from ..fast.fused import fused_decoder
+from ..fast.quick import QuickStop
 from ..interaction.robot import Robot
 from ..uncertainty import MAX_SAMPLES, T_SAMPLES
 from ..vocabulary import PAPER, Vocabulary
+from ..weights import load_t2p
 
 
 MAX_LINE_BYTES = 1 << 20  #: 1 MiB: a longer line is refused (a case is a path and a command)
@@ -52,8 +54,8 @@ class CasesError(ValueError):
 class Predictor:
     """The robot on single images: ``Predictor().predict(image, command)``; ``policy``
     ranks the questions (default: the shipped policy; None: no questions). ``quick``: stop
-    MC sampling early when the policy's decisions are settled (``interaction.quick``), and
-    run the top-down rows folded (``interaction.fused``; ``fused``: ``"float32"``, the
+    MC sampling early when the policy's decisions are settled (``fast.quick``), and
+    run the top-down rows folded (``fast.fused``; ``fused``: ``"float32"``, the
     same maps, or ``"bfloat16"``, faster where the CPU has it, ``bench --agreement`` says
     how close)."""
 
@@ -66,9 +68,10 @@ class Predictor:
             raise ValueError(f"samples must be at most {MAX_SAMPLES}, got {samples}")
         self.policy = shipped_policy() if policy == "shipped" else policy
         early = QuickStop(self.policy) if quick and self.policy is not None else None
+        model = model if model is not None else load_t2p()
         self.robot = Robot(model, samples=samples, seed=seed, vocabulary=vocabulary,
                            maps_kept=BATCH_LINES, early_stop=early,
-                           fused=fused if quick else None,
+                           decoder=fused_decoder(model, fused) if quick and fused else None,
                            augmented_rows=rows_read if quick else None)
         self.model = self.robot.t2p
         self.samples, self.seed = samples, seed

@@ -19,7 +19,7 @@ import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..printable import printable
+from ..infra.printable import printable
 from .tampering import imported_names, suspicious
 
 MAX_NOTEBOOK_BYTES = 64 << 20

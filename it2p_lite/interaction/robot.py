@@ -11,19 +11,18 @@ from collections import OrderedDict
 import torch
 
 from .. import data as D
-from ..cache import image_digest
+from ..infra.cache import image_digest
 from ..hourglass import images_to_tensor
 from ..language import CommandBank
 from ..uncertainty import T_SAMPLES, dropout_masks, mc_dropout_heatmaps, mean_and_std
 from ..vocabulary import PAPER, Vocabulary
 from ..weights import load_t2p
-from .fused import fused_decoder
 from .maps import augmented_commands, augmented_heatmaps, canonical_commands
 
 
 MAPS_KEPT = 1024  #: (M_p, M_u) pairs kept (32 KB each): the table's games share them
 CHUNK = 32  #: rows of F_T's top-down path per pass in ``sample_heat`` (their features stay in cache)
-FUSED_CHUNK = 64  #: the same with ``fused`` (its rows take less memory on the way)
+FUSED_CHUNK = 64  #: the same with a ``decoder`` (its rows take less memory on the way)
 STATES_KEPT = 4096  #: LSTM states h of commands kept (1 KB each)
 AUGMENTED_KEPT = 64  #: commands whose augmented maps are kept for the image (240 KB each)
 
@@ -37,8 +36,10 @@ class Robot:
     M_u come from the first ``first`` samples when it says the policy's decisions would not
     change with all T (``quick.QuickStop``), else from all T, in ``sample_heat``'s batches.
 
-    ``fused``: ``sample_heat`` runs the top-down rows through ``fused.fused_decoder``:
-    ``"float32"`` or ``"bfloat16"`` (None: ``t2p.decode``).
+    ``decoder``: None (``t2p.decode``, the lessons' path), or a function
+    ``decoder(feats, h, masks)`` -> heatmaps with a ``dtype`` and a ``float32()`` copy that
+    ``sample_heat`` runs the top-down rows through (``fast.fused.fused_decoder``: F_T's path
+    folded, in ``predict`` and ``bench``).
 
     ``augmented_rows``: None (all), or a function ``(command, vocabulary)`` -> bool
     (1 + questions,) of the ``augmented_maps`` rows that ``sample_heat`` computes with the MC
@@ -47,13 +48,13 @@ class Robot:
 
     def __init__(self, t2p=None, samples: int = T_SAMPLES, seed: int = 0,
                  vocabulary: Vocabulary = PAPER, maps_kept: int = MAPS_KEPT, early_stop=None,
-                 fused: str | None = None, augmented_rows=None):
+                 decoder=None, augmented_rows=None):
         if augmented_rows is not None and not callable(augmented_rows):
             raise TypeError(f"augmented_rows must be None or a function (command, vocabulary) -> "
                             f"bool rows, got {type(augmented_rows).__name__}")
         self.augmented_rows = augmented_rows
         self.t2p = t2p if t2p is not None else load_t2p()
-        self.decoder = None if fused is None else fused_decoder(self.t2p, fused)
+        self.decoder = decoder
         #: the float32 decoder of the maps an early-stop rule sent back for all T samples
         self.exact_decoder = None if self.decoder is None or self.decoder.dtype == torch.float32 \
             else self.decoder.float32()

@@ -24,9 +24,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .. import cache
+from ..infra import cache
 from .. import data as D
-from ..files import held_lock
+from ..infra.files import held_lock
 from ..settings import torch_threads
 from ..hourglass import CONFIGS
 from ..vocabulary import PAPER, Vocabulary

@@ -13,7 +13,7 @@ import hashlib
 import torch
 from tqdm import tqdm
 
-from .. import cache
+from ..infra import cache
 from .. import data as D
 from ..hourglass import images_to_tensor
 from ..interaction.grounded import question_features

@@ -18,9 +18,9 @@ import math
 
 import torch
 
-from .ask_or_act import CalibratedStop, act_score
-from .grounded import allowed
-from .policy import NeverStop, Policy
+from ..interaction.ask_or_act import CalibratedStop, act_score
+from ..interaction.grounded import allowed
+from ..interaction.policy import NeverStop, Policy
 
 FIRST_SAMPLES = 25    #: K, the samples drawn first
 # Read from 371 training cases (3 unambiguous and 3 ambiguous commands on every 7th

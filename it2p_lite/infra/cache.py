@@ -27,9 +27,8 @@ from pathlib import Path
 
 import torch
 
-from . import settings
-from .data import hash_folder
-from .files import held_lock, open_regular, read_regular
+from .. import settings
+from .files import hash_folder, held_lock, open_regular, read_regular
 
 FORMAT = 3  #: bump when what an entry holds changes (3: each entry's digest)
 
@@ -53,7 +52,7 @@ def package_digest() -> str:
     """sha256 of this package's own files (code and shipped weights; not ``__pycache__``):
     what a result of its code depends on, so that any change to it is a new entry."""
     h = hashlib.sha256()
-    hash_folder(h, Path(__file__).resolve().parent, skip=("__pycache__",))
+    hash_folder(h, Path(__file__).resolve().parents[1], skip=("__pycache__",))
     return h.hexdigest()
 
 

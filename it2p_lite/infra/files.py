@@ -5,10 +5,12 @@ instead of blocking on it or reporting it as missing.
 from __future__ import annotations
 
 import errno
+import hashlib
 import fcntl
 import os
 import stat
 from contextlib import contextmanager
+from pathlib import Path
 
 
 def not_a_file(path) -> str | None:
@@ -103,3 +105,23 @@ def held_lock(lock_path, wait: bool = True):
         except OSError:
             pass
         os.close(fd)  # lets the lock go
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex sha256 digest of a file (used for the dataset and the shipped weights)."""
+    h = hashlib.sha256()
+    with open_regular(path) as f:  # a named pipe or a device raises NotAFileError, not a hang
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def hash_folder(h, root: str | os.PathLike, skip: tuple[str, ...] = ()) -> None:
+    """Feed every file under ``root`` to the hash ``h`` in path order: its path relative to
+    ``root``, its size and its bytes (files inside a folder named in ``skip`` left out)."""
+    root = Path(root)
+    for f in sorted(root.rglob("*")):
+        rel = f.relative_to(root)
+        if f.is_file() and not any(part in skip for part in rel.parts):
+            h.update(f"{rel.as_posix()}:{f.stat().st_size};".encode())
+            h.update(f.read_bytes())

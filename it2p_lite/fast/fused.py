@@ -33,7 +33,7 @@ def bfloat16_is_fast() -> bool:
         return False
 
 
-FUSED = ("float32", "bfloat16")  #: the names ``fused_decoder`` (and ``Robot(fused=...)``) takes
+FUSED = ("float32", "bfloat16")  #: the names ``fused_decoder`` takes (``Robot(decoder=...)``)
 
 
 def fused_decoder(model, name: str) -> "FusedDecoder":
