@@ -1,5 +1,6 @@
 """The Baxter tabletop dataset of the IT2P paper: folder discovery, the paper's split,
-ground-truth heatmaps, a safe reader for the question files, and a folder check.
+ground-truth heatmaps and a safe reader for the question files (the folder check of
+``check-data`` is ``app.check_data``).
 
 Introduced in lesson 00 (``notebooks/00_task_and_data.ipynb``).
 """
@@ -17,8 +18,7 @@ import numpy as np
 
 from . import settings
 from .infra import image_files, safe_pickle
-from .infra.files import (NotAFileError, file_sha256, hash_folder, not_a_file,
-                          open_regular, read_regular)
+from .infra.files import NotAFileError, hash_folder, not_a_file, open_regular, read_regular
 from .infra.safe_pickle import PickleRefused
 from .vocabulary import PAPER
 
@@ -373,7 +373,8 @@ def to_rgb_uint8(im, bgr: bool = False, where: str = "image") -> np.ndarray:
     return cv2.cvtColor(im, cv2.COLOR_BGR2RGB) if bgr else im.copy()
 
 
-def _read_lines(path: Path) -> list[str]:
+def read_lines(path: Path) -> list[str]:
+    """A text file's non-empty lines, stripped; a file that is not one raises ``DataError``."""
     try:
         text = read_regular(path).decode("utf-8")
     except NotAFileError as e:
@@ -429,13 +430,13 @@ def load_dataset(root: str | os.PathLike | None = None) -> Dataset:
     ds = Dataset(root=root)
     for p in sorted((root / "train_script").glob("*.txt")):
         i = int(p.stem)
-        ds.commands[i] = [Command(i, t, x, y) for n, ln in enumerate(_read_lines(p), 1)
+        ds.commands[i] = [Command(i, t, x, y) for n, ln in enumerate(read_lines(p), 1)
                           for x, y, t in [parse_script_line(ln, f"{p}:{n}")]]
     for p in sorted((root / "script_ambiguous").glob("*.txt")):
-        ds.ambiguous[int(p.stem)] = _read_lines(p)
+        ds.ambiguous[int(p.stem)] = read_lines(p)
     for p in sorted((root / "test_simulator").glob("*.txt")):
         i = int(p.stem)
-        ds.simulator[i] = [SimulatorCase(i, t, x, y, c, w) for n, ln in enumerate(_read_lines(p), 1)
+        ds.simulator[i] = [SimulatorCase(i, t, x, y, c, w) for n, ln in enumerate(read_lines(p), 1)
                            for x, y, t, c, w in [parse_simulator_line(ln, f"{p}:{n}")]]
     return ds
 
@@ -496,78 +497,3 @@ def dataset_digests() -> dict[str, str]:
             digest, rel = line.split(maxsplit=1)
             out[rel] = digest
     return out
-
-
-def check_data(root: str | os.PathLike | None = None, digests: bool = True) -> list[str]:
-    """Validate a dataset folder against DATASET.md; returns a list of problems (empty = ok).
-
-    Every file is read as the course reads it (points inside the image, known colours and
-    positions, safe question files, decodable images); with ``digests`` (the default) each
-    file's sha256 must also be the committed one, so a swapped or edited file is named (an
-    image whose digest matches is not decoded again: the upstream images decode)."""
-    try:
-        root = find_data_root(root)
-    except DataError as e:
-        return [str(e)]
-    expected = dataset_digests() if digests else {}
-    problems = []
-    for folder, (suffix, count) in LAYOUT.items():
-        d = root / folder
-        if not d.is_dir():
-            problems.append(f"{d}: folder missing")
-            continue
-        files = sorted(d.glob("*" + suffix))
-        if len(files) != count:
-            problems.append(f"{d}: {len(files)} {suffix} files, expected {count}")
-        if digests:
-            missing = sorted({r for r in expected if r.startswith(folder + "/")}
-                             - {f"{folder}/{p.name}" for p in files})
-            if missing:
-                problems.append(f"{d}: missing {', '.join(Path(r).name for r in missing[:5])}"
-                                + (f" and {len(missing) - 5} more" if len(missing) > 5 else ""))
-        lines = pairs = 0
-        for p in files:
-            wrong = _digest_problems(p, expected.get(f"{folder}/{p.name}")) if digests else []
-            problems += wrong
-            try:
-                if suffix == ".jpg":
-                    if wrong or not digests:  # an upstream image is known to decode
-                        im = read_image(p)
-                        if im.shape != (IMAGE_SIZE, IMAGE_SIZE, 3):
-                            problems.append(f"{p}: shape {im.shape}, expected 250x250x3")
-                elif suffix == ".npz":
-                    pairs += sum(len(v) for v in load_question_file(p).values())
-                elif folder == "train_script":
-                    ls = _read_lines(p)
-                    for n, ln in enumerate(ls, 1):
-                        parse_script_line(ln, f"{p}:{n}")
-                    lines += len(ls)
-                elif folder == "test_simulator":
-                    ls = _read_lines(p)
-                    for n, ln in enumerate(ls, 1):
-                        parse_simulator_line(ln, f"{p}:{n}")
-                    lines += len(ls)
-                else:
-                    _read_lines(p)
-            except DataError as e:
-                problems.append(str(e))
-        if folder in LINE_COUNTS and lines != LINE_COUNTS[folder] and len(files) == count:
-            problems.append(f"{d}: {lines} lines, expected {LINE_COUNTS[folder]}")
-        if folder in PAIR_COUNTS and pairs != PAIR_COUNTS[folder] and len(files) == count:
-            problems.append(f"{d}: {pairs} (command, question) pairs, expected {PAIR_COUNTS[folder]}")
-    return problems
-
-
-def _digest_problems(path: Path, expected: str | None) -> list[str]:
-    if expected is None:
-        return [f"{path}: not a file of the dataset (not in the committed sha256 list)"]
-    try:
-        got = file_sha256(path)
-    except NotAFileError as e:
-        return [f"{path}: {e.strerror}"]
-    except OSError as e:
-        return [f"{path}: cannot be read ({e.strerror})"]
-    if got != expected:
-        return [f"{path}: sha256 {got[:12]}... differs from the committed {expected[:12]}... "
-                "(not the dataset's file; check-data --no-digests checks the content only)"]
-    return []

@@ -19,6 +19,7 @@ import torch
 
 from it2p_lite.app import cli, demo
 from it2p_lite import data as D
+from it2p_lite.app.check_data import check_data
 from it2p_lite.app.predict import MAX_LINE_BYTES, CasesError, Predictor, predict_cases
 from it2p_lite.uncertainty import ucb_map
 from it2p_lite.weights import WEIGHTS_DIR
@@ -775,7 +776,7 @@ def test_check_data_names_a_changed_file(c, capsys, change, message, more, by_co
     named = [line for line in err if message in line]
     assert len(named) == 1 and more in named[0] and named[0].startswith(f"error: {root}/")
     assert all(line.startswith("error: ") for line in err)
-    found = [p for p in D.check_data(root, digests=False) if message in p]
+    found = [p for p in check_data(root, digests=False) if message in p]
     assert len(found) == (1 if by_content else 0)
     if by_content:  # what the demo and every lesson load: refused, not listed
         with pytest.raises(D.DataError) as e:

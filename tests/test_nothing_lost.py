@@ -204,7 +204,7 @@ def test_a_pipe_in_the_dataset_folder_is_named_not_waited_on(dataset, tmp_path):
         assert r.returncode != 0
         for p in planted:
             assert f"{p}: is a named pipe (FIFO), not a file" in r.stdout + r.stderr, (extra, p)
-    for read in (D.read_image, D.load_question_file, D._read_lines, D.file_sha256):
+    for read in (D.read_image, D.load_question_file, D.read_lines, files.file_sha256):
         with pytest.raises((D.DataError, files.NotAFileError), match="named pipe"):
             read(planted[-1])
 

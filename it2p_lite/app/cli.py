@@ -202,7 +202,8 @@ def _predict(args) -> int:
 
 
 def _check_data(args) -> int:
-    problems = D.check_data(args.root, digests=args.digests)
+    from .check_data import check_data
+    problems = check_data(args.root, digests=args.digests)
     if problems:
         for p in problems[:20]:
             print(f"error: {printable(p)}", file=sys.stderr)
