@@ -6,7 +6,7 @@ import torch
 
 from it2p_lite.hourglass import ModelConfig, Text2Pickup
 from it2p_lite.fast.fused import FusedDecoder, fused_decoder
-from it2p_lite.interaction.robot import Robot
+from it2p_lite.fast.robot import FastRobot
 from it2p_lite.language import CommandBank
 from it2p_lite.uncertainty import dropout_masks, mc_dropout_heatmaps
 from it2p_lite.weights import load_t2p
@@ -28,7 +28,7 @@ def random_net(film: bool, channels: int = 8, seed: int = 0) -> Text2Pickup:
 
 
 def rows_and_masks(net, samples: int = 7):
-    """h rows as ``Robot.sample_heats`` lays them out: the MC samples of two commands, then
+    """h rows as ``FastRobot.sample_heats`` lays them out: the MC samples of two commands, then
     single rows without dropout; the masks to match."""
     w, n = CommandBank().batch(COMMANDS)
     h = net.encoder(w, n)
@@ -74,7 +74,7 @@ def test_the_robot_draws_the_same_samples_through_it():
     net = load_t2p()
     g = torch.Generator().manual_seed(2)
     im = (torch.rand(90, 120, 3, generator=g) * 255).to(torch.uint8).numpy()
-    plain, fused = Robot(net, samples=20), Robot(net, samples=20, decoder=fused_decoder(net, "float32"))
+    plain, fused = FastRobot(net, samples=20), FastRobot(net, samples=20, decoder=fused_decoder(net, "float32"))
     for r in (plain, fused):
         r.look(im)
     a, b = plain.sample_heat(COMMANDS[0]), fused.sample_heat(COMMANDS[0])
@@ -95,7 +95,7 @@ def test_bfloat16_robot_keeps_the_extended_maps_in_float32_and_redoes_close_call
         def __call__(self, *args):
             return False
 
-    plain, fast = Robot(net, samples=20), Robot(net, samples=20, early_stop=Never(), decoder=fused_decoder(net, "bfloat16"))
+    plain, fast = FastRobot(net, samples=20), FastRobot(net, samples=20, early_stop=Never(), decoder=fused_decoder(net, "bfloat16"))
     assert fast.decoder.dtype == torch.bfloat16 and fast.exact_decoder.dtype == torch.float32
     for r in (plain, fast):
         r.look(im)

@@ -1,4 +1,4 @@
-"""The fast turn (``fast.quick``, ``Robot.sample_heat``): the same MC samples as the
+"""The fast turn (``fast.quick``, ``FastRobot.sample_heat``): the same MC samples as the
 lessons' path, an early stop only when its rule says so, and the agreement check."""
 import json
 import math
@@ -9,6 +9,7 @@ import torch
 from it2p_lite import data as D
 from it2p_lite.interaction import maps as M
 from it2p_lite.fast.quick import QuickStop, pixel_z, question_lead
+from it2p_lite.fast.robot import FastRobot
 from it2p_lite.interaction.robot import Robot
 from it2p_lite.uncertainty import dropout_masks, mc_dropout_heatmaps, mean_and_std
 from it2p_lite.weights import load_t2p
@@ -59,7 +60,7 @@ def test_dropout_masks_are_the_draws_of_mc_dropout(t2p):
 
 
 def test_sample_heat_gives_the_lessons_maps(t2p, image):
-    exact, never = Robot(t2p, samples=30), Robot(t2p, samples=30, early_stop=Always(False))
+    exact, never = Robot(t2p, samples=30), FastRobot(t2p, samples=30, early_stop=Always(False))
     for r in (exact, never):
         r.look(image)
     a, b = exact.heatmaps(COMMAND), never.heatmaps(COMMAND)
@@ -76,7 +77,7 @@ def test_sample_heat_gives_the_lessons_maps(t2p, image):
 
 
 def test_early_stop_keeps_the_first_samples(t2p, image):
-    r = Robot(t2p, samples=30, early_stop=Always(True, first=5))
+    r = FastRobot(t2p, samples=30, early_stop=Always(True, first=5))
     r.look(image)
     m_p, m_u = r.heatmaps(COMMAND)
     assert r.samples_used == 5
@@ -87,15 +88,15 @@ def test_early_stop_keeps_the_first_samples(t2p, image):
 
 
 def test_the_fast_turn_leaves_out_only_maps_no_decision_reads(t2p, image):
-    """``Robot(augmented_rows=grounded.rows_read)``: the command's own row and the rows of
+    """``FastRobot(augmented_rows=grounded.rows_read)``: the command's own row and the rows of
     the questions that repeat it are not computed (NaN), the others are the full robot's;
     the grounded logits agree on every allowed question (-inf on the rest), so act-or-ask
     and the ranking are the same; asking for every row fills the rest in."""
     from it2p_lite.interaction.ask_or_act import act_score
     from it2p_lite.interaction.choosers import CombinedChooser, GroundedChooser
     from it2p_lite.interaction.grounded import allowed, rows_read
-    full = Robot(t2p, samples=30, early_stop=Always(False))
-    part = Robot(t2p, samples=30, early_stop=Always(False), augmented_rows=rows_read)
+    full = FastRobot(t2p, samples=30, early_stop=Always(False))
+    part = FastRobot(t2p, samples=30, early_stop=Always(False), augmented_rows=rows_read)
     for r in (full, part):
         r.look(image)
         r.heatmaps(COMMAND)
@@ -121,8 +122,8 @@ def test_the_fast_turn_leaves_out_only_maps_no_decision_reads(t2p, image):
     assert part.augmented_maps(COMMAND) is every
     assert GroundedChooser().scores(part, COMMAND, *part.heatmaps(COMMAND)).isfinite().all()
     with pytest.raises(TypeError, match="augmented_rows must be None or a function"):
-        Robot(t2p, augmented_rows=[True] * 15)
-    short = Robot(t2p, samples=30, early_stop=Always(False), augmented_rows=lambda c, v: [True] * 3)
+        FastRobot(t2p, augmented_rows=[True] * 15)
+    short = FastRobot(t2p, samples=30, early_stop=Always(False), augmented_rows=lambda c, v: [True] * 3)
     short.look(image)
     with pytest.raises(ValueError, match=r"augmented_rows gave \(3,\) rows for .*expected \(15,\)"):
         short.heatmaps(COMMAND)
@@ -152,7 +153,7 @@ def test_quick_stop_refuses_a_policy_it_cannot_read(t2p, image):
     from it2p_lite.interaction.choosers import LookaheadChooser
     from it2p_lite.interaction.policy import one_question
     rule = QuickStop(one_question(LookaheadChooser()), first=5)
-    r = Robot(t2p, samples=30, early_stop=rule)
+    r = FastRobot(t2p, samples=30, early_stop=rule)
     r.look(image)
     r.heatmaps(COMMAND)
     assert r.samples_used == 30

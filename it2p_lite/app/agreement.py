@@ -20,6 +20,7 @@ from ..interaction.grounded import rows_read
 from ..interaction.policy import shipped_policy
 from ..fast.fused import fused_decoder
 from ..fast.quick import FIRST_SAMPLES, QuickStop
+from ..fast.robot import FastRobot
 from ..interaction.robot import Robot
 
 
@@ -46,14 +47,14 @@ def agreement(ds: D.Dataset | None = None, cases=None, first: int = FIRST_SAMPLE
               rows: bool = True, t2p=None, fused: str | None = "float32") -> dict:
     """Agreement (%) of the fast turn with the T = 100 float32 path on ``cases`` (default
     all 1,259), the rows both ways (points) and their change; ``first``: the rule's K;
-    ``fused``: the fast turn's top-down path (``Robot``'s, as ``predict`` runs it)."""
+    ``fused``: the fast turn's top-down path (``FastRobot``'s, as ``predict`` runs it)."""
     ds = ds or D.load_dataset()
     cases = ask_or_act_cases(ds) if cases is None else cases
     ref_policy, fast_policy = shipped_policy(), shipped_policy()
     reference = Robot(t2p)
-    fast = Robot(reference.t2p, early_stop=QuickStop(fast_policy, first=first),
-                 decoder=None if fused is None else fused_decoder(reference.t2p, fused),
-                 augmented_rows=rows_read)
+    fast = FastRobot(reference.t2p, early_stop=QuickStop(fast_policy, first=first),
+                     decoder=None if fused is None else fused_decoder(reference.t2p, fused),
+                     augmented_rows=rows_read)
     t0 = time.perf_counter()
     ref = decisions(reference, ref_policy, ds, cases)
     t_ref = time.perf_counter() - t0

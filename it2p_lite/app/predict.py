@@ -36,7 +36,7 @@ from ..interaction.grounded import rows_read
 from ..interaction.policy import Policy, pick_text, shipped_policy
 from ..fast.fused import fused_decoder
 from ..fast.quick import QuickStop
-from ..interaction.robot import Robot
+from ..fast.robot import FastRobot
 from ..uncertainty import MAX_SAMPLES, T_SAMPLES
 from ..vocabulary import PAPER, Vocabulary
 from ..weights import load_t2p
@@ -69,10 +69,10 @@ class Predictor:
         self.policy = shipped_policy() if policy == "shipped" else policy
         early = QuickStop(self.policy) if quick and self.policy is not None else None
         model = model if model is not None else load_t2p()
-        self.robot = Robot(model, samples=samples, seed=seed, vocabulary=vocabulary,
-                           maps_kept=BATCH_LINES, early_stop=early,
-                           decoder=fused_decoder(model, fused) if quick and fused else None,
-                           augmented_rows=rows_read if quick else None)
+        self.robot = FastRobot(model, samples=samples, seed=seed, vocabulary=vocabulary,
+                               maps_kept=BATCH_LINES, early_stop=early,
+                               decoder=fused_decoder(model, fused) if quick and fused else None,
+                               augmented_rows=rows_read if quick else None)
         self.model = self.robot.t2p
         self.samples, self.seed = samples, seed
         self._last = None  # the command of the last ``heatmaps`` call
@@ -110,7 +110,7 @@ class Predictor:
 
     def prepare(self, image, commands: list[str]) -> None:
         """Compute the maps of several commands on one image in one batched pass, for the
-        ``predict`` calls that follow (``Robot.prepare``); errors are left to those calls."""
+        ``predict`` calls that follow (``FastRobot.prepare``); errors are left to those calls."""
         try:
             im = self._read(image) if isinstance(image, (str, os.PathLike)) else D.to_rgb_uint8(image)
         except (D.DataError, TypeError, ValueError):

@@ -33,7 +33,7 @@ def bfloat16_is_fast() -> bool:
         return False
 
 
-FUSED = ("float32", "bfloat16")  #: the names ``fused_decoder`` takes (``Robot(decoder=...)``)
+FUSED = ("float32", "bfloat16")  #: the names ``fused_decoder`` takes (``robot.FastRobot(decoder=...)``)
 
 
 def fused_decoder(model, name: str) -> "FusedDecoder":

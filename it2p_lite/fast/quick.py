@@ -63,7 +63,7 @@ def question_lead(scores: torch.Tensor, command: str, vocabulary) -> float:
 
 
 class QuickStop:
-    """The early-stop rule of ``Robot(early_stop=...)`` for ``policy`` (module docstring);
+    """The early-stop rule of ``robot.FastRobot(early_stop=...)`` for ``policy`` (module docstring);
     a policy whose stop or chooser it cannot read (no ``scores``) always gets all T."""
 
     def __init__(self, policy: Policy, first: int = FIRST_SAMPLES, pixel: float = PIXEL_Z,

@@ -86,7 +86,7 @@ class GroundedChooser:
     """The grounded chooser's logits (n_q,): F_T's maps of the command with each question's
     words (one batch) and of the canonical commands (once per image) turned into features
     (``grounded.question_features``) and scored by ``GroundedNet``; -inf for a question
-    whose map the robot left out (``Robot(augmented_rows=grounded.rows_read)``: only
+    whose map the robot left out (``FastRobot(augmented_rows=grounded.rows_read)``: only
     questions that repeat the command, which no decision reads). The last results are kept
     (``_Kept``)."""
     name = "grounded"
