@@ -33,7 +33,7 @@ LAYERS = (
     "interaction.ask_or_act", "interaction.impossible", "interaction.exclusion", "interaction.policy",
     "interaction.loop", "interaction.negation_cases",
     "interaction.evaluation", "interaction.panel",
-    "fast.fused", "fast.quick", "fast.robot",  # predict's and bench's fast path
+    "fast.fused", "fast.early_stop", "fast.robot",  # predict's and bench's fast path
     "pick.kinematics", "pick.server", "pick.page", "pick.scene",  # 08
     "training.configs", "training.distributed", "training.map_cache", "training.calibration",
     "training.tasks", "training.loop",

@@ -107,7 +107,7 @@ BROWSER_FILES = ("test_panel_browser.py", "test_scene.py", "test_site.py")
 #: grading whole classes, training, subprocesses of the command line, every notebook.
 SLOW_FILES = ("test_assignments.py", "test_hostile_class.py", "test_train_scale.py", "test_distributed.py",
               "test_kill_resume.py", "test_demo.py", "test_streaming.py", "test_wheel.py", "test_cli.py",
-              "test_panel_browser.py", "test_quick.py", "test_site.py")
+              "test_panel_browser.py", "test_early_stop.py", "test_site.py")
 
 
 def pytest_collection_modifyitems(config, items):

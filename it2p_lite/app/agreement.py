@@ -1,4 +1,4 @@
-"""``python -m it2p_lite bench --agreement``: do the fast turn's decisions (``fast.quick``:
+"""``python -m it2p_lite bench --agreement``: do the fast turn's decisions (``fast.early_stop``:
 fewer MC samples when they settle the turn, F_T's top-down rows in shared batches, folded
 ``fast.fused``, in float32 or bfloat16) agree
 with the lessons' path (all T = 100 samples, float32, ``uncertainty.mc_dropout_heatmaps``)?
@@ -19,7 +19,7 @@ from ..interaction.evaluation import ask_or_act_cases, ask_or_act_row
 from ..interaction.grounded import rows_read
 from ..interaction.policy import shipped_policy
 from ..fast.fused import fused_decoder
-from ..fast.quick import FIRST_SAMPLES, QuickStop
+from ..fast.early_stop import FIRST_SAMPLES, EarlyStop
 from ..fast.robot import FastRobot
 from ..interaction.robot import Robot
 
@@ -52,7 +52,7 @@ def agreement(ds: D.Dataset | None = None, cases=None, first: int = FIRST_SAMPLE
     cases = ask_or_act_cases(ds) if cases is None else cases
     ref_policy, fast_policy = shipped_policy(), shipped_policy()
     reference = Robot(t2p)
-    fast = FastRobot(reference.t2p, early_stop=QuickStop(fast_policy, first=first),
+    fast = FastRobot(reference.t2p, early_stop=EarlyStop(fast_policy, first=first),
                      decoder=None if fused is None else fused_decoder(reference.t2p, fused),
                      augmented_rows=rows_read)
     t0 = time.perf_counter()

@@ -70,7 +70,7 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
     """p50 and p90 (ms) over ``repeats`` timed rounds after ``warmup`` untimed ones, all in one
     run, each round timing each of: the paper's way (T full forward passes of F_T one after
     another, dropout on, then M_p's argmax), our turn (M_p and M_u of eqs. 3-5 and the argmax;
-    ``fast.quick``'s early stop, F_T's top-down rows batched and folded,
+    ``fast.early_stop``'s early stop, F_T's top-down rows batched and folded,
     ``fast.fused`` in ``fused``) and our turn with the policy's question (act or
     ask, and the question ranking of F_Q x grounded), and both of ours on the lessons' path
     (all T samples, ``mc_dropout_heatmaps``). Our turns are on a scene already seen (its
@@ -80,7 +80,7 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
     from ..interaction.maps import canonical_commands
     from .predict import Predictor
     im = D.read_image(D.find_data_root() / "train_img" / f"{image:04d}.jpg")
-    fast, exact = Predictor(samples=samples, fused=fused), Predictor(samples=samples, quick=False)
+    fast, exact = Predictor(samples=samples, fused=fused), Predictor(samples=samples, fast=False)
     model = fast.model
     fast.robot.look(im)
     x, (w, n) = fast.robot.image_tensor(model.config.input_size), fast.robot.words(command)
@@ -160,7 +160,7 @@ def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2,
         wall = time.perf_counter() - t0
         with open(out) as f:
             new = [json.loads(line) for line in f]
-    old_pred = Predictor(samples=samples, quick=False)
+    old_pred = Predictor(samples=samples, fast=False)
     t0 = time.perf_counter()
     old = []
     for image, text, _x, _y in cases:  # today's: each line on its own

@@ -9,7 +9,7 @@ gives one output line, in order: ``{"x": column, "y": row, "questions": [labels,
 back); the robot's policy (``interaction.policy.shipped_policy`` by default) ranks the
 questions and decides (``Policy.decide``). M_p and M_u
 come from the first of the T samples when they settle the pick, act-or-ask and the question
-(``fast.quick``; ``quick=False``: always all T). Lines are read (at most
+(``fast.early_stop``; ``fast=False``: always all T). Lines are read (at most
 ``MAX_LINE_BYTES`` each) in micro-batches of ``BATCH_LINES`` and written in order; lines of
 the same image share its decode and F_T's bottom-up pass, and memory stays flat on any
 file size. The lines go to ``OUT.partial`` beside OUT, renamed over OUT when every line is
@@ -35,7 +35,7 @@ from ..interaction.exclusion import hear
 from ..interaction.grounded import rows_read
 from ..interaction.policy import Policy, pick_text, shipped_policy
 from ..fast.fused import fused_decoder
-from ..fast.quick import QuickStop
+from ..fast.early_stop import EarlyStop
 from ..fast.robot import FastRobot
 from ..uncertainty import MAX_SAMPLES, T_SAMPLES
 from ..vocabulary import PAPER, Vocabulary
@@ -53,26 +53,26 @@ class CasesError(ValueError):
 
 class Predictor:
     """The robot on single images: ``Predictor().predict(image, command)``; ``policy``
-    ranks the questions (default: the shipped policy; None: no questions). ``quick``: stop
-    MC sampling early when the policy's decisions are settled (``fast.quick``), and
+    ranks the questions (default: the shipped policy; None: no questions). ``fast``: stop
+    MC sampling early when the policy's decisions are settled (``fast.early_stop``), and
     run the top-down rows folded (``fast.fused``; ``fused``: ``"float32"``, the
     same maps, or ``"bfloat16"``, faster where the CPU has it, ``bench --agreement`` says
     how close)."""
 
     def __init__(self, model=None, samples: int = T_SAMPLES, seed: int = 0,
                  policy: Policy | None | str = "shipped", vocabulary: Vocabulary = PAPER,
-                 quick: bool = True, fused: str = "float32"):
+                 fast: bool = True, fused: str = "float32"):
         if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
             raise ValueError(f"samples must be a positive integer, got {samples!r}")
         if samples > MAX_SAMPLES:
             raise ValueError(f"samples must be at most {MAX_SAMPLES}, got {samples}")
         self.policy = shipped_policy() if policy == "shipped" else policy
-        early = QuickStop(self.policy) if quick and self.policy is not None else None
+        early = EarlyStop(self.policy) if fast and self.policy is not None else None
         model = model if model is not None else load_t2p()
         self.robot = FastRobot(model, samples=samples, seed=seed, vocabulary=vocabulary,
                                maps_kept=BATCH_LINES, early_stop=early,
-                               decoder=fused_decoder(model, fused) if quick and fused else None,
-                               augmented_rows=rows_read if quick else None)
+                               decoder=fused_decoder(model, fused) if fast and fused else None,
+                               augmented_rows=rows_read if fast else None)
         self.model = self.robot.t2p
         self.samples, self.seed = samples, seed
         self._last = None  # the command of the last ``heatmaps`` call

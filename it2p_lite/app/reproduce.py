@@ -56,7 +56,7 @@ def table(ds: D.Dataset, samples: int = 100, level: float = 0.98, figures: Path 
             f"from {res.n_calibration} commands of held-out training images "
             f"for a {100 * res.level:.0f}% level; asked on {res.asked_ambiguous} of "
             f"{res.n_ambiguous} ambiguous cases and {res.asked_unambiguous} of "
-            f"{res.n_unambiguous} unambiguous commands ({100 * res.needless_rate:.1f}% needless); "
+            f"{res.n_unambiguous} unambiguous commands ({res.needless_rate:.1f}% needless); "
             f"{res.acted_wrong} of the {res.n} cases picked without asking missed "
             f"({100 * res.acted_wrong / res.n:.2f}%, the level allows {100 * (1 - res.level):.0f}%).")
         points = ask_or_act_curve(robot, ds, policy.chooser, grounded, calibration)

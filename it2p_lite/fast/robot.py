@@ -25,7 +25,7 @@ class FastRobot(Robot):
     ``early_stop``: None (all T samples), or a rule ``early_stop(robot, command, M_p, M_u,
     samples)`` -> bool (``samples``: the first samples' heatmaps) with an int ``first``: M_p
     and M_u come from the first ``first`` samples when it says the policy's decisions would
-    not change with all T (``quick.QuickStop``), else from all T, in ``sample_heat``'s batches.
+    not change with all T (``early_stop.EarlyStop``), else from all T, in ``sample_heat``'s batches.
 
     ``decoder``: None (``t2p.decode``), or a function ``decoder(feats, h, masks)`` ->
     heatmaps with a ``dtype`` and a ``float32()`` copy that ``sample_heat`` runs the top-down

@@ -79,7 +79,8 @@ class AskOrActResult:
 
     @property
     def needless_rate(self) -> float:
-        return self.asked_unambiguous / max(1, self.n_unambiguous)
+        """Questions asked of unambiguous commands, % (every ``*_rate`` is a percent)."""
+        return 100.0 * self.asked_unambiguous / max(1, self.n_unambiguous)
 
 
 def evaluate_ask_or_act(robot, ds: D.Dataset, policy: Policy, cases=None, level: float = LEVEL,
@@ -277,7 +278,8 @@ class TruthfulRow:
 
     @property
     def needless_rate(self) -> float:
-        return self.asked_unambiguous / max(1, self.n_unambiguous)
+        """Questions asked of unambiguous commands, % (every ``*_rate`` is a percent)."""
+        return 100.0 * self.asked_unambiguous / max(1, self.n_unambiguous)
 
 
 def truthful_policies(fq: FQChooser, grounded: GroundedChooser, tau: float,
@@ -322,6 +324,6 @@ def format_truthful(rows: list[TruthfulRow]) -> str:
     for r in rows:
         lines.append(f"{TRUTHFUL_NAMES.get((r.system, r.cases), r.system + ', ' + r.cases):40s} "
                      f"{f'all {r.n} ({r.n_ambiguous} ambiguous)':28s} {r.accuracy:7.2f}%  "
-                     f"{r.questions_ambiguous:6.2f}  {100 * r.needless_rate:7.2f}%  "
+                     f"{r.questions_ambiguous:6.2f}  {r.needless_rate:7.2f}%  "
                      f"{r.refused_commands:7d}")
     return "\n".join(lines)

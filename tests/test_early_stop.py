@@ -1,4 +1,4 @@
-"""The fast turn (``fast.quick``, ``FastRobot.sample_heat``): the same MC samples as the
+"""The fast turn (``fast.early_stop``, ``FastRobot.sample_heat``): the same MC samples as the
 lessons' path, an early stop only when its rule says so, and the agreement check."""
 import json
 import math
@@ -8,7 +8,7 @@ import torch
 
 from it2p_lite import data as D
 from it2p_lite.interaction import maps as M
-from it2p_lite.fast.quick import QuickStop, pixel_z, question_lead
+from it2p_lite.fast.early_stop import EarlyStop, pixel_z, question_lead
 from it2p_lite.fast.robot import FastRobot
 from it2p_lite.interaction.robot import Robot
 from it2p_lite.uncertainty import dropout_masks, mc_dropout_heatmaps, mean_and_std
@@ -149,16 +149,16 @@ def test_question_lead_skips_questions_that_repeat_the_command():
     assert question_lead(s, "pick up the block", PAPER) == pytest.approx(7.0)
 
 
-def test_quick_stop_refuses_a_policy_it_cannot_read(t2p, image):
+def test_the_early_stop_refuses_a_policy_it_cannot_read(t2p, image):
     from it2p_lite.interaction.choosers import LookaheadChooser
     from it2p_lite.interaction.policy import one_question
-    rule = QuickStop(one_question(LookaheadChooser()), first=5)
+    rule = EarlyStop(one_question(LookaheadChooser()), first=5)
     r = FastRobot(t2p, samples=30, early_stop=rule)
     r.look(image)
     r.heatmaps(COMMAND)
     assert r.samples_used == 30
     with pytest.raises(ValueError, match="first"):
-        QuickStop(rule.policy, first=0)
+        EarlyStop(rule.policy, first=0)
 
 
 def test_near_peak_is_the_distance_rule():

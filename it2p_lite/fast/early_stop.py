@@ -6,7 +6,7 @@ policy's three decisions stand clear of what the rest could change:
   difference between the K-sample and the T-sample means of (sample at the argmax - sample
   at the cell): std over the K samples x sqrt(1/K - 1/T);
 - act or ask: ask-or-act's ``act_score`` lies ``ACT_MARGIN`` or more from its threshold tau;
-- the question: the chooser's best allowed question leads the next by ``QUESTION_MARGIN``.
+- the question: the chooser's best allowed question leads the next by ``QUESTION_LEAD``.
 
 Otherwise it draws the other T - K samples (the same masks: the maps are then exactly the
 T-sample ones). ``python -m it2p_lite bench --agreement`` checks the decisions against T = 100
@@ -30,7 +30,7 @@ FIRST_SAMPLES = 25    #: K, the samples drawn first
 # early with 4 / 2 / 1 decisions unlike T = 100's.
 PIXEL_Z = 3.0         #: standard errors by which M_p's argmax must lead every other cell
 ACT_MARGIN = 0.3      #: |act_score - tau| needed to trust act-or-ask
-QUESTION_MARGIN = 1.0  #: lead (log-probability) of the best allowed question over the next
+QUESTION_LEAD = 1.0  #: lead (log-probability) of the best allowed question over the next
 
 
 def pixel_z(heat: torch.Tensor, samples: int) -> float:
@@ -62,12 +62,12 @@ def question_lead(scores: torch.Tensor, command: str, vocabulary) -> float:
     return float(top2[0] - top2[1])
 
 
-class QuickStop:
+class EarlyStop:
     """The early-stop rule of ``robot.FastRobot(early_stop=...)`` for ``policy`` (module docstring);
     a policy whose stop or chooser it cannot read (no ``scores``) always gets all T."""
 
     def __init__(self, policy: Policy, first: int = FIRST_SAMPLES, pixel: float = PIXEL_Z,
-                 act: float = ACT_MARGIN, question: float = QUESTION_MARGIN):
+                 act: float = ACT_MARGIN, question: float = QUESTION_LEAD):
         if not isinstance(first, int) or first < 1:
             raise ValueError(f"first must be a positive whole number, got {first!r}")
         self.policy, self.first = policy, first
@@ -95,5 +95,5 @@ class QuickStop:
         return m["pixel"] >= self.pixel and m["act"] >= self.act and m["question"] >= self.question
 
     def __repr__(self) -> str:
-        return (f"QuickStop(first={self.first}, pixel={self.pixel}, act={self.act}, "
+        return (f"EarlyStop(first={self.first}, pixel={self.pixel}, act={self.act}, "
                 f"question={self.question})")
