@@ -4,7 +4,7 @@ import torch
 
 from it2p_lite import data as D
 from it2p_lite.evaluate import Row, format_table
-from it2p_lite.interaction import ask_or_act as A
+from it2p_lite.interaction import ask_or_act as ask_or_act_module
 from it2p_lite.interaction.choosers import CombinedChooser, FQChooser, GroundedChooser, load_grounded
 from it2p_lite.interaction.evaluation import (ask_or_act_cases, ask_or_act_curve, curve_table,
                                               evaluate_ask_or_act, interactive_rows, plot_curve,
@@ -25,7 +25,7 @@ def test_conformal_threshold_matches_brute_force(seed):
     scores = np.round(rng.random(n), int(rng.integers(1, 4)))  # ties too
     wrong = rng.random(n) < scores * rng.random()               # confident ones are right
     for level in (0.5, 0.8, 0.9, 0.98):
-        assert A.conformal_threshold(scores, wrong, level) == brute_force_threshold(scores, wrong, level)
+        assert ask_or_act_module.conformal_threshold(scores, wrong, level) == brute_force_threshold(scores, wrong, level)
 
 
 def test_threshold_keeps_the_risk_below_the_level_on_fresh_draws():
@@ -35,7 +35,7 @@ def test_threshold_keeps_the_risk_below_the_level_on_fresh_draws():
         return s, rng.random(n) < s ** 3
     risks = []
     for _ in range(200):
-        tau = A.conformal_threshold(*draw(300), level=0.9)
+        tau = ask_or_act_module.conformal_threshold(*draw(300), level=0.9)
         s, w = draw(2000)
         risks.append(np.mean((s <= tau) & w))
     assert np.mean(risks) <= 0.1  # the guarantee holds on average over calibration sets
@@ -43,23 +43,23 @@ def test_threshold_keeps_the_risk_below_the_level_on_fresh_draws():
 
 
 def test_threshold_edge_cases():
-    assert A.conformal_threshold([0.1, 0.2], [True, True], 0.9) == -np.inf
-    assert A.conformal_threshold(np.linspace(0, 1, 200), np.zeros(200, bool), 0.98) == 1.0
+    assert ask_or_act_module.conformal_threshold([0.1, 0.2], [True, True], 0.9) == -np.inf
+    assert ask_or_act_module.conformal_threshold(np.linspace(0, 1, 200), np.zeros(200, bool), 0.98) == 1.0
     for bad in (dict(scores=[], wrong=[]), dict(scores=[0.1], wrong=[True, False])):
         with pytest.raises(ValueError, match="same"):
-            A.conformal_threshold(bad["scores"], bad["wrong"])
+            ask_or_act_module.conformal_threshold(bad["scores"], bad["wrong"])
     with pytest.raises(ValueError, match="level"):
-        A.conformal_threshold([0.1], [False], 1.0)
+        ask_or_act_module.conformal_threshold([0.1], [False], 1.0)
 
 
 def test_act_score_is_one_minus_the_chance_of_this_among_allowed_questions():
     logits = torch.zeros(15)
-    assert abs(A.act_score(logits, "pick up the block") - 14 / 15) < 1e-6
+    assert abs(ask_or_act_module.act_score(logits, "pick up the block") - 14 / 15) < 1e-6
     logits[0] = 20.0
-    assert A.act_score(logits, "pick up the block") < 1e-6
+    assert ask_or_act_module.act_score(logits, "pick up the block") < 1e-6
     logits = torch.zeros(15)
     logits[D.QUESTIONS.index("red")] = 50.0  # a question the command repeats does not count
-    assert abs(A.act_score(logits, "pick up the red block") - 13 / 14) < 1e-6
+    assert abs(ask_or_act_module.act_score(logits, "pick up the red block") - 13 / 14) < 1e-6
 
 
 def test_calibration_defaults_to_the_images_the_chooser_never_saw(dataset):
@@ -75,7 +75,7 @@ def test_calibration_uses_training_images_in_the_test_mixture(dataset):
                           progress=False)
     share = cal.ambiguous.mean()
     assert len(cal.scores) == len(cal.wrong) == len(cal.ambiguous) > 10
-    assert abs(share - A.AMBIGUOUS_SHARE) < 0.1 and cal.wrong[cal.ambiguous].all()
+    assert abs(share - ask_or_act_module.AMBIGUOUS_SHARE) < 0.1 and cal.wrong[cal.ambiguous].all()
     assert np.mean(cal.scores[cal.ambiguous]) > np.mean(cal.scores[~cal.ambiguous])
 
 
@@ -121,7 +121,7 @@ def test_table_rows_on_a_few_cases_count_questions_and_refusals(dataset):
     for r in rows:
         assert r.n == 6 and 0 <= r.hits <= 6 and 0 <= r.refused <= 6
     assert rows[0].questions == rows[1].questions == 1.0 and rows[2].questions <= 3
-    always_act = A.CalibratedStop(grounded, np.inf)
+    always_act = ask_or_act_module.CalibratedStop(grounded, np.inf)
     assert always_act(robot, cases[0].text, *robot.heatmaps(cases[0].text))
     assert "ask or act" in format_table(rows + [Row("ask-or-act", "all", 4, 3, 0.5, 1)])
 
@@ -136,8 +136,8 @@ def test_the_curve_equals_ask_or_act_played_at_each_levels_threshold(dataset, tm
     scores = []
     for c, _, _ in cases:
         robot.look(dataset.image(c.image))
-        scores.append(A.act_score(grounded.scores(robot, c.text, *robot.heatmaps(c.text)), c.text))
-    cal = A.Calibration(np.array(scores), np.array([amb for *_, amb in cases]),
+        scores.append(ask_or_act_module.act_score(grounded.scores(robot, c.text, *robot.heatmaps(c.text)), c.text))
+    cal = ask_or_act_module.Calibration(np.array(scores), np.array([amb for *_, amb in cases]),
                         np.array([amb for *_, amb in cases]))
     points = ask_or_act_curve(robot, dataset, chooser, grounded, cal, levels=(0.5, 0.8, 0.95),
                               cases=cases)
@@ -165,7 +165,7 @@ def test_the_conformal_threshold_agrees_with_mapie(dataset, level):
         lambdas = np.unique(scores)
         risks = (wrong[:, None] & (scores[:, None] <= lambdas[None, :])).astype(float)
         _, r_hat_plus = get_r_hat_plus(risks, lambdas, "crc", None, None, None)
-        ours = A.conformal_threshold(scores, wrong, level)
+        ours = ask_or_act_module.conformal_threshold(scores, wrong, level)
         if (r_hat_plus > 1 - level + 1e-12).all():  # no safe parameter: MAPIE returns its edge
             assert ours == -np.inf
             continue

@@ -198,9 +198,9 @@ def test_bench_agreement_and_predict_cli(dataset):
 def test_the_state_cache_never_loses_what_a_call_needs(monkeypatch):
     """More distinct commands in one call than the cache keeps, and hits that must refresh
     (issue 30: a long cases file ended in KeyError in ``Robot.states``)."""
-    from it2p_lite.interaction import robot as R
+    from it2p_lite.interaction import robot as robot_module
     robot = Robot(samples=2)
-    monkeypatch.setattr(R, "STATES_KEPT", 3)
+    monkeypatch.setattr(robot_module, "STATES_KEPT", 3)
     commands = [f"pick up the {c} block" for c in ("red", "yellow", "green", "blue", "purple")]
     many = robot.states(commands + commands[:2])
     assert many.shape[0] == 7 and len(robot._states) == 3

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from it2p_lite import data as D
-from it2p_lite.interaction import grounded as G
+from it2p_lite.interaction import grounded as grounded_module
 from it2p_lite.interaction.choosers import CombinedChooser, GroundedChooser
 from it2p_lite.interaction.maps import LABELS
 from it2p_lite.interaction.policy import one_question
@@ -25,10 +25,10 @@ def test_features_say_which_question_resolves_and_which_block_is_a_candidate():
     k = {q: j for j, q in enumerate(LABELS)}
     aug = torch.stack([m_p] + [one if q == "red" else flat for q in LABELS])
     canon = torch.stack([one if q == "red" else far if q == "blue" else flat for q in LABELS])
-    f, g = G.question_features("pick up the upper block", m_p, m_u, aug, canon)
-    assert f.shape == (15, len(G.PER_QUESTION)) and g.shape == (len(G.PER_COMMAND),)
+    f, g = grounded_module.question_features("pick up the upper block", m_p, m_u, aug, canon)
+    assert f.shape == (15, len(grounded_module.PER_QUESTION)) and g.shape == (len(grounded_module.PER_COMMAND),)
     red, blue = 1 + k["red"], 1 + k["blue"]
-    col = {n: j for j, n in enumerate(G.PER_QUESTION)}
+    col = {n: j for j, n in enumerate(grounded_module.PER_QUESTION)}
     # "red": one block, a candidate (half of M_p, of which a third lies within 20 px of a peak)
     assert f[red, col["resolves"]] > 0.9 and f[red, col["agrees"]] > 0.12
     assert f[blue, col["exists"]] > 0.9 and f[blue, col["overlaps"]] < 0.01  # a blue block elsewhere
@@ -41,7 +41,7 @@ def test_features_say_which_question_resolves_and_which_block_is_a_candidate():
 def test_combined_scores_never_rank_a_repeating_question_first():
     v = torch.zeros(15)
     v[D.QUESTIONS.index("upper")] = 9
-    s = G.combined_scores(v, torch.zeros(15), "pick up the upper block")
+    s = grounded_module.combined_scores(v, torch.zeros(15), "pick up the upper block")
     assert torch.isinf(s[D.QUESTIONS.index("upper")]) and s.argmax() != D.QUESTIONS.index("upper")
 
 
@@ -85,17 +85,17 @@ def test_canonical_features_follow_an_in_place_change_and_allowed_is_a_copy():
     flat = torch.full((64, 64), 0.1)
     aug = torch.stack([m_p] + [flat for _ in LABELS])
     canon = torch.stack([flat for _ in LABELS])
-    col = G.PER_QUESTION.index("exists")
-    before, _ = G.question_features("pick up the upper block", m_p, m_u, aug, canon)
+    col = grounded_module.PER_QUESTION.index("exists")
+    before, _ = grounded_module.question_features("pick up the upper block", m_p, m_u, aug, canon)
     canon[LABELS.index("red")] = one  # the same tensor, changed in place: no stale features
-    after, _ = G.question_features("pick up the upper block", m_p, m_u, aug, canon)
+    after, _ = grounded_module.question_features("pick up the upper block", m_p, m_u, aug, canon)
     red = 1 + LABELS.index("red")
     assert before[red, col] < 0.5 < after[red, col]
-    want = G.allowed("pick up the upper block")
+    want = grounded_module.allowed("pick up the upper block")
     assert int(want.sum()) == 12  # not "upper", "upper right", "upper left"
-    ok = G.allowed("pick up the upper block")
+    ok = grounded_module.allowed("pick up the upper block")
     ok[:] = False  # a caller's change does not reach the next call
-    assert torch.equal(G.allowed("pick up the upper block"), want)
+    assert torch.equal(grounded_module.allowed("pick up the upper block"), want)
 
 
 def test_choosers_keep_the_scores_of_several_commands():

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from it2p_lite import data as D
-from it2p_lite.interaction import lookahead as G
+from it2p_lite.interaction import lookahead
 from it2p_lite.interaction.loop import play as play_case
 from it2p_lite.interaction.maps import augmented_heatmaps, peak_share
 from it2p_lite.interaction.policy import ConfidentStop, Policy, confident, multi_turn
@@ -22,7 +22,7 @@ def test_lookahead_never_proposes_a_repeated_word(dataset, robot):
     robot.look(dataset.image(15))
     for command in ("pick up the upper block", "pick up the left green block",
                     "pick up the block on the upper right", "pick up the block which color is red"):
-        ranked = G.lookahead(robot, command).ranked()
+        ranked = lookahead.lookahead(robot, command).ranked()
         assert ranked and "this" in ranked
         assert not [q for q in ranked if repeats(q, command)], command
         assert set(ranked) <= set(D.QUESTIONS) and len(set(ranked)) == len(ranked)
@@ -33,18 +33,18 @@ def test_lookahead_prefers_this_on_an_unambiguous_command(dataset, robot):
     robot.look(dataset.image(15))
     m_p, _ = robot.heatmaps(case.text)
     assert D.is_success(*robot.point(m_p), case.x, case.y)
-    la = G.lookahead(robot, case.text)
+    la = lookahead.lookahead(robot, case.text)
     assert la.ranked()[0] == "this" and confident(*robot.heatmaps(case.text))
 
 
 def test_lookahead_asks_about_the_other_kind_on_an_ambiguous_command(dataset, robot):
     robot.look(dataset.image(15))  # "the upper block": a purple one on the left, a yellow one on the right
-    la = G.lookahead(robot, "pick up the upper block")
+    la = lookahead.lookahead(robot, "pick up the upper block")
     questions = [q for q in la.ranked() if q != "this"]
     # the command names a place, so its best question is a colour, one of the two candidates'
     assert questions[0] in ("purple", "yellow")
     # and acting now is far from sure: U(now) is near that of two blocks (0.5), not of one (0)
-    assert la.expected["this"] + G.QUESTION_MARGIN > 0.3
+    assert la.expected["this"] + lookahead.QUESTION_MARGIN > 0.3
 
 
 def test_batched_lookahead_pass_equals_one_pass_per_command(dataset, robot):

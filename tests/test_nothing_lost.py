@@ -358,8 +358,9 @@ def test_bounded_caches_past_their_bound_give_the_same_predictions(dataset, tmp_
     """A run with many more distinct commands than each bounded cache keeps (LSTM states,
     maps, augmented maps, the choosers' scores, the micro-batch) predicts what the default
     bounds predict."""
-    from it2p_lite.app import predict as P
-    from it2p_lite.interaction import choosers, robot as R
+    from it2p_lite.app import predict as predict_module
+    from it2p_lite.fast import robot as fast_robot
+    from it2p_lite.interaction import choosers, robot
     words = ["", "please", "now", "the", "block", "that", "one", "there", "here", "again"]
     ids = dataset.test_ids[:3]
     lines = [{"image": str(dataset.image_path(ids[k % 3])),
@@ -369,10 +370,10 @@ def test_bounded_caches_past_their_bound_give_the_same_predictions(dataset, tmp_
     cases = tmp_path / "IN.jsonl"
     cases.write_text("".join(json.dumps(x) + "\n" for x in lines))
     predict_cases(cases, tmp_path / "default.jsonl", predictor=Predictor(samples=4))
-    for module, name, bound in ((R, "STATES_KEPT", 3), (R, "AUGMENTED_KEPT", 2),
-                                (choosers, "SCORES_KEPT", 2), (P, "BATCH_LINES", 4)):
+    for module, name, bound in ((robot, "STATES_KEPT", 3), (fast_robot, "AUGMENTED_KEPT", 2),
+                                (choosers, "SCORES_KEPT", 2), (predict_module, "BATCH_LINES", 4)):
         monkeypatch.setattr(module, name, bound)
-    predict_cases(cases, tmp_path / "small.jsonl", predictor=P.Predictor(samples=4))
+    predict_cases(cases, tmp_path / "small.jsonl", predictor=predict_module.Predictor(samples=4))
     default, small = _whole_json_lines(tmp_path / "default.jsonl"), _whole_json_lines(tmp_path / "small.jsonl")
     assert len(default) == len(small) == 40
     for a, b in zip(default, small):

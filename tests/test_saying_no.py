@@ -6,7 +6,7 @@ import pytest
 from it2p_lite import data as D
 from it2p_lite.app.predict import Predictor
 from it2p_lite.interaction import negation_cases as N
-from it2p_lite.interaction import simulator as S
+from it2p_lite.interaction import simulator
 from it2p_lite.interaction.exclusion import colour_blocks, disk, hear, split_answers
 from it2p_lite.interaction.loop import play
 from it2p_lite.interaction.policy import shipped_policy
@@ -94,11 +94,11 @@ def test_split_answers_and_hear():
 
 def test_yes_no_person(dataset):
     case = D.SimulatorCase(15, "pick up the upper block", 44.0, 99.0, "purple", "upperleft upper left")
-    assert S.answer(case, "purple", case.text, None, mode="yesno").text == "yes"
-    assert S.answer(case, "yellow", case.text, None, mode="yesno").text == "no"
-    assert S.answer(case, "left", case.text, None, mode="yesno").text == "yes"
-    assert S.answer(case, "right", case.text, None, mode="yesno").text == "no"
-    no = S.answer(case, "this", case.text, None, pointed=(216.0, 80.0), mode="yesno")
+    assert simulator.answer(case, "purple", case.text, None, mode="yesno").text == "yes"
+    assert simulator.answer(case, "yellow", case.text, None, mode="yesno").text == "no"
+    assert simulator.answer(case, "left", case.text, None, mode="yesno").text == "yes"
+    assert simulator.answer(case, "right", case.text, None, mode="yesno").text == "no"
+    no = simulator.answer(case, "this", case.text, None, pointed=(216.0, 80.0), mode="yesno")
     assert (no.text, no.ok, no.done) == ("no", True, False)     # the dialogue goes on
 
 

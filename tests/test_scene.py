@@ -122,7 +122,7 @@ def test_browser_disconnects_do_not_freeze_the_server(srv):
 
 
 def test_server_stops_itself_when_its_parent_is_killed(tmp_path):
-    code = ("import sys, time; from it2p_lite.pick import server as S; s = S.MeshcatServer(); "
+    code = ("import sys, time; from it2p_lite.pick import server; s = server.MeshcatServer(); "
             "print(s.pid, flush=True); time.sleep(60)")
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     pid = int(parent.stdout.readline())

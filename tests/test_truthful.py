@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from it2p_lite import data as D
-from it2p_lite.interaction import simulator as S
+from it2p_lite.interaction import simulator
 from it2p_lite.interaction.choosers import FQChooser, GroundedChooser
 from it2p_lite.interaction.evaluation import (format_truthful, truthful_cases, truthful_policies,
                                               truthful_rows)
@@ -15,7 +15,7 @@ CASE = D.SimulatorCase(0, "pick up the block", 100.0, 100.0, "red", "left upperl
 
 
 def truthful(question, command="pick up the block", pointed=None):
-    return S.answer(CASE, question, command, None, pointed=pointed, mode="truthful")
+    return simulator.answer(CASE, question, command, None, pointed=pointed, mode="truthful")
 
 
 def test_colour_questions_get_the_blocks_colour():
@@ -42,7 +42,7 @@ def test_this_one_is_yes_on_the_block_meant_and_fails_the_case_elsewhere():
 def test_it_never_refuses_what_the_paper_simulator_refuses():
     command = "pick up the red block"  # "Red one?" repeats it, and "blue" is not on the list
     for q in ("red", "blue", "lowerright"):
-        paper = S.answer(CASE, q, command, ["left"], mode="paper")
+        paper = simulator.answer(CASE, q, command, ["left"], mode="paper")
         assert paper.refused
         ans = truthful(q, command)
         assert ans.ok and not ans.refused and ans.words
@@ -51,22 +51,22 @@ def test_it_never_refuses_what_the_paper_simulator_refuses():
 
 def test_bad_mode_and_missing_attributes_are_one_line_errors():
     with pytest.raises(ValueError, match="unknown simulator mode 'honest'"):
-        S.answer(CASE, "red", "pick up the block", None, mode="honest")
+        simulator.answer(CASE, "red", "pick up the block", None, mode="honest")
     with pytest.raises(ValueError, match="needs the questions valid"):
-        S.answer(CASE, "red", "pick up the block", None)
+        simulator.answer(CASE, "red", "pick up the block", None)
     bare = D.SimulatorCase(0, "pick up the block", 1.0, 1.0, "", "")
     for q in ("red", "left"):
         with pytest.raises(ValueError, match="no colour") as e:
-            S.answer(bare, q, "pick up the block", None, mode="truthful")
+            simulator.answer(bare, q, "pick up the block", None, mode="truthful")
         assert "\n" not in str(e.value)
 
 
 def test_position_words_from_the_commands_that_place_the_block():
-    assert S._place_labels("pick up the red block at the lower right corner") == ["lowerright"]
-    assert S._place_labels("pick up the top block which color is purple") == ["upper"]
-    assert S._place_labels("pick up the lower center block") == ["lower", "middle"]
-    assert S._place_labels("pick up the block between the blue block and the red block") == []
-    assert S._place_labels("pick up the red block") == []
+    assert simulator._place_labels("pick up the red block at the lower right corner") == ["lowerright"]
+    assert simulator._place_labels("pick up the top block which color is purple") == ["upper"]
+    assert simulator._place_labels("pick up the lower center block") == ["lower", "middle"]
+    assert simulator._place_labels("pick up the block between the blue block and the red block") == []
+    assert simulator._place_labels("pick up the red block") == []
 
 
 def test_position_falls_back_to_the_blocks_place_among_the_others():
@@ -74,15 +74,15 @@ def test_position_falls_back_to_the_blocks_place_among_the_others():
             D.Command(0, "pick up the blue block", 200.0, 100.0),
             D.Command(0, "pick up the green block", 100.0, 200.0)]
     ds = D.Dataset(Path("."), commands={0: cmds})
-    assert S.block_position(ds, 0, 10.0, 10.0) == "upperleft"
-    assert S.block_position(ds, 0, 200.0, 100.0) == "right"
-    assert S.block_position(ds, 0, 100.0, 200.0) == "lower"
-    assert S.unambiguous_case(ds, cmds[1]).colour == "blue"
+    assert simulator.block_position(ds, 0, 10.0, 10.0) == "upperleft"
+    assert simulator.block_position(ds, 0, 200.0, 100.0) == "right"
+    assert simulator.block_position(ds, 0, 100.0, 200.0) == "lower"
+    assert simulator.unambiguous_case(ds, cmds[1]).colour == "blue"
 
 
 def test_unambiguous_cases_of_a_real_image(dataset):
     cmd = next(c for c in dataset.commands[76] if c.text == "pick up the left purple block")
-    case = S.unambiguous_case(dataset, cmd)
+    case = simulator.unambiguous_case(dataset, cmd)
     assert case.colour == "purple" and set(case.position.split()) == {"upper", "left"}
     cases = truthful_cases(dataset)
     assert len(cases) == 1259 and sum(a for _, a in cases) == 265

@@ -119,22 +119,22 @@ class Panel:
     and the maps. Every widget's action is also a method (``go``, ``click``)."""
 
     def __init__(self, robot, ds: D.Dataset, images=None, policy: Policy | None = None):
-        import ipywidgets as W
+        import ipywidgets as widgets
         self.ds, self.conv = ds, Conversation(robot, policy)
         images = list(images if images is not None else ds.test_ids)
-        self.image_menu = W.Dropdown(options=images, value=images[0], description="image")
-        self.command_box = W.Text(value="pick up the upper block", description="command")
-        self.go_button = W.Button(description="Go")
-        self.buttons = {a: W.Button(description=a, layout=W.Layout(width="auto")) for a in ANSWERS}
-        self.log = W.Output()
-        self.view = W.Output()
+        self.image_menu = widgets.Dropdown(options=images, value=images[0], description="image")
+        self.command_box = widgets.Text(value="pick up the upper block", description="command")
+        self.go_button = widgets.Button(description="Go")
+        self.buttons = {a: widgets.Button(description=a, layout=widgets.Layout(width="auto")) for a in ANSWERS}
+        self.log = widgets.Output()
+        self.view = widgets.Output()
         self.transcript: list[str] = []
         self.go_button.on_click(lambda _b: self.go())
         for a, b in self.buttons.items():
             b.on_click(lambda _b, a=a: self.click(a))
-        self.widget = W.VBox([W.HBox([self.image_menu, self.command_box, self.go_button]),
-                              W.HBox(list(self.buttons.values()),
-                                     layout=W.Layout(flex_flow="row wrap")),
+        self.widget = widgets.VBox([widgets.HBox([self.image_menu, self.command_box, self.go_button]),
+                              widgets.HBox(list(self.buttons.values()),
+                                     layout=widgets.Layout(flex_flow="row wrap")),
                               self.view, self.log])
         self._enable(False)
 
