@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from it2p_lite import data as D
-from it2p_lite.training.configs import lesson_threads
+from it2p_lite.settings import lesson_threads
 from helpers import meshcat_servers
 
 # The tests never download: fetch-data refuses every non-local address (an explicit setting

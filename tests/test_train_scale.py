@@ -104,7 +104,8 @@ def test_question_networks_train_on_the_cpu_only(capsys, tmp_path):
 @pytest.mark.parametrize("value, expected", [("", 2), ("1", 1), (" 3 ", 3), ("0", None),
                                              ("two", None), ("-1", None)])
 def test_lesson_threads_read_it2p_threads(monkeypatch, value, expected):
-    from it2p_lite.training.configs import TrainConfig, lesson_threads
+    from it2p_lite.settings import lesson_threads
+    from it2p_lite.training.configs import TrainConfig
     monkeypatch.setenv("IT2P_THREADS", value)
     if expected is None:
         with pytest.raises(ValueError, match="IT2P_THREADS must be a whole number of at least 1"):
@@ -119,7 +120,7 @@ def test_the_suites_workers_do_not_ask_for_more_threads_than_the_cores(suite_wor
     workers of 2 threads ran the suite in 22 min, of 1 thread in 10-12), and at most 2
     a worker, the counts the notebooks' outputs are checked at."""
     import os
-    from it2p_lite.training.configs import lesson_threads
+    from it2p_lite.settings import lesson_threads
     workers, users_threads = suite_workers
     assert torch.get_num_threads() == lesson_threads()
     if workers > 1 and users_threads is None:

@@ -107,7 +107,7 @@ def command_threads(args) -> int:
     lessons' and the test suite's setting), else 2; kept in ``args.threads``. A command sets
     them (torch's threads are the process's); ``main`` gives the caller's back."""
     if args.threads is None:
-        from ..training.configs import lesson_threads
+        from ..settings import lesson_threads
         args.threads = lesson_threads()
     return args.threads
 
@@ -121,7 +121,8 @@ def _reproduce(args) -> int:
 def train_config(args):
     """The ``TrainConfig`` of a ``train`` command line: the model's defaults
     (``training.configs.training_defaults``), then the flags given, then fast mode's."""
-    from ..training.configs import FAST_TRAINING, TrainConfig, fast_mode, training_defaults
+    from ..settings import fast_mode
+    from ..training.configs import FAST_TRAINING, TrainConfig, training_defaults
     cfg = TrainConfig(model=args.model, size=args.config, seed=args.seed, device=args.device,
                       threads=command_threads(args), question_loss=args.question_loss,
                       amp=args.amp, answered=args.answered, held_out=args.held_out,

@@ -14,7 +14,8 @@ from .. import data as D
 from .. import language as L
 from ..evaluate import case_set, score, t2p_predictions
 from ..hourglass import ModelConfig, Residual, Text2Pickup, upsample2x
-from ..training.configs import TrainConfig, fast_mode
+from ..settings import fast_mode
+from ..training.configs import TrainConfig
 from ..training.tasks import PickupTask
 from .common import first_hint, passed, refuse_shortcuts
 

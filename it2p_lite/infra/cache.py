@@ -42,10 +42,16 @@ def model_digest(model: torch.nn.Module) -> str:
     """sha256 of a network's state (names, shapes, dtypes and values of every tensor)."""
     h = hashlib.sha256()
     for name, t in model.state_dict().items():
-        t = t.detach().cpu().contiguous()
-        h.update(f"{name}:{tuple(t.shape)}:{t.dtype};".encode())
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        h.update(f"{name}:".encode())
+        _hash_tensor(h, t)
     return h.hexdigest()
+
+
+def _hash_tensor(h, t: torch.Tensor) -> None:
+    """Feed a tensor's shape, dtype and bytes to the hash ``h``."""
+    t = t.detach().cpu().contiguous()
+    h.update(f"{tuple(t.shape)}:{t.dtype};".encode())
+    h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
 
 
 def package_digest() -> str:
@@ -79,9 +85,7 @@ def entry_digest(image: str, command: str, a: torch.Tensor, b: torch.Tensor) -> 
     the entry and checked on read, so a value replaced in the file is recomputed, not used."""
     h = hashlib.sha256(f"{image}|{command}|".encode())
     for t in (a, b):
-        t = t.detach().cpu().contiguous()
-        h.update(f"{tuple(t.shape)}:{t.dtype};".encode())
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        _hash_tensor(h, t)
     return h.hexdigest()
 
 

@@ -11,6 +11,7 @@ Introduced in lesson 08 (``notebooks/08_pixel_to_pick.ipynb``).
 from __future__ import annotations
 
 import base64
+import functools
 import gzip
 import html
 import re
@@ -28,6 +29,12 @@ MAX_BYTES = 2_000_000
 DECIMALS = 6
 _UUID = re.compile(r"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}")
 _VIEWER_JS = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
+
+
+@functools.cache
+def _viewer_js() -> str:
+    """meshcat's viewer (0.85 MB of JavaScript), read once: every page holds it."""
+    return _VIEWER_JS.read_text(encoding="utf-8")
 
 _PAGE = """<!DOCTYPE html>
 <html>
@@ -133,7 +140,7 @@ class RecordedWindow:
         """The self-contained page: meshcat's viewer and the scene's commands."""
         commands = ",\n".join(f'"{base64.b64encode(c).decode()}"' for c in self.commands())
         return _PAGE.format(title=html.escape(title), style=style,
-                            viewer=_VIEWER_JS.read_text(encoding="utf-8"), commands=commands)
+                            viewer=_viewer_js(), commands=commands)
 
 
 def recorder() -> Visualizer:

@@ -13,8 +13,7 @@ import numpy as np
 import torch
 
 from ..hourglass import CONFIGS
-# read in ``settings``, the package's one reader of the environment; here too for the lessons
-from ..settings import THREADS, fast_mode, lesson_threads  # noqa: F401
+from ..settings import lesson_threads
 
 
 class TrainingError(RuntimeError):

@@ -33,7 +33,7 @@ from ..vocabulary import PAPER, Vocabulary
 from ..weights import WEIGHTS_DIR, load_t2p, model_config_digest, sha256
 from . import distributed as DP
 from .configs import (PAPER_TRAINING, TrainConfig, TrainingError, autocast_dtype,  # noqa: F401
-                      check_config, fast_mode, set_seed)
+                      check_config, set_seed)
 from .tasks import build_model, build_task
 
 
