@@ -37,8 +37,11 @@ LAYERS = (
     "pick.kinematics", "pick.server", "pick.page", "pick.scene",  # 08
     "training.configs", "training.distributed", "training.map_cache", "training.calibration",
     "training.tasks", "training.loop",
-    "app.fetch", "app.check_data", "app.predict", "app.agreement", "app.calibrate", "app.reproduce", "app.demo", "app.bench",
+    "app.arguments",                    # the programs' shared argument types
+    "app.fetch", "app.check_data", "app.predict", "app.agreement", "app.calibrate",
+    "app.train", "app.reproduce", "app.demo", "app.bench",
     "app.sandbox", "app.notebook_runner", "app.tampering", "app.submissions",  # grading a class
-    "app.assignments", "app.lesson_times", "app.site", "app.cli",
+    "app.assignments", "app.release", "app.grade", "app.lesson_times", "app.site",
+    "app.cli",                          # the dispatcher: python -m it2p_lite COMMAND
     "graders.common", *(f"graders.lesson{k:02d}" for k in range(9)),
 )

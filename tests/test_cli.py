@@ -1,5 +1,7 @@
 import json
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -62,15 +64,16 @@ def test_bench_json_last_line(dataset):
                                   ["predict", "--cases", "in.jsonl", "--out", "out.jsonl"]],
                          ids=lambda argv: argv[0])
 def test_a_commands_threads_are_its_flag_else_it2p_threads_else_two(argv, monkeypatch):
-    from it2p_lite.app.cli import command_threads, parser
+    from it2p_lite.app.arguments import command_threads
+    from it2p_lite.app.cli import parse_args as parser
     monkeypatch.delenv("IT2P_THREADS", raising=False)
-    assert command_threads(parser().parse_args(argv)) == 2
+    assert command_threads(parser(argv)) == 2
     monkeypatch.setenv("IT2P_THREADS", "1")
-    assert command_threads(parser().parse_args(argv)) == 1
-    assert command_threads(parser().parse_args(argv + ["--threads", "3"])) == 3
+    assert command_threads(parser(argv)) == 1
+    assert command_threads(parser(argv + ["--threads", "3"])) == 3
     monkeypatch.setenv("IT2P_THREADS", "many")
     with pytest.raises(ValueError, match="IT2P_THREADS"):
-        command_threads(parser().parse_args(argv))
+        command_threads(parser(argv))
 
 
 def test_predict_runs_on_its_threads_and_gives_the_callers_back(dataset, tmp_path, monkeypatch,
@@ -214,8 +217,8 @@ def test_bench_default_samples_is_the_papers_t():
 
 def test_the_parser_bounds_samples_as_the_networks_do():
     from it2p_lite import uncertainty
-    from it2p_lite.app import cli
-    assert cli.MAX_SAMPLES == uncertainty.MAX_SAMPLES
+    from it2p_lite.app import arguments
+    assert arguments.MAX_SAMPLES == uncertainty.MAX_SAMPLES
 
 
 def _predict_lines(tmp_path, lines, *options):
@@ -280,16 +283,33 @@ def test_predict_refuses_a_bad_asked_list(dataset, tmp_path):
     assert "Traceback" not in r.stderr
 
 
-def test_the_clis_policy_names_are_the_packages():
-    from it2p_lite.app.cli import PREDICT_POLICIES
-    from it2p_lite.interaction.policy import POLICY_NAMES
-    assert PREDICT_POLICIES == POLICY_NAMES
-
-
 def test_the_fused_choices_are_the_decoders():
-    from it2p_lite.app.cli import FUSED
+    from it2p_lite.app.bench import FUSED
     from it2p_lite.fast import fused
     assert FUSED == fused.FUSED
+
+
+def test_each_program_owns_its_arguments_and_the_dispatcher_imports_only_the_command():
+    from it2p_lite.app import cli
+    from it2p_lite.interaction.policy import POLICY_NAMES
+    for command in cli.PROGRAMS:
+        module = cli.program(command)
+        assert callable(module.add_arguments) and callable(module.main), command
+    args = cli.parse_args(["predict", "--cases", "in.jsonl", "--out", "out.jsonl", "--policy", "act"])
+    assert args.fn is cli.program("predict").main and args.policy == "act"
+    for name in POLICY_NAMES:
+        assert cli.parse_args(["predict", "--cases", "c", "--out", "o", "--policy", name]).policy == name
+    with pytest.raises(SystemExit):
+        cli.parse_args(["predict", "--cases", "c", "--out", "o", "--policy", "clever"])
+    code = ("import sys; from it2p_lite.app.cli import parse_args; parse_args(sys.argv[1:]); "
+            "print(sorted(m for m in sys.modules if m == 'torch' or m.startswith('it2p_lite.app.')))")
+    for argv in (["check-data", "x"], ["fetch-data"], ["bench", "--ik"]):
+        out = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
+                             check=True).stdout
+        modules = eval(out)
+        assert "torch" not in modules, argv
+        own = f"it2p_lite.app.{cli.PROGRAMS[argv[0]][0]}"
+        assert own in modules and "it2p_lite.app.predict" not in modules, (argv, modules)
 
 
 def test_predict_plays_a_yes_no_dialogue_and_a_negated_command(dataset, tmp_path):

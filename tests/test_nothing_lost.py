@@ -348,7 +348,7 @@ def test_a_checkpoint_that_cannot_be_written_leaves_no_temporary_file(tmp_path, 
 def test_a_full_disk_is_one_line_from_the_command_line(tmp_path, capsys, monkeypatch):
     def full(args):
         raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "x.pt"))
-    monkeypatch.setattr(cli, "_check_data", full)  # any command whose disk fills up
+    monkeypatch.setattr(cli.program("check-data"), "main", full)  # any command whose disk fills up
     assert cli.main(["check-data"]) == 2
     assert_cli_error(capsys.readouterr().err, f"{tmp_path / 'x.pt'}: No space left on device")
 

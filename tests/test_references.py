@@ -186,7 +186,9 @@ def test_the_resolver_tells_a_stale_name_from_a_live_one():
     assert resolves("data.read_image") and resolves("interaction.policy.Policy.decide")
     assert resolves("Robot.heatmaps") and resolves("policy.shipped_policy")
     assert resolves("it2p_lite.LAYERS") and resolves("Decision.action")
-    assert resolves("train.train") is None  # not a name of the package (a lesson's alias)
+    assert resolves("D.load_dataset") is None  # not a name of the package (a lesson's alias)
+    assert resolves("train.train") is False  # app.train has none (training.loop.train is)
+    assert resolves("train.train_config") and resolves("loop.train")
     assert resolves("training.train") is False and resolves("Policy.choose_fast") is False
     assert resolves("torch.load") is None and resolves("weights.json") is None
 

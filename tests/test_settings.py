@@ -87,15 +87,16 @@ def test_each_networks_training_defaults_live_in_its_config(monkeypatch):
     hard-coded in the CLI), then its flags; the shipped manifest's runs used them."""
     import json
 
-    from it2p_lite.app.cli import parser, train_config
+    from it2p_lite.app.cli import parse_args
+    from it2p_lite.app.train import train_config
     from it2p_lite.training.configs import MODEL_TRAINING, training_defaults
     from it2p_lite.weights import WEIGHTS_DIR
     shipped = json.loads((WEIGHTS_DIR / "manifest.json").read_text())
     monkeypatch.delenv("IT2P_FAST", raising=False)  # fast mode shrinks every run
     for model, differs in MODEL_TRAINING.items():
-        cfg = train_config(parser().parse_args(["train", model]))
+        cfg = train_config(parse_args(["train", model]))
         assert all(getattr(cfg, k) == v for k, v in training_defaults(model).items())
         if model in shipped:
             assert all(shipped[model]["config"][k] == v for k, v in differs.items()), model
-    assert train_config(parser().parse_args(["train", "chooser", "--lr", "0.1"])).lr == 0.1
+    assert train_config(parse_args(["train", "chooser", "--lr", "0.1"])).lr == 0.1
     assert training_defaults("t2p", "paper")["epochs"] == 300

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from it2p_lite.training import loop as T
-from it2p_lite.app.cli import main, parser, train_config
+from it2p_lite.app.cli import main, parse_args
+from it2p_lite.app.train import train_config
 from it2p_lite.hourglass import PAPER
 
 from helpers import assert_cli_error
@@ -14,18 +15,18 @@ from helpers import assert_cli_error
 
 def test_config_paper_is_the_papers_network_and_training(monkeypatch):
     monkeypatch.delenv("IT2P_FAST", raising=False)
-    cfg = train_config(parser().parse_args(["train", "t2p", "--config", "paper", "--device", "cuda"]))
+    cfg = train_config(parse_args(["train", "t2p", "--config", "paper", "--device", "cuda"]))
     assert cfg.model_config == PAPER
     assert (PAPER.input_size, PAPER.channels, PAPER.depth, PAPER.heatmap_size) == (256, 256, 4, 64)
     assert (cfg.images_per_batch * cfg.commands_per_image, cfg.lr, cfg.epochs) == (8, 1e-5, 300)
     assert cfg.device == "cuda" and cfg.amp == "auto"
-    cfg = train_config(parser().parse_args(["train", "t2p", "--config", "paper", "--epochs", "2",
+    cfg = train_config(parse_args(["train", "t2p", "--config", "paper", "--epochs", "2",
                                             "--lr", "3e-4", "--amp", "off"]))
     assert (cfg.epochs, cfg.lr, cfg.amp, cfg.images_per_batch) == (2, 3e-4, "off", 8)
-    lite = train_config(parser().parse_args(["train", "t2p"]))
+    lite = train_config(parse_args(["train", "t2p"]))
     assert (lite.size, lite.images_per_batch, lite.commands_per_image) == ("lite", 4, 16)
     assert lite.answered == 0.0
-    shipped = train_config(parser().parse_args(["train", "t2p", "--answered", "0.3"]))
+    shipped = train_config(parse_args(["train", "t2p", "--answered", "0.3"]))
     assert shipped.answered == 0.3
 
 

@@ -13,6 +13,9 @@ import time
 
 from .. import data as D
 from ..settings import on_threads
+from .arguments import add_threads, command_threads, mc_samples, positive_int, whole_number
+
+FUSED = ("float32", "bfloat16")  #: fast.fused.FUSED (not imported: bench --ik loads no torch)
 
 T_SAMPLES = 100  #: uncertainty.T_SAMPLES (not imported here: `bench --ik` needs no torch)
 
@@ -243,9 +246,29 @@ def stream_memory(lines: int, samples: int = 1, threads: int = 2) -> dict:
             "wall_s": round(wall, 1), "threads": threads}
 
 
+def add_arguments(p) -> None:
+    p.add_argument("--json", action="store_true", help="print only the JSON line")
+    p.add_argument("--samples", type=mc_samples, default=100)
+    p.add_argument("--repeats", type=positive_int, default=20)
+    add_threads(p)
+    p.add_argument("--fused", choices=FUSED, default="float32",
+                   help="the fast turn's top-down path (fast.fused; default float32: the same "
+                        "maps; bfloat16: faster where the CPU has it)")
+    p.add_argument("--stream", type=positive_int, default=None, metavar="N",
+                   help="instead: predict's memory over an N-line cases file (use --samples 1)")
+    p.add_argument("--predict", type=positive_int, default=None, metavar="N",
+                   help="instead: predict's cases/s on N test commands, fast and one at a time")
+    p.add_argument("--agreement", type=whole_number, nargs="?", const=0, default=None, metavar="N",
+                   help="instead: the fast turn's decisions against T = 100 on all 1,259 test "
+                        "cases (N: only the first N of each kind)")
+    p.add_argument("--ik", action="store_true",
+                   help="instead: Baxter's IK over a 10 x 10 grid of the table, at it and 10 cm above")
+
+
 def main(args) -> int:
-    if args.ik:
+    if args.ik:  # loads no torch
         return ik_main(args)
+    command_threads(args)
     if args.stream:
         r = stream_memory(args.stream, args.samples, args.threads)
         if not args.json:

@@ -5,18 +5,18 @@ impossible-command threshold of the shipped F_T, written to ``weights/refusal.js
 ``--compare-qgn RUN ...``: F_Q runs trained ``--held-out``, compared on the calibration images."""
 from __future__ import annotations
 
+import json
+import os
 from pathlib import Path
 
 from .. import data as D
 from ..interaction.ask_or_act import LEVEL
 from ..interaction.choosers import load_grounded
-import json
-import os
-
 from ..training.calibration import calibration_set, held_out_choices, refusal_calibration
 from ..training.loop import write_manifest
 from ..weights import (REFUSAL, WEIGHTS_DIR, WeightsError, load_qgn, load_t2p, manifest,
                        with_digest)
+from .arguments import DATA_HELP, level
 
 
 def calibrate(ds: D.Dataset, directory=WEIGHTS_DIR, level: float = LEVEL,
@@ -76,3 +76,39 @@ def compare_qgn(ds: D.Dataset, runs, progress: bool = True) -> dict:
                                "(train qgn --held-out): it cannot be compared on them")
         qgns[str(run)] = load_qgn(directory=folder)
     return held_out_choices(ds, load_t2p(), load_grounded(), qgns, progress=progress)
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--level", type=level, default=LEVEL)
+    p.add_argument("--weights", default="package",
+                   help="weights folder whose chooser to calibrate (default: the package's)")
+    p.add_argument("--data", default=None, help=DATA_HELP)
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--refusal", action="store_true",
+                   help="instead: the threshold for refusing impossible commands (refusal.json)")
+    p.add_argument("--compare-qgn", nargs="+", default=None, metavar="RUN_DIR",
+                   help="instead: compare F_Q runs trained with --held-out on the calibration "
+                        "images (how often their best question is a valid one)")
+
+
+def main(args) -> int:
+    folder = WEIGHTS_DIR if args.weights == "package" else Path(args.weights)
+    if args.compare_qgn:
+        result = compare_qgn(D.load_dataset(args.data), args.compare_qgn,
+                             progress=not args.no_progress)
+        print(f"valid best question on the {result.pop('commands')} ambiguous commands of the "
+              "calibration images (F_Q alone / F_Q x grounded):")
+        for run, r in result.items():
+            print(f"  {run}: {100 * r['fq']:.2f}% / {100 * r['combined']:.2f}%")
+        return 0
+    if args.refusal:
+        e = calibrate_refusal(D.load_dataset(args.data), folder, progress=not args.no_progress)
+        print(f"{folder / 'refusal.json'}: refusal threshold {e['tau']:.4f} from {e['images']} "
+              f"training images ({e['possible_commands']} possible commands naming a colour, "
+              f"{e['possible_refused']} refused; {e['impossible_commands']} impossible, "
+              f"{e['impossible_not_refused']} not refused)")
+        return 0
+    entry = calibrate(D.load_dataset(args.data), folder, args.level, progress=not args.no_progress)
+    print(f"{folder / 'manifest.json'}: ask-or-act threshold {entry['tau']:.4f} at level "
+          f"{entry['level']} from {entry['calibration_commands']} calibration commands")
+    return 0

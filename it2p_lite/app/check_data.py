@@ -4,12 +4,14 @@ with the sha256 list committed beside the package (``data.dataset_digests``)."""
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 from ..data import (IMAGE_SIZE, LAYOUT, LINE_COUNTS, PAIR_COUNTS, DataError, dataset_digests,
                     find_data_root, load_question_file, parse_script_line, parse_simulator_line,
                     read_image, read_lines)
 from ..infra.files import NotAFileError, file_sha256
+from ..infra.printable import printable
 
 
 def check_data(root: str | os.PathLike | None = None, digests: bool = True) -> list[str]:
@@ -85,3 +87,24 @@ def _digest_problems(path: Path, expected: str | None) -> list[str]:
         return [f"{path}: sha256 {got[:12]}... differs from the committed {expected[:12]}... "
                 "(not the dataset's file; check-data --no-digests checks the content only)"]
     return []
+
+
+def add_arguments(p) -> None:
+    p.add_argument("root", nargs="?", default=None)
+    p.add_argument("--no-digests", dest="digests", action="store_false",
+                   help="skip the sha256 check against the committed list (a dataset you "
+                        "changed on purpose): the content is still checked")
+
+
+def main(args) -> int:
+    problems = check_data(args.root, digests=args.digests)
+    if problems:
+        for p in problems[:20]:
+            print(f"error: {printable(p)}", file=sys.stderr)
+        if len(problems) > 20:
+            print(f"error: ... and {len(problems) - 20} more", file=sys.stderr)
+        return 1
+    root = find_data_root(args.root)
+    digests = ", every sha256 as committed" if args.digests else ", sha256 not checked"
+    print(f"{printable(root)}: ok ({', '.join(f'{n} {k}' for k, (_s, n) in LAYOUT.items())}{digests})")
+    return 0

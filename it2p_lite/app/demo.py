@@ -31,6 +31,7 @@ from ..negation import NO, YES
 from ..pick import kinematics as R
 from ..pick import scene as S
 from ..infra.printable import printable
+from .arguments import MAX_SAMPLES, add_threads, command_threads, mc_samples, writable_folder
 from ..vocabulary import PAPER
 
 DEFAULT_IMAGE = 76
@@ -254,9 +255,22 @@ def _refused(step, robot, im, first, command, new_command, figures, image, say,
                       None, None, None, written)
 
 
+def add_arguments(p) -> None:
+    p.add_argument("--image", type=int, default=None, help="dataset image (default 76)")
+    p.add_argument("--command", default=None,
+                   help='the command (default: "pick up the left block" on image 76, else '
+                        "the image's first ambiguous simulator case)")
+    p.add_argument("--ask", action="store_true", help="type the answer yourself (stdin)")
+    p.add_argument("--samples", type=mc_samples, default=100,
+                   help=f"MC-dropout samples T (default 100, at most {MAX_SAMPLES})")
+    p.add_argument("--figures", type=writable_folder, default="figures")
+    p.add_argument("--no-scene", action="store_true", help="skip Meshcat and Chromium")
+    add_threads(p)
+
+
 def main(args) -> int:
     import torch
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(command_threads(args))
     t0 = time.time()
     res = run(args.image, args.command, args.ask, args.samples, args.figures,
               browser=not args.no_scene)

@@ -9,6 +9,7 @@ or altered file. It touches the network only when allowed: ``offline=True`` (or
 """
 from __future__ import annotations
 
+import argparse
 import os
 import urllib.error
 import urllib.request
@@ -19,6 +20,7 @@ from tqdm import tqdm
 from .. import data as D
 from .. import settings
 from ..infra.files import file_sha256
+from ..infra.printable import printable
 
 UPSTREAM = "https://raw.githubusercontent.com/hiddenmaze/InteractivePickup/master/data/"
 DIGESTS = D.DIGESTS
@@ -104,3 +106,18 @@ def fetch_data(root: str | os.PathLike, base: str = UPSTREAM, progress: bool = T
             raise FetchError(f"{rel} is not a file of the dataset")
         n += fetch_file(base.rstrip("/") + "/" + rel, root / rel, files[rel])
     return n
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--root", default=str(Path("data") / "it2p-baxter"))
+    p.add_argument("--offline", action="store_true",
+                   help="refuse every non-local address (also when IT2P_OFFLINE is set)")
+    p.add_argument("--base", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--no-progress", action="store_true")
+
+
+def main(args) -> int:
+    n = fetch_data(args.root, base=args.base or UPSTREAM, progress=not args.no_progress,
+                   offline=True if args.offline else None)
+    print(f"{printable(args.root)}: {n} files downloaded, all digests match")
+    return 0

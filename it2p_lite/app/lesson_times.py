@@ -3,6 +3,7 @@
 time and the CPU time of its kernel. The README's lesson budget table comes from here."""
 from __future__ import annotations
 
+import argparse
 import os
 import resource
 import tempfile
@@ -32,6 +33,15 @@ def time_lesson(path: Path, cache: Path, fast: bool = True) -> dict:
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     return {"lesson": path.stem, "wall_s": round(time.perf_counter() - t0, 1), "cpu_s": round(cpu, 1)}
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--source", default="notebooks")
+    p.add_argument("--lessons", nargs="*", default=None, metavar="NN")
+    p.add_argument("--full", action="store_true", help="full mode instead of fast mode")
+    p.add_argument("--shared-cache", dest="empty_cache", action="store_false",
+                   help="one cache for all lessons (default: each from an empty cache)")
+    p.add_argument("--cache", default=None, help=argparse.SUPPRESS)
 
 
 def main(args) -> int:

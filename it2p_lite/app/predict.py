@@ -33,13 +33,14 @@ from ..infra.printable import printable
 from ..reading import read_command
 from ..interaction.exclusion import hear
 from ..interaction.grounded import rows_read
-from ..interaction.policy import Policy, pick_text, shipped_policy
+from ..interaction.policy import POLICY_NAMES, Policy, named_policy, pick_text, shipped_policy
 from ..fast.fused import fused_decoder
 from ..fast.early_stop import EarlyStop
 from ..fast.robot import FastRobot
 from ..uncertainty import MAX_SAMPLES, T_SAMPLES
 from ..vocabulary import PAPER, Vocabulary
 from ..weights import load_t2p
+from .arguments import add_threads, command_threads
 
 
 MAX_LINE_BYTES = 1 << 20  #: 1 MiB: a longer line is refused (a case is a path and a command)
@@ -485,3 +486,21 @@ def _predict_lines(fin, name: str, base: str, predictor, fout: _Output) -> int:
         raise
     flush()
     return fout.lines
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--cases", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--samples", type=int, default=T_SAMPLES)
+    add_threads(p)
+    p.add_argument("--policy", choices=POLICY_NAMES, default="shipped",
+                   help="the robot's policy (default: shipped, calibrated ask-or-act that "
+                        "refuses impossible commands; see README)")
+
+
+def main(args) -> int:
+    torch.set_num_threads(command_threads(args))
+    n = predict_cases(args.cases, args.out,
+                      predictor=Predictor(samples=args.samples, policy=named_policy(args.policy)))
+    print(f"wrote {n} predictions to {printable(args.out)}")
+    return 0

@@ -26,6 +26,8 @@ from ..interaction.negation_cases import people_who_say_no
 from ..interaction.simulator import answer, extend_command
 from ..training.calibration import calibration_set
 from ..weights import load_baseline, load_qgn, load_t2p, manifest, refusal_threshold
+from .arguments import (DATA_HELP, MAX_SAMPLES, add_threads, command_threads, level,
+                        mc_samples_or_zero, writable_folder)
 from .predict import Predictor
 
 
@@ -83,8 +85,21 @@ def beyond_the_paper(ds: D.Dataset, robot, fq, grounded, tau: float, cases=None,
             *people_who_say_no(ds, robot, shipped, images, ambiguous)]
 
 
+def add_arguments(p) -> None:
+    p.add_argument("--samples", type=mc_samples_or_zero, default=100,
+                   help=f"MC-dropout samples T (default 100, at most {MAX_SAMPLES}; 0: one pass "
+                        "with dropout off)")
+    p.add_argument("--data", default=None, help=DATA_HELP)
+    p.add_argument("--figures", type=writable_folder, default="figures")
+    add_threads(p)
+    p.add_argument("--level", type=level, default=0.98,
+                   help="success level of ask-or-act's acts without a question (default 0.98)")
+    p.add_argument("--through-predict", action="store_true",
+                   help="instead: the one-question row played through predict's interface")
+
+
 def main(args) -> int:
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(command_threads(args))
     ds = D.load_dataset(args.data)
     t0 = time.time()
     if args.through_predict:

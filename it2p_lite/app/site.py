@@ -14,6 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from .arguments import writable_folder
+
 LESSONS = "notebooks/0[0-8]_*.ipynb"
 MATHJAX = "mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full"  #: under the site's _static/
 #: A markdown link's target: ``[text](target)`` or ``![alt](target)``.
@@ -152,6 +154,14 @@ def build(root: Path, out: Path, answers: bool = False) -> Path:
             shutil.rmtree(out)
         shutil.move(html, out)
     return out
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--out", type=writable_folder, default=str(Path("build") / "site"),
+                   help="where it goes (default build/site/, replaced whole)")
+    p.add_argument("--answers", action="store_true",
+                   help="keep the exercises' reference answers (a teacher's copy; by default "
+                        "they are cleared as in the student release)")
 
 
 def main(args) -> int:
