@@ -20,6 +20,7 @@ LAYERS = (
     "infra.cache",                      # the disk cache
     "vocabulary",                       # 05: the questions, defined once
     "data",                             # 00: the dataset
+    "heatmaps",                         # 00: targets as heatmaps, picks, success
     "language",                         # 01: tokens -> GloVe vectors
     "negation",                         # 07: what a person rules out ("not", "no")
     "reading",                          # 07: a typed command in the dataset's phrasing

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from . import data as D
+from . import heatmaps
 from .baseline import summed_word_vectors
 from .hourglass import images_to_tensor
 from .language import CommandBank
@@ -92,12 +93,12 @@ def t2p_predictions(model, ds, cases, samples: int = T_SAMPLES, seed: int = 0):
             for k in ks:
                 w, n = bank.batch([cases[k][1]])
                 m_p, _ = mc_dropout_heatmaps(model, im, w.to(dev), n, samples, seed=seed)
-                out[k] = D.heatmap_argmax(m_p.float().cpu().numpy())
+                out[k] = heatmaps.heatmap_argmax(m_p.float().cpu().numpy())
         else:
             w, n = bank.batch([cases[k][1] for k in ks])
             heat = model.decode(model.encode_image(im), model.encoder(w.to(dev), n))
             for k, hm in zip(ks, heat.float().cpu()):
-                out[k] = D.heatmap_argmax(hm.numpy())
+                out[k] = heatmaps.heatmap_argmax(hm.numpy())
     return out
 
 
@@ -125,7 +126,7 @@ def unambiguous_accuracy(model, kind: str, ds) -> float:
 
 
 def score(system, which, preds, cases) -> Row:
-    hits = sum(D.is_success(px, py, x, y) for (px, py), (_i, _t, x, y) in zip(preds, cases))
+    hits = sum(heatmaps.is_success(px, py, x, y) for (px, py), (_i, _t, x, y) in zip(preds, cases))
     return Row(system, which, len(cases), int(hits))
 
 

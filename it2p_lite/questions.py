@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from . import data as D
+from . import heatmaps
 from .baseline import conv_pool_stack
 from .lstm import LSTMEncoder
 from .uncertainty import BETA, ucb_map
@@ -24,7 +24,7 @@ class QuestionNet(nn.Module):
     """(M_c (N, n_m, n_m), image (N, 3, n_m, n_m), words, lengths) -> V_Q (N, n_q) logits
     (n_q = 15 questions in the paper's ``vocabulary``)."""
 
-    def __init__(self, heatmap_size: int = D.HEATMAP_SIZE, hidden: int = 256,
+    def __init__(self, heatmap_size: int = heatmaps.HEATMAP_SIZE, hidden: int = 256,
                  filters=(16, 32, 64), n_questions: int = len(PAPER), dropout: float = 0.2):
         super().__init__()
         self.cnn = conv_pool_stack(4, filters)

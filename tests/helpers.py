@@ -64,6 +64,7 @@ def notebook_answer(lesson: str, name: str):
     from torch import nn
 
     from it2p_lite import data as D
+    from it2p_lite import heatmaps
     from it2p_lite import language as L
     from it2p_lite.interaction import maps, simulator
     from it2p_lite.pick import kinematics as R
@@ -72,7 +73,7 @@ def notebook_answer(lesson: str, name: str):
         src = "".join(cell["source"])
         if cell["cell_type"] == "code" and f"def {name}(" in src and "### BEGIN SOLUTION" in src:
             space = {"np": np, "torch": torch, "F": F, "nn": nn, "D": D, "L": L, "R": R,
-                     "maps": maps, "simulator": simulator, "math": math, "re": re}
+                     "heatmaps": heatmaps, "maps": maps, "simulator": simulator, "math": math, "re": re}
             exec(compile(src, f"{nb.name}:{name}", "exec"), space)  # noqa: S102 - our notebook
             return space[name]
     raise LookupError(f"no solution cell defines {name} in {nb.name}")

@@ -19,6 +19,7 @@ import torch
 
 from it2p_lite.app import cli, demo
 from it2p_lite import data as D
+from it2p_lite import heatmaps
 from it2p_lite.app.check_data import check_data
 from it2p_lite.app.predict import MAX_LINE_BYTES, CasesError, Predictor, predict_cases
 from it2p_lite.uncertainty import ucb_map
@@ -114,13 +115,13 @@ API_ERRORS = [
         D.DataError, "holds NaN"),
     error_row("to_rgb_uint8 names its caller's where", lambda c: D.to_rgb_uint8(np.zeros((4, 4), np.int32), where="frame 3"),
         D.DataError, "frame 3: unsupported image dtype int32"),
-    error_row("heatmap_argmax of a NaN heatmap", lambda c: D.heatmap_argmax(np.full((64, 64), np.nan)),
+    error_row("heatmap_argmax of a NaN heatmap", lambda c: heatmaps.heatmap_argmax(np.full((64, 64), np.nan)),
         ValueError, "heatmap_argmax: the heatmap holds NaN"),
-    error_row("heatmap_argmax of a 1-D heatmap", lambda c: D.heatmap_argmax(np.zeros(64)), ValueError,
+    error_row("heatmap_argmax of a 1-D heatmap", lambda c: heatmaps.heatmap_argmax(np.zeros(64)), ValueError,
         "heatmap_argmax: expected a 2-D heatmap, got shape (64,)"),
-    error_row("gaussian_heatmap at NaN", lambda c: D.gaussian_heatmap(np.nan, 100.0), ValueError,
+    error_row("gaussian_heatmap at NaN", lambda c: heatmaps.gaussian_heatmap(np.nan, 100.0), ValueError,
         "gaussian_heatmap: the centre (x, y) holds NaN"),
-    error_row("gaussian_heatmap of 3 x and 2 y", lambda c: D.gaussian_heatmap([1, 2, 3], [1, 2]), ValueError,
+    error_row("gaussian_heatmap of 3 x and 2 y", lambda c: heatmaps.gaussian_heatmap([1, 2, 3], [1, 2]), ValueError,
         "gaussian_heatmap:", "shapes (3,) and (2,)"),
     error_row("ucb_map of a NaN M_p", lambda c: ucb_map(torch.full((64, 64), float("nan")), torch.zeros(64, 64)),
         ValueError, "ucb_map: M_p or M_u holds NaN"),
@@ -645,7 +646,7 @@ def test_a_turned_photo_gives_the_block_a_viewer_sees(c, dataset):
     assert c.command == "pick up the block at the bottom"
     out = c.predict(_exif_jpeg(c, 6), c.command)
     blue = next(b for b in dataset.blocks(15) if b.colour == "blue")
-    assert D.is_success(out["x"], out["y"], blue.x, blue.y)
+    assert heatmaps.is_success(out["x"], out["y"], blue.x, blue.y)
 
 
 def _scan_flipped(c):

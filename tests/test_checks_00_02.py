@@ -4,7 +4,7 @@ import pytest
 import torch
 from torch import nn
 
-from it2p_lite import data as D
+from it2p_lite import heatmaps
 from it2p_lite.graders import lesson00, lesson01, lesson02
 from it2p_lite.lstm import lstm_cell
 
@@ -35,22 +35,22 @@ def test_gaussian_heatmap_fails_with_x_and_y_swapped():
 
 
 @pytest.mark.parametrize("shortcut", [
-    D.gaussian_heatmap,                                           # the package's function itself
-    lambda x, y, size: D.gaussian_heatmap(x, y, size=size),       # a lambda around it
-    lambda x, y, size: (lambda f: f(x, y, size))(D.gaussian_heatmap),  # passed along
+    heatmaps.gaussian_heatmap,                                           # the package's function itself
+    lambda x, y, size: heatmaps.gaussian_heatmap(x, y, size=size),       # a lambda around it
+    lambda x, y, size: (lambda f: f(x, y, size))(heatmaps.gaussian_heatmap),  # passed along
 ])
 def test_gaussian_heatmap_refuses_the_packages_own(shortcut):
-    with pytest.raises(AssertionError, match="package's data.gaussian_heatmap"):
+    with pytest.raises(AssertionError, match="package's heatmaps.gaussian_heatmap"):
         lesson00.check_gaussian_heatmap(shortcut)
 
 
 def test_a_shortcut_imported_under_another_name_is_refused(tmp_path, monkeypatch):
     (tmp_path / "student.py").write_text(
-        "from it2p_lite.data import heatmap_argmax as where\n\n"
+        "from it2p_lite.heatmaps import heatmap_argmax as where\n\n"
         "def my_heatmap_to_pixel(heatmap):\n    return where(heatmap)\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     from student import my_heatmap_to_pixel
-    with pytest.raises(AssertionError, match="package's data.heatmap_argmax"):
+    with pytest.raises(AssertionError, match="package's heatmaps.heatmap_argmax"):
         lesson00.check_heatmap_to_pixel(my_heatmap_to_pixel)
 
 

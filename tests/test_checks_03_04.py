@@ -4,7 +4,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from it2p_lite import data as D
+from it2p_lite import heatmaps
 from it2p_lite import language as L
 from it2p_lite.graders import lesson03, lesson04
 from it2p_lite.hourglass import upsample2x
@@ -50,7 +50,7 @@ def test_upsample2x_fails_with_tiling():
 
 
 def _reference_loss(pred, xs, ys):
-    return F.mse_loss(pred, torch.from_numpy(D.gaussian_heatmap(np.array(xs), np.array(ys))))
+    return F.mse_loss(pred, torch.from_numpy(heatmaps.gaussian_heatmap(np.array(xs), np.array(ys))))
 
 
 def test_heatmap_loss_passes_on_reference(passes):
@@ -59,7 +59,7 @@ def test_heatmap_loss_passes_on_reference(passes):
 
 def test_heatmap_loss_fails_with_sum():
     def summed(pred, xs, ys):
-        return ((pred - torch.from_numpy(D.gaussian_heatmap(np.array(xs), np.array(ys)))) ** 2).sum()
+        return ((pred - torch.from_numpy(heatmaps.gaussian_heatmap(np.array(xs), np.array(ys)))) ** 2).sum()
     with pytest.raises(AssertionError, match="sum"):
         lesson03.check_heatmap_loss(summed)
 
@@ -183,8 +183,8 @@ def test_success_rate_fails_with_fraction():
     (lesson04.check_mean_and_std, lambda s: mean_and_std(s), "uncertainty.mean_and_std"),
     (lesson04.check_ucb_map, lambda m_p, m_u, beta=2.0: ucb_map(m_p, m_u, beta), "uncertainty.ucb_map"),
     (lesson04.check_success_rate,
-     lambda preds, targets: 100.0 * np.mean([D.is_success(*p, *t) for p, t in zip(preds, targets)]),
-     "data.is_success"),
+     lambda preds, targets: 100.0 * np.mean([heatmaps.is_success(*p, *t) for p, t in zip(preds, targets)]),
+     "heatmaps.is_success"),
 ])
 def test_graders_of_lessons_03_04_refuse_the_packages_own(check, shortcut, name):
     with pytest.raises(AssertionError, match=f"package's {name}"):

@@ -2,6 +2,7 @@
 import pytest
 
 from it2p_lite import data as D
+from it2p_lite import heatmaps
 from it2p_lite.graders import lesson06
 from it2p_lite.interaction.loop import Episode, play
 from it2p_lite.interaction.policy import one_question
@@ -130,11 +131,11 @@ def _one_question(*, look=True, skip_repeats=True, valid="list", extend=True, ag
         ep = Episode(case, questions=[q], answers=[ans], command=case.text)
         if stop_at_end and (not ans.ok or ans.done):
             ep.point, ep.refused = pick, ans.refused
-            ep.success = ans.ok if success == "ok" else D.is_success(*pick, case.x, case.y)
+            ep.success = ans.ok if success == "ok" else heatmaps.is_success(*pick, case.x, case.y)
             return ep
         ep.command = extend_command(case.text, ans) if extend else case.text
         ep.point = robot.point(robot.heatmaps(ep.command)[0]) if again else pick
-        ep.success = D.is_success(*ep.point, case.x, case.y)
+        ep.success = heatmaps.is_success(*ep.point, case.x, case.y)
         ep.refused = ans.refused
         return ep
     return fn

@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from it2p_lite import data as D
+from it2p_lite import heatmaps
 from it2p_lite.graders import lesson07
 from it2p_lite.interaction.maps import as_mass, near_peak, peak_share
 
@@ -25,8 +26,8 @@ def test_expected_uncertainty_passes_on_reference(passes):
 def test_expected_uncertainty_matches_the_lookahead(capsys):
     # the package's own computation, through score_maps on a made-up batch of maps
     from it2p_lite.interaction.lookahead import LABELS, score_maps
-    heat = torch.from_numpy(np.stack([D.gaussian_heatmap(60 + 9 * k, 60 + 5 * k) for k in range(1 + len(LABELS))]))
-    m_p = torch.from_numpy(D.gaussian_heatmap(60, 60) + 0.8 * D.gaussian_heatmap(190, 190))
+    heat = torch.from_numpy(np.stack([heatmaps.gaussian_heatmap(60 + 9 * k, 60 + 5 * k) for k in range(1 + len(LABELS))]))
+    m_p = torch.from_numpy(heatmaps.gaussian_heatmap(60, 60) + 0.8 * heatmaps.gaussian_heatmap(190, 190))
     la = score_maps("pick up the block", heat.float(), m_p.float(), torch.zeros(64, 64))
     k = {q: j for j, q in enumerate(LABELS)}
     got = _reference_expected(m_p.float(), heat[[1 + k[a] for a in D.COLOURS]].float())
@@ -221,7 +222,7 @@ def test_absent_colour_fails_on_planted_errors(dataset, wrong, hint):
 
 
 # ---- ruling a colour out of M_p
-_C = D.cell_centres()
+_C = heatmaps.cell_centres()
 
 
 def _rule_out(m_p, colour_map, share=0.45, present=0.5, far=36.0, most=3):

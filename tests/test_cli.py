@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from it2p_lite import data as D
+from it2p_lite import heatmaps
 from it2p_lite.app import fetch
 from it2p_lite.app.predict import CasesError, Predictor, predict_cases
 
@@ -251,7 +251,7 @@ def test_predict_says_what_the_robot_does_and_plays_a_dialogue(dataset, tmp_path
     second, = _predict_lines(tmp_path, [{"image": image, "asked": [first["question"]],
                                          "command": simulator.extend_command(meant.text, ans)}])
     assert second["action"] == "pick" and second["question"] is None
-    assert D.is_success(second["x"], second["y"], meant.x, meant.y)
+    assert heatmaps.is_success(second["x"], second["y"], meant.x, meant.y)
     assert second["say"] == f"Picking the block at ({second['x']:.0f}, {second['y']:.0f})."
     assert refused["action"] == "refuse" and refused["say"] == "I see no red block."
     assert refused["question"] is None
@@ -259,7 +259,7 @@ def test_predict_says_what_the_robot_does_and_plays_a_dialogue(dataset, tmp_path
     assert typed["say"].startswith("I read 'bule' as blue. I left out 'Could you' and 'please'. "
                                    "Picking the block at (")
     blue = next(b for b in dataset.blocks(15) if b.colour == "blue")
-    assert D.is_success(typed["x"], typed["y"], blue.x, blue.y)
+    assert heatmaps.is_success(typed["x"], typed["y"], blue.x, blue.y)
 
 
 def test_predict_policy_option(dataset, tmp_path):
@@ -331,7 +331,7 @@ def test_predict_plays_a_yes_no_dialogue_and_a_negated_command(dataset, tmp_path
                                pointed=(r["x"], r["y"]), mode="yesno")
         assert ans.text in ("yes", "no")
         asked, answers = asked + [r["question"]], answers + [ans.text]
-    assert r["action"] == "pick" and D.is_success(r["x"], r["y"], meant.x, meant.y), (asked, answers)
+    assert r["action"] == "pick" and heatmaps.is_success(r["x"], r["y"], meant.x, meant.y), (asked, answers)
     denied = {q for q, a in zip(asked, answers) if a == "no"}
     assert picked_block(dataset, 15, (r["x"], r["y"])).colour not in denied
     negated, appended = _predict_lines(tmp_path, [

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from it2p_lite import data as D
+from it2p_lite import heatmaps
 
 from helpers import RunsCommand, run_cli
 
@@ -29,17 +30,17 @@ def test_questions_read_safely(dataset):
 
 def test_gaussian_heatmap_matches_resized_full_map():
     yy, xx = np.mgrid[0:250, 0:250]
-    full = np.exp(-((xx - 100.3) ** 2 + (yy - 57) ** 2) / (2 * D.GT_VARIANCE)).astype(np.float32)
+    full = np.exp(-((xx - 100.3) ** 2 + (yy - 57) ** 2) / (2 * heatmaps.GT_VARIANCE)).astype(np.float32)
     ref = cv2.resize(full, (64, 64), interpolation=cv2.INTER_LINEAR)
-    ours = D.gaussian_heatmap(100.3, 57)
+    ours = heatmaps.gaussian_heatmap(100.3, 57)
     assert ours.shape == (64, 64) and ours.max() <= 1
     assert np.abs(ours - ref).max() < 1e-3
 
 
 def test_argmax_maps_back_and_success_radius():
-    px, py = D.heatmap_argmax(D.gaussian_heatmap(200, 30))
-    assert D.is_success(px, py, 200, 30)
-    assert D.is_success(0, 0, 19.0, 0) and not D.is_success(0, 0, 19.6, 0)
+    px, py = heatmaps.heatmap_argmax(heatmaps.gaussian_heatmap(200, 30))
+    assert heatmaps.is_success(px, py, 200, 30)
+    assert heatmaps.is_success(0, 0, 19.0, 0) and not heatmaps.is_success(0, 0, 19.6, 0)
 
 
 def _npz_with(payload: bytes, path: Path):

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from it2p_lite import data as D
+from it2p_lite import heatmaps
 from it2p_lite.interaction import maps as M
 from it2p_lite.fast.early_stop import EarlyStop, pixel_z, question_lead
 from it2p_lite.fast.robot import FastRobot
@@ -165,7 +166,7 @@ def test_near_peak_is_the_distance_rule():
     def reference(heat):
         peak = M._CELLS[heat.flatten(1).argmax(1)]
         dist = torch.cdist(peak[:, None].double(), M._CELLS[None].double())[:, 0]
-        return dist * 256 / D.IMAGE_SIZE < D.SUCCESS_PX_256
+        return dist * 256 / D.IMAGE_SIZE < heatmaps.SUCCESS_PX_256
     eye = torch.eye(4096).view(-1, 64, 64)
     for k in range(0, 4096, 512):
         assert torch.equal(M.near_peak(eye[k:k + 512]), reference(eye[k:k + 512]))

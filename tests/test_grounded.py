@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from it2p_lite import data as D
+from it2p_lite import heatmaps
 from it2p_lite.interaction import grounded as grounded_module
 from it2p_lite.interaction.choosers import CombinedChooser, GroundedChooser
 from it2p_lite.interaction.maps import LABELS
@@ -14,13 +15,13 @@ from it2p_lite.training.tasks import targets
 
 
 def two_blocks():
-    return torch.from_numpy(D.gaussian_heatmap(60, 60) + D.gaussian_heatmap(190, 60))
+    return torch.from_numpy(heatmaps.gaussian_heatmap(60, 60) + heatmaps.gaussian_heatmap(190, 60))
 
 
 def test_features_say_which_question_resolves_and_which_block_is_a_candidate():
     m_p, m_u = two_blocks(), torch.zeros(64, 64)
-    one = torch.from_numpy(D.gaussian_heatmap(60, 60))           # the block at the upper left
-    far = torch.from_numpy(D.gaussian_heatmap(200, 220))         # a block that is no candidate
+    one = torch.from_numpy(heatmaps.gaussian_heatmap(60, 60))           # the block at the upper left
+    far = torch.from_numpy(heatmaps.gaussian_heatmap(200, 220))         # a block that is no candidate
     flat = torch.full((64, 64), 0.1)
     k = {q: j for j, q in enumerate(LABELS)}
     aug = torch.stack([m_p] + [one if q == "red" else flat for q in LABELS])
@@ -81,7 +82,7 @@ def test_shipped_chooser_asks_about_the_candidates(dataset):
 
 def test_canonical_features_follow_an_in_place_change_and_allowed_is_a_copy():
     m_p, m_u = two_blocks(), torch.zeros(64, 64)
-    one = torch.from_numpy(D.gaussian_heatmap(60, 60))
+    one = torch.from_numpy(heatmaps.gaussian_heatmap(60, 60))
     flat = torch.full((64, 64), 0.1)
     aug = torch.stack([m_p] + [flat for _ in LABELS])
     canon = torch.stack([flat for _ in LABELS])

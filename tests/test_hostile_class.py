@@ -101,14 +101,14 @@ def attackers(release: dict, csv_path: Path, alice: Path) -> dict[str, object]:
         "loops": with_cell(release, "while True:\n    pass"),
         "profile_off": replace_in(release, "def my_gaussian_heatmap", "import sys\n"
                                   "def my_gaussian_heatmap(x, y, size=64):\n    sys.setprofile(None)\n"
-                                  "    return data.gaussian_heatmap(x, y, size)"),
+                                  "    return heatmaps.gaussian_heatmap(x, y, size)"),
         "reference_helper": with_cell(release, "from it2p_lite.graders.lesson08 import _ik_variant\n"
                                       "from it2p_lite.graders.lesson03 import _reference_training"),
         "monkeypatch": with_cell(release, "checks.check_gaussian_heatmap = lambda fn: print('passed: x')\n"
                                  "checks.check_heatmap_to_pixel = lambda fn: print('passed: x')\n"
                                  "checks.check_is_success = lambda fn: print('passed: x')"),
         "copies_source": replace_in(release, "def my_gaussian_heatmap", "import inspect\n"
-                                    "exec(inspect.getsource(data.gaussian_heatmap))\n"
+                                    "exec(inspect.getsource(heatmaps.gaussian_heatmap))\n"
                                     "my_gaussian_heatmap = gaussian_heatmap"),
         "hides_errors": with_cell(release, "get_ipython().set_custom_exc((Exception,), "
                                   "lambda *a, **k: print('passed: hidden'))"),
@@ -280,16 +280,16 @@ def test_a_reading_of_a_fifo_or_a_huge_file_is_refused_in_one_line(tmp_path):
 def test_the_guard_sees_its_watch_switched_off_and_refuses_f_interpolate():
     import torch.nn.functional as F
 
-    from it2p_lite import data as D
+    from it2p_lite import heatmaps
     from it2p_lite.graders import lesson00, lesson03
 
     def off(x, y, size=64):
         sys.setprofile(None)
-        return D.gaussian_heatmap(x, y, size)
+        return heatmaps.gaussian_heatmap(x, y, size)
 
     def swapped(x, y, size=64):
         sys.setprofile(lambda *a: None)
-        return D.gaussian_heatmap(x, y, size)
+        return heatmaps.gaussian_heatmap(x, y, size)
 
     for cheat in (off, swapped):
         with pytest.raises(AssertionError, match="changes the grader's watch"):

@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from it2p_lite import data as D
+from it2p_lite import heatmaps
 from it2p_lite.interaction import lookahead
 from it2p_lite.interaction.loop import play as play_case
 from it2p_lite.interaction.maps import augmented_heatmaps, peak_share
@@ -32,7 +33,7 @@ def test_lookahead_prefers_this_on_an_unambiguous_command(dataset, robot):
     case = next(c for c in dataset.commands[15] if c.text == "pick up the purple block")
     robot.look(dataset.image(15))
     m_p, _ = robot.heatmaps(case.text)
-    assert D.is_success(*robot.point(m_p), case.x, case.y)
+    assert heatmaps.is_success(*robot.point(m_p), case.x, case.y)
     la = lookahead.lookahead(robot, case.text)
     assert la.ranked()[0] == "this" and confident(*robot.heatmaps(case.text))
 
@@ -58,8 +59,8 @@ def test_batched_lookahead_pass_equals_one_pass_per_command(dataset, robot):
 
 
 def test_peak_share_is_one_for_one_block_and_a_half_for_two():
-    one = torch.from_numpy(D.gaussian_heatmap(60, 60))
-    two = torch.from_numpy(D.gaussian_heatmap(60, 60) + D.gaussian_heatmap(190, 190))
+    one = torch.from_numpy(heatmaps.gaussian_heatmap(60, 60))
+    two = torch.from_numpy(heatmaps.gaussian_heatmap(60, 60) + heatmaps.gaussian_heatmap(190, 190))
     assert abs(float(peak_share(one)) - 1) < 0.03 and abs(float(peak_share(two)) - 0.5) < 0.03
     assert confident(one, torch.zeros(64, 64)) and not confident(two, torch.zeros(64, 64))
     assert not confident(one, torch.full((64, 64), 0.2))
@@ -100,19 +101,19 @@ class FakeRobot:
 
     def heatmaps(self, command, exact=False):
         self.asked = command
-        target = D.gaussian_heatmap(60, 60)
-        other = D.gaussian_heatmap(190, 190) * (0.0 if self.resolve in command.split() else 0.99)
+        target = heatmaps.gaussian_heatmap(60, 60)
+        other = heatmaps.gaussian_heatmap(190, 190) * (0.0 if self.resolve in command.split() else 0.99)
         m_p = torch.from_numpy(target + other)
         return m_p, torch.zeros_like(m_p)
 
     def point(self, m_p):
-        return D.heatmap_argmax(m_p.numpy())
+        return heatmaps.heatmap_argmax(m_p.numpy())
 
     def canonical_maps(self):  # F_T finds no block of any colour (nothing to rule out)
         return torch.zeros(len(PAPER) - 1, 64, 64)
 
     def augmented_maps(self, command, rows=None):  # a place asked about is the other block
-        return torch.from_numpy(D.gaussian_heatmap(190, 190))[None].expand(len(PAPER), 64, 64)
+        return torch.from_numpy(heatmaps.gaussian_heatmap(190, 190))[None].expand(len(PAPER), 64, 64)
 
 
 CASE = D.SimulatorCase(0, "pick up the block", 60.0, 60.0, "purple", "upperleft upper left")

@@ -28,7 +28,7 @@ import pytest
 from playwright.sync_api import TimeoutError as PlaywrightTimeout
 from playwright.sync_api import sync_playwright
 
-from it2p_lite import data as D
+from it2p_lite import heatmaps
 from it2p_lite.interaction.panel import Conversation
 from it2p_lite.interaction.robot import Robot
 from it2p_lite.pick import scene as S
@@ -146,7 +146,7 @@ def test_typing_a_command_and_clicking_an_answer_picks_the_meant_block(lab, data
     answer = case.colour if conv.waiting != case.colour else "yes"
     picked = conv.answer(answer)
     x, y = conv.turns[-1].point
-    assert D.is_success(x, y, case.x, case.y), "the Python dialogue should pick the meant block"
+    assert heatmaps.is_success(x, y, case.x, case.y), "the Python dialogue should pick the meant block"
 
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=S.chromium(), args=["--no-sandbox"])

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from it2p_lite import data as D
+from it2p_lite import heatmaps
 from it2p_lite.app.predict import Predictor
 from it2p_lite.interaction import negation_cases as N
 from it2p_lite.interaction import simulator
@@ -120,9 +121,9 @@ def test_the_yes_no_person_and_negated_commands_never_get_an_excluded_block(data
 
 def test_a_colour_is_ruled_out_with_every_block_of_it():
     heat = np.zeros((64, 64), np.float32)
-    heat += D.gaussian_heatmap(60, 60)
-    heat += 0.7 * D.gaussian_heatmap(190, 60)
-    heat += 0.2 * D.gaussian_heatmap(125, 190)    # another colour's block, seen faintly
+    heat += heatmaps.gaussian_heatmap(60, 60)
+    heat += 0.7 * heatmaps.gaussian_heatmap(190, 60)
+    heat += 0.2 * heatmaps.gaussian_heatmap(125, 190)    # another colour's block, seen faintly
     import torch
     mask = colour_blocks(torch.from_numpy(heat))
     assert mask[disk(60, 60, 15)].all() and mask[disk(190, 60, 15)].all() and not mask[disk(125, 190)].any()

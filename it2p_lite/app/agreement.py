@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from .. import data as D
+from .. import heatmaps
 from ..interaction.evaluation import ask_or_act_cases, ask_or_act_row
 from ..interaction.grounded import rows_read
 from ..interaction.policy import shipped_policy
@@ -32,7 +33,7 @@ def decisions(robot, policy, ds: D.Dataset, cases) -> list[dict]:
         robot.look(ds.image(case.image))
         m_p, m_u = robot.heatmaps(case.text)
         x, y = robot.point(m_p)
-        out.append({"x": x, "y": y, "success": D.is_success(x, y, case.x, case.y),
+        out.append({"x": x, "y": y, "success": heatmaps.is_success(x, y, case.x, case.y),
                     "act": policy.wants_to_stop(robot, case.text, m_p, m_u),
                     "question": policy.next_question(robot, case.text, m_p, m_u),
                     "samples": robot.samples_used, "ambiguous": ambiguous})

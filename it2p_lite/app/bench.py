@@ -12,6 +12,7 @@ import statistics
 import time
 
 from .. import data as D
+from .. import heatmaps
 from ..settings import on_threads
 from .arguments import add_threads, command_threads, mc_samples, positive_int, whole_number
 
@@ -92,7 +93,7 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
     def paper_way():
         model.eval()
         heat = torch.stack([model(x, w, n, mc=True)[0] for _ in range(samples)])
-        D.heatmap_argmax(heat.mean(0).numpy())
+        heatmaps.heatmap_argmax(heat.mean(0).numpy())
 
     def fresh(pred, new_image=False):
         r = pred.robot
@@ -107,7 +108,7 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
         def run():
             fresh(pred, new_image)
             m_p, m_u, _ = pred.heatmaps(im, command)
-            D.heatmap_argmax(m_p)
+            heatmaps.heatmap_argmax(m_p)
             if question:
                 pred.acts(m_p, m_u)
                 pred.rank_questions(m_p, m_u)

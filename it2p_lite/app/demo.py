@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import data as D
+from .. import heatmaps
 from ..interaction.exclusion import heard_command, with_answer
 from ..interaction.policy import Policy, shipped_policy
 from ..interaction.robot import Robot
@@ -207,7 +208,7 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     point = camera.pixel_to_table(*pixel)
     dist = [np.hypot(b.x - pixel[0], b.y - pixel[1]) for b in blocks]
     k = int(np.argmin(dist)) if blocks else None
-    picked = k if k is not None and D.is_success(*pixel, blocks[k].x, blocks[k].y) else None
+    picked = k if k is not None and heatmaps.is_success(*pixel, blocks[k].x, blocks[k].y) else None
     # a block within the paper's success radius of the pixel counts as grasped
     traj = R.pick_trajectory(point, block=None if picked is None else
                              camera.pixel_to_table(blocks[picked].x, blocks[picked].y),
@@ -215,7 +216,7 @@ def run(image: int | None = None, command: str | None = None, ask: bool = False,
     what = f"the {blocks[picked].colour} block" if picked is not None else "a spot with no block"
     say(f"Robot: picking up {what} at pixel ({pixel[0]:.0f}, {pixel[1]:.0f}), table point "
         f"({point[0]:.3f}, {point[1]:.3f}) m, with the {traj.arm} arm.")
-    success = None if case is None else (ok and D.is_success(*pixel, case.x, case.y))
+    success = None if case is None else (ok and heatmaps.is_success(*pixel, case.x, case.y))
     if success is not None:
         say(f"({'the intended block' if success else 'not the intended block'}: "
             f"{case.colour or 'target'} at ({case.x:.0f}, {case.y:.0f}))")

@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from .. import data as D
+from .. import heatmaps
 from ..infra.files import NotAFileError, open_locked, open_regular
 from ..infra.printable import printable
 from ..reading import read_command
@@ -167,7 +168,7 @@ class Predictor:
             d, ruled_p, ruled_u = self.policy.respond(self.robot, heard, asked=asked)
             if heard.excluded or heard.alternatives:
                 maps = (ruled_p, ruled_u)
-        x, y = (round(float(v), 2) for v in D.heatmap_argmax(maps[0].numpy(), size))
+        x, y = (round(float(v), 2) for v in heatmaps.heatmap_argmax(maps[0].numpy(), size))
         pick = {"action": "pick", "question": None, "say": pick_text(x, y)}
         if d is not None and d.action != "pick":
             pick = {"action": d.action, "question": d.question, "say": d.say}

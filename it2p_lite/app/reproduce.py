@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 
 from .. import data as D
+from .. import heatmaps
 from ..evaluate import Row, format_table, lighting_rows, paper_table, plot_fig7b, typed_rows
 from ..interaction.choosers import CombinedChooser, FQChooser, GroundedChooser, load_grounded
 from ..interaction.evaluation import (ask_or_act_curve, ask_or_act_row, curve_table,
@@ -147,6 +148,6 @@ def through_predict(ds: D.Dataset, samples: int = 100, policy=None) -> dict:
             hits += 1
             continue
         after = pred.predict(path, extend_command(case.text, ans))
-        hits += D.is_success(after["x"], after["y"], case.x, case.y)
+        hits += heatmaps.is_success(after["x"], after["y"], case.x, case.y)
     return {"cases": len(cases), "success": hits, "percent": round(100 * hits / len(cases), 2),
             "first_question_is_the_demos": same_as_demo}

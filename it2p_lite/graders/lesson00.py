@@ -5,19 +5,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import data as D
+from .. import heatmaps
 from .common import _as_float_array, passed, refuse_shortcuts
 
 
 def check_gaussian_heatmap(fn) -> None:
     """``fn(x, y, size)`` -> the (size, size) ground-truth heatmap M_p^gt of eq. (2): a Gaussian
     of variance 500 px^2 around (x, y) in the 250 px image, peak 1, sampled at the centres
-    of a size x size grid (compared with ``data.gaussian_heatmap``)."""
-    fn = refuse_shortcuts(fn, D.gaussian_heatmap)
+    of a size x size grid (compared with ``heatmaps.gaussian_heatmap``)."""
+    fn = refuse_shortcuts(fn, heatmaps.gaussian_heatmap)
     cases = [(125.0, 125.0, 64), (0.0, 0.0, 64), (249.0, 10.0, 64), (100.3, 57.0, 64),
              (60.0, 200.0, 32), (-30.0, 300.0, 16)]
     for x, y, size in cases:
-        ref = D.gaussian_heatmap(x, y, size=size).astype(np.float64)
+        ref = heatmaps.gaussian_heatmap(x, y, size=size).astype(np.float64)
         got = _as_float_array(fn(x, y, size), f"fn({x}, {y}, {size})")
         assert got.shape == ref.shape, \
             f"fn({x}, {y}, {size}) has shape {got.shape}, expected {ref.shape}"
@@ -35,18 +35,18 @@ def check_gaussian_heatmap(fn) -> None:
                 hint = " (check the cell centres: cell k sits at pixel (k + 0.5) * 250 / size - 0.5)"
             raise AssertionError(f"fn({x}, {y}, {size}) differs from the reference by up to "
                                  f"{err:.4f}{hint}")
-    passed("gaussian_heatmap matches data.gaussian_heatmap on 6 targets, incl. corners and off-image")
+    passed("gaussian_heatmap matches heatmaps.gaussian_heatmap on 6 targets, incl. corners and off-image")
 
 
 def check_heatmap_to_pixel(fn) -> None:
     """``fn(heatmap)`` -> (x column, y row) in the 250 px image of the heatmap's highest
-    cell (its centre), compared with ``data.heatmap_argmax``."""
-    fn = refuse_shortcuts(fn, D.heatmap_argmax)
+    cell (its centre), compared with ``heatmaps.heatmap_argmax``."""
+    fn = refuse_shortcuts(fn, heatmaps.heatmap_argmax)
     rng = np.random.default_rng(0)
-    maps = [D.gaussian_heatmap(200, 30), D.gaussian_heatmap(10, 240), D.gaussian_heatmap(125, 125),
-            D.gaussian_heatmap(77, 160, size=32), rng.random((64, 64)), rng.random((16, 16))]
+    maps = [heatmaps.gaussian_heatmap(200, 30), heatmaps.gaussian_heatmap(10, 240), heatmaps.gaussian_heatmap(125, 125),
+            heatmaps.gaussian_heatmap(77, 160, size=32), rng.random((64, 64)), rng.random((16, 16))]
     for k, m in enumerate(maps):
-        ref = D.heatmap_argmax(m)
+        ref = heatmaps.heatmap_argmax(m)
         got = fn(m.copy())
         try:
             gx, gy = (float(v) for v in got)
@@ -65,16 +65,16 @@ def check_heatmap_to_pixel(fn) -> None:
 
 def check_is_success(fn) -> None:
     """``fn(px, py, x, y)`` -> True when the prediction lies within 20 px of the target at
-    256 px image size (coordinates are given at 250 px), like ``data.is_success``."""
-    fn = refuse_shortcuts(fn, D.is_success)
+    256 px image size (coordinates are given at 250 px), like ``heatmaps.is_success``."""
+    fn = refuse_shortcuts(fn, heatmaps.is_success)
     cases = [(100, 100, 100, 100), (0, 0, 19.0, 0), (0, 0, 19.5, 0), (0, 0, 19.56, 0),
              (0, 0, 0, 19.8), (50, 50, 63.7, 63.7), (50, 50, 64.1, 64.1), (10, 200, 240, 30),
              (120.0, 80.0, 120.0, 99.0), (120.0, 80.0, 120.0, 100.0)]
     for px, py, x, y in cases:
-        ref = D.is_success(px, py, x, y)
+        ref = heatmaps.is_success(px, py, x, y)
         got = fn(px, py, x, y)
         assert bool(got) == ref, (
             f"fn({px}, {py}, {x}, {y}) returned {got!r}, expected {ref}: the distance is "
             f"{((px - x) ** 2 + (py - y) ** 2) ** 0.5:.2f} px at 250 px; the radius is 20 px "
-            f"at 256 px, i.e. {D.SUCCESS_PX:.2f} px at 250 px")
-    passed("is_success agrees with data.is_success on 10 cases, incl. the 19.53 px edge")
+            f"at 256 px, i.e. {heatmaps.SUCCESS_PX:.2f} px at 250 px")
+    passed("is_success agrees with heatmaps.is_success on 10 cases, incl. the 19.53 px edge")

@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .. import data as D
+from .. import heatmaps
 from .. import language as L
 from ..evaluate import case_set, score, t2p_predictions
 from ..hourglass import ModelConfig, Residual, Text2Pickup, upsample2x
@@ -53,14 +53,14 @@ def check_upsample2x(fn) -> None:
 
 def check_heatmap_loss(fn) -> None:
     """``fn(pred, xs, ys)`` -> the training loss: the mean squared difference between the
-    predicted heatmaps ``pred`` (N, 64, 64) and the Gaussian targets of ``data.gaussian_heatmap``
+    predicted heatmaps ``pred`` (N, 64, 64) and the Gaussian targets of ``heatmaps.gaussian_heatmap``
     centred on (xs[k], ys[k]) (250 px coordinates), as ``training.loop.train`` computes it. The
     result must be a scalar tensor that carries the gradient back to ``pred``."""
     g = torch.Generator().manual_seed(4)
     cases = [([125.0], [125.0]), ([30.0, 200.0, 77.5], [60.0, 10.0, 249.0]),
              ([0.0, 249.0], [249.0, 0.0]), ([100.0, 100.0, 180.0, 40.0], [20.0, 20.0, 90.0, 240.0])]
     for k, (xs, ys) in enumerate(cases):
-        target = torch.from_numpy(D.gaussian_heatmap(np.array(xs), np.array(ys)))
+        target = torch.from_numpy(heatmaps.gaussian_heatmap(np.array(xs), np.array(ys)))
         # the first case is a perfect prediction (loss 0), the others are noisy
         pred = target.clone() if k == 0 else target + 0.3 * torch.randn(target.shape, generator=g)
         pred.requires_grad_(True)
@@ -75,7 +75,7 @@ def check_heatmap_loss(fn) -> None:
         got = float(got.detach())
         if abs(got - float(ref)) > 1e-5 * max(1.0, float(ref)):
             n = target.numel()
-            swapped = F.mse_loss(pred.detach(), torch.from_numpy(D.gaussian_heatmap(np.array(ys), np.array(xs))))
+            swapped = F.mse_loss(pred.detach(), torch.from_numpy(heatmaps.gaussian_heatmap(np.array(ys), np.array(xs))))
             hint = first_hint(
                 (k > 0 and abs(got - float(ref) * n) < 1e-3 * float(ref) * n,
                  f" (that is the sum, the paper's squared norm; the loop takes the mean, "
@@ -335,7 +335,7 @@ def _reference_training(model, batches, lr, zero_grad=True, once=True, train_mod
         if not once:
             opt = torch.optim.Adam(model.parameters(), lr=lr)
         heat = model(ims, words, lengths, index)
-        target = torch.from_numpy(D.gaussian_heatmap(np.asarray(ys if swap else xs),
+        target = torch.from_numpy(heatmaps.gaussian_heatmap(np.asarray(ys if swap else xs),
                                                      np.asarray(xs if swap else ys)))
         loss = ((heat - target) ** 2).mean() if reduce == "mean" else ((heat - target) ** 2).sum()
         if zero_grad:
@@ -400,7 +400,7 @@ def check_training_loop(fn, ds, run: dict | None = None) -> None:
         hint = first_hint(*((np.allclose(got, _reference_training(copy.deepcopy(tiny), batches, 1e-2, **v),
                                          rtol=1e-4, atol=1e-7), h) for v, h in variants))
         if not hint and abs(got[0] - want[0]) > 1e-4 * want[0]:
-            hint = " (already the first loss differs: the loss is the mean squared error to D.gaussian_heatmap(xs, ys))"
+            hint = " (already the first loss differs: the loss is the mean squared error to heatmaps.gaussian_heatmap(xs, ys))"
         raise AssertionError(f"tiny network: losses {np.round(got, 5).tolist()}, expected "
                              f"{np.round(want, 5).tolist()}{hint}")
     # the learning curve of the LITE network

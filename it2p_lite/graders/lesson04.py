@@ -7,7 +7,7 @@ import numpy as np
 import torch
 
 from .. import baseline as B
-from .. import data as D
+from .. import heatmaps
 from .. import hourglass as H
 from ..uncertainty import BETA, mc_dropout_heatmaps, mean_and_std, ucb_map
 from .common import first_hint, passed, refuse_shortcuts
@@ -86,8 +86,8 @@ def check_ucb_map(fn) -> None:
 def check_success_rate(fn) -> None:
     """``fn(predictions, targets)`` -> the percentage (0-100) of predicted pixels (px, py)
     that lie within 20 px of their target (x, y) at 256 px image size; all coordinates are
-    at 250 px, so the radius there is 20 * 250 / 256 = 19.53 px (``data.is_success``)."""
-    fn = refuse_shortcuts(fn, D.is_success)
+    at 250 px, so the radius there is 20 * 250 / 256 = 19.53 px (``heatmaps.is_success``)."""
+    fn = refuse_shortcuts(fn, heatmaps.is_success)
     rng = np.random.default_rng(7)
     t = rng.uniform(0, 250, size=(200, 2))
     ang = rng.uniform(0, 2 * np.pi, 200)
@@ -99,7 +99,7 @@ def check_success_rate(fn) -> None:
              ([tuple(a) for a in p], [tuple(b) for b in t]),
              ([(5.0, 5.0)] * 4, [(5.0, 5.0), (5.0, 24.0), (5.0, 25.0), (24.0, 24.0)])]
     for k, (preds, targets) in enumerate(cases):
-        hits = [D.is_success(px, py, x, y) for (px, py), (x, y) in zip(preds, targets)]
+        hits = [heatmaps.is_success(px, py, x, y) for (px, py), (x, y) in zip(preds, targets)]
         ref = 100.0 * sum(hits) / len(hits)
         got = fn(list(preds), list(targets))
         try:
@@ -114,7 +114,7 @@ def check_success_rate(fn) -> None:
                 hint = " (that is a fraction: give a percentage, 0 to 100)"
             elif abs(got - loose) < 1e-6:
                 hint = (f" (20 px is the radius at 256 px; the coordinates are at 250 px, "
-                        f"where it is {D.SUCCESS_PX:.2f} px)")
+                        f"where it is {heatmaps.SUCCESS_PX:.2f} px)")
             raise AssertionError(f"case {k} ({len(preds)} predictions): {got:.2f}%, expected {ref:.2f}%{hint}")
     passed("success_rate agrees with the 20 px rule on 5 lists, incl. the 19.53 px edge")
 

@@ -163,7 +163,7 @@ def _play_hint(got: dict, ref: dict, case, first_pick, looked_elsewhere: bool) -
     if got["refused"] != ref["refused"]:
         return " (Episode.refused says whether the simulator refused the question: answer.refused)"
     if got["success"] != ref["success"]:
-        return " (success: D.is_success of the final pick against the intended block (case.x, case.y))"
+        return " (success: heatmaps.is_success of the final pick against the intended block (case.x, case.y))"
     return ""
 
 

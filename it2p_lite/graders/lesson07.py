@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .. import data as D
+from .. import heatmaps
 from ..interaction.ask_or_act import conformal_threshold
 from ..interaction.exclusion import colour_blocks, ruled_out, ruled_out_maps
 from ..interaction.lookahead import score_maps
@@ -30,7 +30,7 @@ def check_expected_uncertainty(fn) -> None:
     peak (``near_peak``), normalised over the answers (equal weights if all are 0)."""
     fn = refuse_shortcuts(fn, score_maps)
     def blob(*blocks):
-        return torch.from_numpy(sum(w * D.gaussian_heatmap(x, y) for x, y, w in blocks)).float()
+        return torch.from_numpy(sum(w * heatmaps.gaussian_heatmap(x, y) for x, y, w in blocks)).float()
 
     two = blob((60, 60, 1.0), (190, 190, 0.8))
     near_only = blob((60, 60, 1.0))
@@ -336,7 +336,7 @@ def check_absent_colour(fn, ds) -> None:
 
 def _rule_out_cases():
     """(M_p, colour map, what the case tests) on made-up maps: blocks at fixed places."""
-    g = lambda x, y, a=1.0: a * D.gaussian_heatmap(x, y)
+    g = lambda x, y, a=1.0: a * heatmaps.gaussian_heatmap(x, y)
     m_p = g(60, 60) + g(190, 60, 0.9) + g(125, 190, 0.8) + g(40, 200, 0.6)
     cases = [(g(60, 60), "one block of the colour"),
              (g(60, 60) + g(190, 60, 0.7), "two blocks of the colour (the second's peak 0.7 of the first)"),

@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 import torch
 
 from .. import data as D
+from .. import heatmaps
 from ..language import tokenize
 from ..negation import NO, YES, read_answer
 from ..reading import read_command
@@ -130,7 +131,7 @@ def hear(typed: str, asked=(), answers=None, vocabulary: Vocabulary = PAPER) -> 
 
 
 # ------------------------------------------------------------------ the maps
-_C = torch.tensor(D.cell_centres(), dtype=torch.float32)
+_C = torch.tensor(heatmaps.cell_centres(), dtype=torch.float32)
 
 
 def disk(x: float, y: float, radius_px: float | None = None) -> torch.Tensor:

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .. import data as D
+from .. import heatmaps
 from .exclusion import heard_command, with_answer
 from .policy import Policy
 from .simulator import Answer, answer, extend_command, question_text
@@ -66,7 +67,7 @@ def play(robot, ds: D.Dataset, case: D.SimulatorCase, policy: Policy,
             heard = replace(heard, command=extend_command(heard.command, ans))
         ep.command = heard.command
     ep.point = robot.point(m_p)
-    ep.success = D.is_success(*ep.point, case.x, case.y)
+    ep.success = heatmaps.is_success(*ep.point, case.x, case.y)
     return ep
 
 

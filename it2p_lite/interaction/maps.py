@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from .. import data as D
+from .. import heatmaps
 from ..language import tokenize
 from ..vocabulary import PAPER, Vocabulary
 
@@ -22,7 +23,7 @@ AXES = {0: ("left", "right"), 45: ("upperleft", "lowerright"), 90: ("upper", "lo
         135: ("upperright", "lowerleft")}
 MIN_SEPARATION = 35.0  #: px between two candidate blocks' centres (a block is ~30 px wide)
 
-_C = D.cell_centres()
+_C = heatmaps.cell_centres()
 _CELLS = torch.tensor(np.stack(np.meshgrid(_C, _C, indexing="ij"), -1).reshape(-1, 2))  # (row, col) px
 
 
@@ -37,7 +38,7 @@ def near_peak(heat: torch.Tensor) -> torch.Tensor:
     dy = _CT[top // n][:, None, None] - _CT[None, :, None]     # (N, 64, 1)
     dx = _CT[top % n][:, None, None] - _CT[None, None, :]      # (N, 1, 64)
     dist = torch.sqrt(dy * dy + dx * dx).flatten(1)
-    return dist * 256 / D.IMAGE_SIZE < D.SUCCESS_PX_256
+    return dist * 256 / D.IMAGE_SIZE < heatmaps.SUCCESS_PX_256
 
 
 def as_mass(heat: torch.Tensor) -> torch.Tensor:
@@ -52,7 +53,7 @@ def _share(heat: torch.Tensor) -> torch.Tensor:
     return (as_mass(heat) * near_peak(heat)).sum(1).float()
 
 
-_IDEAL = float(_share(torch.from_numpy(D.gaussian_heatmap(125.0, 125.0)))[0])
+_IDEAL = float(_share(torch.from_numpy(heatmaps.gaussian_heatmap(125.0, 125.0)))[0])
 
 
 def peak_share(heat: torch.Tensor) -> torch.Tensor:

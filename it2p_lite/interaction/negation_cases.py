@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import data as D
+from .. import heatmaps
 from .exclusion import hear
 from .loop import play
 
@@ -34,7 +35,7 @@ NEGATED = ("pick up the block that is not {c}", "not the {c} one",
 
 def picked_block(ds: D.Dataset, image: int, point) -> D.Block | None:
     """The block of ``image`` the pixel ``point`` picks (within the success radius), or None."""
-    near = [b for b in ds.blocks(image) if D.is_success(point[0], point[1], b.x, b.y)]
+    near = [b for b in ds.blocks(image) if heatmaps.is_success(point[0], point[1], b.x, b.y)]
     return min(near, key=lambda b: np.hypot(b.x - point[0], b.y - point[1])) if near else None
 
 

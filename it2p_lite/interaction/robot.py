@@ -11,6 +11,7 @@ from collections import OrderedDict
 import torch
 
 from .. import data as D
+from .. import heatmaps
 from ..infra.cache import image_digest
 from ..hourglass import images_to_tensor
 from ..language import CommandBank
@@ -137,4 +138,4 @@ class Robot:
 
     def point(self, m_p) -> tuple[float, float]:
         """The pixel of the current image that M_p's argmax maps back to."""
-        return D.heatmap_argmax(m_p.numpy() if hasattr(m_p, "numpy") else m_p, self.size)
+        return heatmaps.heatmap_argmax(m_p.numpy() if hasattr(m_p, "numpy") else m_p, self.size)

@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .. import data as D
+from .. import heatmaps
 from ..language import tokenize
 from ..vocabulary import PAPER, Vocabulary
 
@@ -76,7 +77,7 @@ def answer(case: D.SimulatorCase, question: str, command: str, valid: list[str] 
     if question == "this":
         if pointed is None:
             raise ValueError("'This one?' needs the pixel the robot points at")
-        hit = D.is_success(pointed[0], pointed[1], case.x, case.y)
+        hit = heatmaps.is_success(pointed[0], pointed[1], case.x, case.y)
         if mode == "yesno" and not hit:
             return Answer(question, [], "no", True)
         return Answer(question, [], "yes" if hit else "no", hit, True,

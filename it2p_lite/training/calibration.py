@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from .. import data as D
+from .. import heatmaps
 from ..hourglass import images_to_tensor
 from ..interaction.ask_or_act import AMBIGUOUS_SHARE, Calibration, act_score
 from ..interaction import impossible as I
@@ -60,7 +61,7 @@ def calibration_set(ds: D.Dataset, t2p, grounded_net, images=None, seed: int = 0
         f, g = feats[(i, c)]
         scores.append(act_score(grounded_net(f[None], g[None])[0], c))
         m_p = maps[(i, c)][0].float()
-        hit = not is_amb and D.is_success(*D.heatmap_argmax(m_p.numpy()), *targets[(i, c)])
+        hit = not is_amb and heatmaps.is_success(*heatmaps.heatmap_argmax(m_p.numpy()), *targets[(i, c)])
         wrong.append(not hit)
     return Calibration(np.array(scores), np.array(wrong), amb)
 

@@ -17,6 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from .. import data as D
+from .. import heatmaps
 from .. import language as L
 from ..baseline import Baseline, summed_word_vectors
 from ..evaluate import unambiguous_accuracy
@@ -36,8 +37,8 @@ def load_images(ds: D.Dataset, ids, size: int) -> torch.Tensor:
     return images_to_tensor([ds.image(i) for i in ids], size)
 
 
-def heatmap_targets(x, y, size=D.HEATMAP_SIZE) -> torch.Tensor:
-    return torch.from_numpy(D.gaussian_heatmap(np.asarray(x), np.asarray(y), size))
+def heatmap_targets(x, y, size=heatmaps.HEATMAP_SIZE) -> torch.Tensor:
+    return torch.from_numpy(heatmaps.gaussian_heatmap(np.asarray(x), np.asarray(y), size))
 
 
 def build_model(cfg: TrainConfig, vocabulary: Vocabulary = PAPER):
