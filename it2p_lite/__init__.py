@@ -26,15 +26,15 @@ LAYERS = (
     "reading",                          # 07: a typed command in the dataset's phrasing
     "lstm",                             # 02
     "hourglass",                        # 03: F_T
-    "uncertainty", "baseline", "evaluate",  # 04: MC dropout, the baseline, the paper's table
+    "uncertainty", "baseline", "table",  # 04: MC dropout, the baseline, the paper's table
     "questions",                        # 05: F_Q
     "weights",                          # the shipped networks
     "interaction.simulator", "interaction.maps", "interaction.robot",  # 06-07
     "interaction.lookahead", "interaction.grounded", "interaction.choosers",
     "interaction.ask_or_act", "interaction.impossible", "interaction.exclusion", "interaction.policy",
-    "interaction.loop", "interaction.negation_cases",
+    "interaction.dialogue", "interaction.negation_cases",
     "interaction.evaluation", "interaction.panel",
-    "fast.fused", "fast.early_stop", "fast.robot",  # predict's and bench's fast path
+    "fast.folded", "fast.early_stop", "fast.robot",  # predict's and bench's fast path
     "pick.kinematics", "pick.server", "pick.page", "pick.scene",  # 08
     "training.configs", "training.distributed", "training.map_cache", "training.calibration",
     "training.tasks", "training.loop",

@@ -1,4 +1,6 @@
-"""The question network F_Q (Sec. III-B, Fig. 3): which of the 15 questions to ask.
+"""The question generation network F_Q (Sec. III-B, Fig. 3): which of the 15 questions to
+ask. Its class is ``QuestionGenerationNet``; ``qgn`` is its short name (its weights
+``qgn.pt``, ``weights.load_qgn``, ``train qgn``), as ``t2p`` is Text2Pickup's.
 
 Its image input is the UCB map M_c = M_p + beta * M_u of eq. (6) stacked with the image
 resized to the heatmap size (4 channels) -> three 3x3 conv + 2x2 max-pool layers
@@ -20,7 +22,7 @@ from .uncertainty import BETA, ucb_map
 from .vocabulary import PAPER, Vocabulary
 
 
-class QuestionNet(nn.Module):
+class QuestionGenerationNet(nn.Module):
     """(M_c (N, n_m, n_m), image (N, 3, n_m, n_m), words, lengths) -> V_Q (N, n_q) logits
     (n_q = 15 questions in the paper's ``vocabulary``)."""
 

@@ -24,7 +24,7 @@ from .baseline import Baseline
 from .infra.files import file_sha256 as sha256  # noqa: F401 - the package's one file digest
 from .infra.files import not_a_file, read_regular
 from .hourglass import ModelConfig, Text2Pickup
-from .questions import QuestionNet
+from .questions import QuestionGenerationNet
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 MANIFEST = WEIGHTS_DIR / "manifest.json"
@@ -215,9 +215,9 @@ def load_baseline(name: str = "baseline", directory: Path | None = None) -> Base
     return load_network(name, lambda entry: Baseline(entry["model_config"]["input_size"]), directory)
 
 
-def load_qgn(name: str = "qgn", directory: Path | None = None) -> QuestionNet:
+def load_qgn(name: str = "qgn", directory: Path | None = None) -> QuestionGenerationNet:
     """The shipped question network F_Q, in eval mode."""
-    return load_network(name, lambda _entry: QuestionNet(), directory)
+    return load_network(name, lambda _entry: QuestionGenerationNet(), directory)
 
 
 def act_threshold(name: str = "chooser", directory: Path | None = None) -> dict:

@@ -93,7 +93,7 @@ LESSON_FILES = {
                  "test_train_resume.py"),
     "lesson04": ("04_", "test_checks_03_04.py", "test_checks_04_core.py"),
     "lesson05": ("05_", "test_checks_05.py", "test_questions.py", "test_vocabulary.py", "test_cache.py"),
-    "lesson06": ("06_", "test_checks_06.py", "test_simulator.py", "test_loop.py", "test_robot.py",
+    "lesson06": ("06_", "test_checks_06.py", "test_simulator.py", "test_dialogue.py", "test_robot.py",
                  "test_policy.py"),
     "lesson07": ("07_", "test_checks_07.py", "test_ask_or_act.py", "test_grounded.py", "test_impossible.py",
                  "test_truthful.py", "test_panel.py", "test_panel_browser.py", "test_negation.py",

@@ -3,13 +3,13 @@ import pytest
 import torch
 
 from it2p_lite import data as D
-from it2p_lite.evaluate import Row, format_table
+from it2p_lite.table import Row, format_table
 from it2p_lite.interaction import ask_or_act as ask_or_act_module
 from it2p_lite.interaction.choosers import CombinedChooser, FQChooser, GroundedChooser, load_grounded
 from it2p_lite.interaction.evaluation import (ask_or_act_cases, ask_or_act_curve, curve_table,
                                               evaluate_ask_or_act, interactive_rows, plot_curve,
                                               table_policies)
-from it2p_lite.interaction.loop import play
+from it2p_lite.interaction.dialogue import play
 from it2p_lite.interaction.policy import ask_or_act
 from it2p_lite.interaction.robot import Robot
 from it2p_lite.training.calibration import calibration_set, split_train_images

@@ -7,7 +7,7 @@ from helpers import notebook_answer
 
 from it2p_lite import data as D
 from it2p_lite.graders import lesson05
-from it2p_lite.questions import QuestionNet
+from it2p_lite.questions import QuestionGenerationNet
 from it2p_lite.uncertainty import ucb_map
 
 
@@ -105,8 +105,8 @@ def test_qgn_forward_fails_with_one_score():
 
 
 def test_qgn_forward_refuses_the_package():
-    for shortcut in (lambda net, *a: net(*a), lambda net, *a: QuestionNet.forward(net, *a)):
-        with pytest.raises(AssertionError, match="questions.QuestionNet.forward"):
+    for shortcut in (lambda net, *a: net(*a), lambda net, *a: QuestionGenerationNet.forward(net, *a)):
+        with pytest.raises(AssertionError, match="questions.QuestionGenerationNet.forward"):
             lesson05.check_qgn_forward(shortcut)
 
 

@@ -4,7 +4,7 @@ import pytest
 from it2p_lite import data as D
 from it2p_lite import heatmaps
 from it2p_lite.graders import lesson06
-from it2p_lite.interaction.loop import Episode, play
+from it2p_lite.interaction.dialogue import Episode, play
 from it2p_lite.interaction.policy import one_question
 from it2p_lite.interaction.simulator import answer, extend_command, repeats
 from it2p_lite.language import tokenize
@@ -165,7 +165,7 @@ def test_play_one_question_fails_planted_errors_with_their_hint(dataset, robot_a
 
 def test_play_one_question_refuses_play_itself(dataset, robot_and_fq):
     robot, fq = robot_and_fq
-    with pytest.raises(AssertionError, match="package's interaction.loop.play"):
+    with pytest.raises(AssertionError, match="package's interaction.dialogue.play"):
         lesson06.check_play_one_question(
             lambda robot, ds, case, chooser: play(robot, ds, case, one_question(chooser)), robot, dataset, fq)
     with pytest.raises(AssertionError, match="Policy.next_question"):

@@ -283,10 +283,10 @@ def test_predict_refuses_a_bad_asked_list(dataset, tmp_path):
     assert "Traceback" not in r.stderr
 
 
-def test_the_fused_choices_are_the_decoders():
-    from it2p_lite.app.bench import FUSED
-    from it2p_lite.fast import fused
-    assert FUSED == fused.FUSED
+def test_the_precisions_are_the_decoders():
+    from it2p_lite.app.bench import PRECISIONS
+    from it2p_lite.fast import folded
+    assert PRECISIONS == folded.PRECISIONS
 
 
 def test_each_program_owns_its_arguments_and_the_dispatcher_imports_only_the_command():

@@ -11,7 +11,7 @@ from it2p_lite.app.reproduce import beyond_the_paper
 from it2p_lite.interaction import impossible as I
 from it2p_lite.interaction.choosers import FQChooser, GroundedChooser
 from it2p_lite.interaction.evaluation import evaluate_refusal, format_refusal, truthful_cases
-from it2p_lite.interaction.loop import play
+from it2p_lite.interaction.dialogue import play
 from it2p_lite.interaction.policy import Policy, ask_or_act, shipped_policy
 from it2p_lite.interaction.robot import Robot
 from it2p_lite.interaction.simulator import question_text, unambiguous_case

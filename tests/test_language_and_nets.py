@@ -112,7 +112,7 @@ def test_gate_activations_replay_torch_lstm_word_by_word():
 @pytest.mark.slow
 def test_training_brightness_is_the_training_images_and_lighting_is_restored(dataset):
     import numpy as np
-    from it2p_lite import evaluate as E
+    from it2p_lite import table
     from it2p_lite.hourglass import TRAINING_BRIGHTNESS, within_training_lighting
     from it2p_lite.weights import load_t2p
     means = [float(dataset.image(i).mean()) for i in dataset.train_ids]
@@ -125,6 +125,6 @@ def test_training_brightness_is_the_training_images_and_lighting_is_restored(dat
     assert abs(within_training_lighting(dark).mean() - lo) < 0.5
     assert not within_training_lighting(np.zeros((4, 4, 3), np.uint8)).any()
     commands = dataset.test_commands()[::4]
-    rows = E.lighting_rows(dataset, load_t2p(), commands=commands)
+    rows = table.lighting_rows(dataset, load_t2p(), commands=commands)
     assert [r.cases for r in rows] == ["brightness x0.6", "brightness x1.4"]
     assert all(r.accuracy >= 98.5 for r in rows), [r.accuracy for r in rows]

@@ -3,7 +3,7 @@ import torch
 
 from it2p_lite.interaction.panel import Conversation, ConversationError, Panel
 from it2p_lite.interaction.policy import ConfidentStop, Policy
-from test_loop import FakeChooser, FakeRobot
+from test_dialogue import FakeChooser, FakeRobot
 
 
 class FakeData:
@@ -16,7 +16,7 @@ class FakeData:
 
 
 def dialogue_policy(order=("purple", "upper", "this")):
-    """At most three questions, "This one?" allowed, stop when confident (``test_loop``)."""
+    """At most three questions, "This one?" allowed, stop when confident (``test_dialogue``)."""
     return Policy(FakeChooser(order), ConfidentStop(), max_questions=3, confirm=True,
                   skip_known=True)
 

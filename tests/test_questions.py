@@ -1,14 +1,14 @@
 import torch
 
 from it2p_lite import data as D
-from it2p_lite.questions import QuestionNet, rank_questions
+from it2p_lite.questions import QuestionGenerationNet, rank_questions
 from it2p_lite.training.tasks import question_examples
 from it2p_lite.vocabulary import PAPER
 
 
 def test_question_net_shapes_follow_fig4():
     torch.manual_seed(0)
-    net = QuestionNet().eval()
+    net = QuestionGenerationNet().eval()
     convs = [m for m in net.cnn if isinstance(m, torch.nn.Conv2d)]
     assert [c.out_channels for c in convs] == [16, 32, 64] and convs[0].in_channels == 4
     assert net.f3.out_features == net.encoder.hidden == 256

@@ -1,6 +1,6 @@
 import pytest
 
-from it2p_lite import evaluate as E
+from it2p_lite import table
 from it2p_lite import language as L
 from it2p_lite.reading import KNOWN, correct_slip, read_command, slips
 
@@ -86,27 +86,27 @@ def test_a_slip_is_read_only_when_its_word_is_unique():
 
 def test_typed_variants_change_what_their_kind_says(dataset):
     cmds = [c.text for c in dataset.test_commands()[:200]]
-    polite = E.typed_variants(cmds, "polite")
+    polite = table.typed_variants(cmds, "polite")
     assert all(p is not None and L.tokenize(p) != L.tokenize(c) for p, c in zip(polite, cmds))
-    slip = E.typed_variants(cmds, "slip")
+    slip = table.typed_variants(cmds, "slip")
     for s, c in zip(slip, cmds):
         if s is not None:
             diff = [(a, b) for a, b in zip(s.split(), c.split()) if a != b]
             assert len(s.split()) == len(c.split()) and len(diff) == 1
     assert sum(s is not None for s in slip) > 100
-    unseen = [u for u in E.typed_variants(cmds, "unseen") if u is not None]
+    unseen = [u for u in table.typed_variants(cmds, "unseen") if u is not None]
     assert unseen and all(set(L.tokenize(u)) - KNOWN for u in unseen)
     with pytest.raises(ValueError, match="unknown kind"):
-        E.typed_variants(cmds, "shouted")
+        table.typed_variants(cmds, "shouted")
 
 
 @pytest.mark.slow
 def test_reading_brings_typed_commands_back_to_the_datasets_accuracy(dataset):
     from it2p_lite.weights import load_t2p
     t2p, cmds = load_t2p(), dataset.test_commands()[::20]
-    raw = {r.cases: r for r in E.typed_rows(dataset, t2p, cmds)}
-    read = {r.cases: r for r in E.typed_rows(dataset, t2p, cmds, read=True)}
-    assert set(read) == {f"typed: {k}" for k in E.TYPED_KINDS}
+    raw = {r.cases: r for r in table.typed_rows(dataset, t2p, cmds)}
+    read = {r.cases: r for r in table.typed_rows(dataset, t2p, cmds, read=True)}
+    assert set(read) == {f"typed: {k}" for k in table.TYPED_KINDS}
     assert read["typed: polite"].n == len(cmds) and read["typed: slip"].n < len(cmds)
     for kind, r in read.items():
         assert r.system == "t2p-read" and r.accuracy >= 95, (kind, r.accuracy)

@@ -9,7 +9,7 @@ from it2p_lite.app.predict import Predictor
 from it2p_lite.interaction import negation_cases as N
 from it2p_lite.interaction import simulator
 from it2p_lite.interaction.exclusion import colour_blocks, disk, hear, split_answers
-from it2p_lite.interaction.loop import play
+from it2p_lite.interaction.dialogue import play
 from it2p_lite.interaction.policy import shipped_policy
 
 

@@ -5,7 +5,7 @@ import shutil
 import pytest
 import torch
 
-from it2p_lite import evaluate, weights
+from it2p_lite import table, weights
 
 
 def test_manifest_records_how_weights_were_made():
@@ -23,17 +23,17 @@ def test_manifest_records_how_weights_were_made():
 
 
 def test_shipped_t2p_beats_the_paper_on_the_994_commands(dataset):
-    cases = evaluate.case_set(dataset, "unambiguous")
+    cases = table.case_set(dataset, "unambiguous")
     assert len(cases) == 994
-    row = evaluate.score("t2p", "unambiguous",
-                         evaluate.t2p_predictions(weights.load_t2p(), dataset, cases, samples=0), cases)
+    row = table.score("t2p", "unambiguous",
+                         table.t2p_predictions(weights.load_t2p(), dataset, cases, samples=0), cases)
     assert row.accuracy >= 98.49
 
 
 def test_shipped_baseline_is_near_the_paper(dataset):
-    cases = evaluate.case_set(dataset, "unambiguous")
-    row = evaluate.score("baseline", "unambiguous",
-                         evaluate.baseline_predictions(weights.load_baseline(), dataset, cases), cases)
+    cases = table.case_set(dataset, "unambiguous")
+    row = table.score("baseline", "unambiguous",
+                         table.baseline_predictions(weights.load_baseline(), dataset, cases), cases)
     assert 50 <= row.accuracy <= 90
 
 

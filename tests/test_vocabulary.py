@@ -10,11 +10,11 @@ from it2p_lite.app.predict import Predictor, predict_cases
 from it2p_lite.interaction.choosers import (CombinedChooser, FQChooser, GroundedChooser,
                                             LookaheadChooser)
 from it2p_lite.interaction.grounded import GroundedNet
-from it2p_lite.interaction.loop import play
+from it2p_lite.interaction.dialogue import play
 from it2p_lite.interaction.policy import ask_or_act, multi_turn, one_question
 from it2p_lite.interaction.robot import Robot
 from it2p_lite.interaction.simulator import answer, question_text
-from it2p_lite.questions import QuestionNet
+from it2p_lite.questions import QuestionGenerationNet
 from it2p_lite.vocabulary import PAPER, QUESTION_WORDS, Question, Vocabulary
 
 CENTRE = Question("centre", ("centre",), "position")
@@ -51,7 +51,7 @@ def robot16(dataset):
 
 def choosers16():
     torch.manual_seed(0)
-    fq = FQChooser(QuestionNet(n_questions=len(V16)).eval())
+    fq = FQChooser(QuestionGenerationNet(n_questions=len(V16)).eval())
     grounded = GroundedChooser(GroundedNet(n_questions=len(V16)).eval())
     return fq, grounded
 

@@ -1,6 +1,6 @@
 """``python -m it2p_lite bench --agreement``: do the fast turn's decisions (``fast.early_stop``:
 fewer MC samples when they settle the turn, F_T's top-down rows in shared batches, folded
-``fast.fused``, in float32 or bfloat16) agree
+``fast.folded``, in float32 or bfloat16) agree
 with the lessons' path (all T = 100 samples, float32, ``uncertainty.mc_dropout_heatmaps``)?
 
 On the 1,259 test cases (994 unambiguous commands, 265 ambiguous simulator cases) it compares
@@ -19,7 +19,7 @@ from .. import heatmaps
 from ..interaction.evaluation import ask_or_act_cases, ask_or_act_row
 from ..interaction.grounded import rows_read
 from ..interaction.policy import shipped_policy
-from ..fast.fused import fused_decoder
+from ..fast.folded import folded_decoder
 from ..fast.early_stop import FIRST_SAMPLES, EarlyStop
 from ..fast.robot import FastRobot
 from ..interaction.robot import Robot
@@ -45,16 +45,16 @@ def _percent(k: int, n: int) -> float:
 
 
 def agreement(ds: D.Dataset | None = None, cases=None, first: int = FIRST_SAMPLES,
-              rows: bool = True, t2p=None, fused: str | None = "float32") -> dict:
+              rows: bool = True, t2p=None, precision: str | None = "float32") -> dict:
     """Agreement (%) of the fast turn with the T = 100 float32 path on ``cases`` (default
     all 1,259), the rows both ways (points) and their change; ``first``: the rule's K;
-    ``fused``: the fast turn's top-down path (``FastRobot``'s, as ``predict`` runs it)."""
+    ``precision``: the fast turn's top-down path (``FastRobot``'s, as ``predict`` runs it)."""
     ds = ds or D.load_dataset()
     cases = ask_or_act_cases(ds) if cases is None else cases
     ref_policy, fast_policy = shipped_policy(), shipped_policy()
     reference = Robot(t2p)
     fast = FastRobot(reference.t2p, early_stop=EarlyStop(fast_policy, first=first),
-                     decoder=None if fused is None else fused_decoder(reference.t2p, fused),
+                     decoder=None if precision is None else folded_decoder(reference.t2p, precision),
                      augmented_rows=rows_read)
     t0 = time.perf_counter()
     ref = decisions(reference, ref_policy, ds, cases)
@@ -63,7 +63,7 @@ def agreement(ds: D.Dataset | None = None, cases=None, first: int = FIRST_SAMPLE
     t_fast = time.perf_counter() - t0 - t_ref
     n = len(cases)
     same_px = sum(np.hypot(a["x"] - b["x"], a["y"] - b["y"]) <= 1 for a, b in zip(ref, got))
-    out = {"cases": n, "first": first, "fused": fused,
+    out = {"cases": n, "first": first, "precision": precision,
            "pixel_within_1px": _percent(same_px, n),
            "same_success": _percent(sum(a["success"] == b["success"] for a, b in zip(ref, got)), n),
            "action": _percent(sum(a["act"] == b["act"] for a, b in zip(ref, got)), n),

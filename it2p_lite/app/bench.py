@@ -16,7 +16,7 @@ from .. import heatmaps
 from ..settings import on_threads
 from .arguments import add_threads, command_threads, mc_samples, positive_int, whole_number
 
-FUSED = ("float32", "bfloat16")  #: fast.fused.FUSED (not imported: bench --ik loads no torch)
+PRECISIONS = ("float32", "bfloat16")  #: fast.folded.PRECISIONS (not imported: bench --ik loads no torch)
 
 T_SAMPLES = 100  #: uncertainty.T_SAMPLES (not imported here: `bench --ik` needs no torch)
 
@@ -70,12 +70,12 @@ def _p(times, q: int) -> float:
 @on_threads()
 def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
               threads: int = 2, image: int = 15, command: str = "pick up the left yellow block",
-              fused: str = "float32"):
+              precision: str = "float32"):
     """p50 and p90 (ms) over ``repeats`` timed rounds after ``warmup`` untimed ones, all in one
     run, each round timing each of: the paper's way (T full forward passes of F_T one after
     another, dropout on, then M_p's argmax), our turn (M_p and M_u of eqs. 3-5 and the argmax;
     ``fast.early_stop``'s early stop, F_T's top-down rows batched and folded,
-    ``fast.fused`` in ``fused``) and our turn with the policy's question (act or
+    ``fast.folded`` in ``precision``) and our turn with the policy's question (act or
     ask, and the question ranking of F_Q x grounded), and both of ours on the lessons' path
     (all T samples, ``mc_dropout_heatmaps``). Our turns are on a scene already seen (its
     bottom-up features and canonical maps kept, as in a dialogue); ``first_turn_*`` on a new one."""
@@ -84,7 +84,7 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
     from ..interaction.maps import canonical_commands
     from .predict import Predictor
     im = D.read_image(D.find_data_root() / "train_img" / f"{image:04d}.jpg")
-    fast, exact = Predictor(samples=samples, fused=fused), Predictor(samples=samples, fast=False)
+    fast, exact = Predictor(samples=samples, precision=precision), Predictor(samples=samples, fast=False)
     model = fast.model
     fast.robot.look(im)
     x, (w, n) = fast.robot.image_tensor(model.config.input_size), fast.robot.words(command)
@@ -132,7 +132,7 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
     out.update({"samples_used": fast.robot.samples_used, "samples": samples, "repeats": repeats,
                 "warmup": warmup, "threads": threads, "cpu": _cpu_model(),
                 "torch": _torch_build(torch), "input_size": model.config.input_size,
-                "policy": fast.policy.name if fast.policy is not None else None, "fused": fused,
+                "policy": fast.policy.name if fast.policy is not None else None, "precision": precision,
                 "image": image, "command": command,
                 "load_average": [round(v, 2) for v in os.getloadavg()]})
     return out
@@ -140,7 +140,7 @@ def time_turn(samples: int = T_SAMPLES, repeats: int = 20, warmup: int = 3,
 
 @on_threads()
 def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2,
-                 fused: str = "float32") -> dict:
+                 precision: str = "float32") -> dict:
     """Cases a second of ``predict_cases`` on the first ``lines`` unambiguous test commands
     (a temporary cases file, in the dataset's order: lines of an image together), the fast
     way (``Predictor()``: early stop, the image decoded and encoded once) and today's one at
@@ -148,7 +148,7 @@ def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2,
     import tempfile
     from pathlib import Path
 
-    from ..evaluate import case_set
+    from ..table import case_set
     from .predict import Predictor, predict_cases
     ds = D.load_dataset()
     cases = case_set(ds, "unambiguous")[:lines]
@@ -157,7 +157,7 @@ def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2,
         with open(src, "w") as f:
             for image, text, _x, _y in cases:
                 f.write(json.dumps({"image": str(ds.image_path(image)), "command": text}) + "\n")
-        fast = Predictor(samples=samples, fused=fused)
+        fast = Predictor(samples=samples, precision=precision)
         fast.predict(str(ds.image_path(cases[0][0])), cases[0][1])  # warm up
         t0 = time.perf_counter()
         n = predict_cases(src, out, predictor=fast)
@@ -176,7 +176,7 @@ def predict_rate(lines: int = 200, samples: int = T_SAMPLES, threads: int = 2,
     rate, old_rate = n / wall, len(old) / old_wall
     return {"lines": n, "cases_per_s": round(rate, 1), "old_cases_per_s": round(old_rate, 1),
             "speedup": round(rate / old_rate, 2), "same_pick_and_question": same,
-            "samples": samples, "threads": threads, "fused": fused, "cpu": _cpu_model(),
+            "samples": samples, "threads": threads, "precision": precision, "cpu": _cpu_model(),
             "load_average": [round(v, 2) for v in os.getloadavg()]}
 
 
@@ -212,7 +212,7 @@ def stream_memory(lines: int, samples: int = 1, threads: int = 2) -> dict:
     import tempfile
     from pathlib import Path
 
-    from ..evaluate import case_set
+    from ..table import case_set
     from .predict import Predictor, predict_cases
     ds = D.load_dataset()
     cases = case_set(ds, "unambiguous")
@@ -252,8 +252,8 @@ def add_arguments(p) -> None:
     p.add_argument("--samples", type=mc_samples, default=100)
     p.add_argument("--repeats", type=positive_int, default=20)
     add_threads(p)
-    p.add_argument("--fused", choices=FUSED, default="float32",
-                   help="the fast turn's top-down path (fast.fused; default float32: the same "
+    p.add_argument("--precision", choices=PRECISIONS, default="float32",
+                   help="the fast turn's top-down path (fast.folded; default float32: the same "
                         "maps; bfloat16: faster where the CPU has it)")
     p.add_argument("--stream", type=positive_int, default=None, metavar="N",
                    help="instead: predict's memory over an N-line cases file (use --samples 1)")
@@ -280,10 +280,8 @@ def main(args) -> int:
         print(json.dumps(r))
         return 0 if r["written"] == r["lines"] else 1
     if args.agreement is not None:
-        import torch
-
+        from ..settings import torch_threads
         from .agreement import agreement, format_agreement
-        torch.set_num_threads(args.threads)
         ds = D.load_dataset()
         cases = None
         if args.agreement:  # a few cases of each kind
@@ -291,20 +289,21 @@ def main(args) -> int:
             every = ask_or_act_cases(ds)
             cases = ([c for c in every if not c[2]][:args.agreement]
                      + [c for c in every if c[2]][:args.agreement])
-        r = agreement(ds, cases, fused=args.fused)
+        with torch_threads(args.threads):
+            r = agreement(ds, cases, precision=args.precision)
         if not args.json:
             print(format_agreement(r))
         print(json.dumps(r))
         return 0
     if args.predict:
-        r = predict_rate(args.predict, args.samples, args.threads, args.fused)
+        r = predict_rate(args.predict, args.samples, args.threads, args.precision)
         if not args.json:
             print(f"predict on {r['lines']} test commands (T={r['samples']}, {r['threads']} threads): "
                   f"{r['cases_per_s']} cases/s, today's one at a time {r['old_cases_per_s']} "
                   f"({r['speedup']}x); same pick and first question on {r['same_pick_and_question']}")
         print(json.dumps(r))
         return 0
-    r = time_turn(args.samples, args.repeats, threads=args.threads, fused=args.fused)
+    r = time_turn(args.samples, args.repeats, threads=args.threads, precision=args.precision)
     if not args.json:
         print(f"the paper's way (T={r['samples']} forward passes, {r['threads']} threads): "
               f"p50 {r['paper_way_ms']} ms, p90 {r['paper_way_p90_ms']}\n"

@@ -1,9 +1,10 @@
 """``python -m it2p_lite COMMAND``: the dispatcher. Each program is a module of ``app``
 that owns its arguments (``add_arguments(parser)``) and its run (``main(args)``); only the
 command's own module is imported, so ``check-data``, ``fetch-data`` and ``bench --ik`` load
-no torch. Here: bad input told in one line, Ctrl-C and SIGTERM, the caller's torch threads
-given back. Paths default to the working directory (``figures/``, ``runs/``, ``data/``,
-``build/``), never to where the package is installed."""
+no torch. Here: bad input told in one line, Ctrl-C and SIGTERM (a program sets its torch
+threads for its run only, through ``settings.torch_threads``). Paths default to the working
+directory (``figures/``, ``runs/``, ``data/``, ``build/``), never to where the package is
+installed."""
 from __future__ import annotations
 
 import errno
@@ -103,8 +104,6 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     in_main_thread = threading.current_thread() is threading.main_thread()
     before = signal.signal(signal.SIGTERM, _terminated) if in_main_thread else None
-    torch = sys.modules.get("torch")  # not imported here: some commands load no torch
-    threads = torch.get_num_threads() if torch is not None else None
     try:
         with warnings.catch_warnings():  # the package's warnings as one line each, as errors are
             warnings.showwarning = _one_line_warning
@@ -126,5 +125,3 @@ def main(argv=None) -> int:
     finally:
         if in_main_thread:
             signal.signal(signal.SIGTERM, signal.SIG_DFL if before is None else before)
-        if threads is not None:  # a command sets its own torch threads: the caller's come back
-            torch.set_num_threads(threads)

@@ -32,6 +32,7 @@ from ..negation import NO, YES
 from ..pick import kinematics as R
 from ..pick import scene as S
 from ..infra.printable import printable
+from ..settings import torch_threads
 from .arguments import MAX_SAMPLES, add_threads, command_threads, mc_samples, writable_folder
 from ..vocabulary import PAPER
 
@@ -270,8 +271,11 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> int:
-    import torch
-    torch.set_num_threads(command_threads(args))
+    with torch_threads(command_threads(args)):
+        return _main(args)
+
+
+def _main(args) -> int:
     t0 = time.time()
     res = run(args.image, args.command, args.ask, args.samples, args.figures,
               browser=not args.no_scene)

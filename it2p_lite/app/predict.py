@@ -32,10 +32,11 @@ from .. import heatmaps
 from ..infra.files import NotAFileError, open_locked, open_regular
 from ..infra.printable import printable
 from ..reading import read_command
+from ..settings import torch_threads
 from ..interaction.exclusion import hear
 from ..interaction.grounded import rows_read
 from ..interaction.policy import POLICY_NAMES, Policy, named_policy, pick_text, shipped_policy
-from ..fast.fused import fused_decoder
+from ..fast.folded import folded_decoder
 from ..fast.early_stop import EarlyStop
 from ..fast.robot import FastRobot
 from ..uncertainty import MAX_SAMPLES, T_SAMPLES
@@ -57,13 +58,13 @@ class Predictor:
     """The robot on single images: ``Predictor().predict(image, command)``; ``policy``
     ranks the questions (default: the shipped policy; None: no questions). ``fast``: stop
     MC sampling early when the policy's decisions are settled (``fast.early_stop``), and
-    run the top-down rows folded (``fast.fused``; ``fused``: ``"float32"``, the
+    run the top-down rows folded (``fast.folded``; ``precision``: ``"float32"``, the
     same maps, or ``"bfloat16"``, faster where the CPU has it, ``bench --agreement`` says
     how close)."""
 
     def __init__(self, model=None, samples: int = T_SAMPLES, seed: int = 0,
                  policy: Policy | None | str = "shipped", vocabulary: Vocabulary = PAPER,
-                 fast: bool = True, fused: str = "float32"):
+                 fast: bool = True, precision: str = "float32"):
         if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
             raise ValueError(f"samples must be a positive integer, got {samples!r}")
         if samples > MAX_SAMPLES:
@@ -73,7 +74,7 @@ class Predictor:
         model = model if model is not None else load_t2p()
         self.robot = FastRobot(model, samples=samples, seed=seed, vocabulary=vocabulary,
                                maps_kept=BATCH_LINES, early_stop=early,
-                               decoder=fused_decoder(model, fused) if fast and fused else None,
+                               decoder=folded_decoder(model, precision) if fast and precision else None,
                                augmented_rows=rows_read if fast else None)
         self.model = self.robot.t2p
         self.samples, self.seed = samples, seed
@@ -500,8 +501,8 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> int:
-    torch.set_num_threads(command_threads(args))
-    n = predict_cases(args.cases, args.out,
-                      predictor=Predictor(samples=args.samples, policy=named_policy(args.policy)))
+    with torch_threads(command_threads(args)):
+        n = predict_cases(args.cases, args.out,
+                          predictor=Predictor(samples=args.samples, policy=named_policy(args.policy)))
     print(f"wrote {n} predictions to {printable(args.out)}")
     return 0

@@ -10,11 +10,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import torch
-
 from .. import data as D
 from .. import heatmaps
-from ..evaluate import Row, format_table, lighting_rows, paper_table, plot_fig7b, typed_rows
+from ..settings import torch_threads
+from ..table import Row, format_table, lighting_rows, paper_table, plot_fig7b, typed_rows
 from ..interaction.choosers import CombinedChooser, FQChooser, GroundedChooser, load_grounded
 from ..interaction.evaluation import (ask_or_act_curve, ask_or_act_row, curve_table,
                                       evaluate_refusal, format_refusal, format_truthful,
@@ -100,7 +99,11 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> int:
-    torch.set_num_threads(command_threads(args))
+    with torch_threads(command_threads(args)):
+        return _main(args)
+
+
+def _main(args) -> int:
     ds = D.load_dataset(args.data)
     t0 = time.time()
     if args.through_predict:

@@ -14,7 +14,7 @@ from ..uncertainty import T_SAMPLES, dropout_masks, mean_and_std
 from ..vocabulary import PAPER, Vocabulary
 
 CHUNK = 32  #: rows of F_T's top-down path per pass in ``sample_heat`` (their features stay in cache)
-FUSED_CHUNK = 64  #: the same with a ``decoder`` (its rows take less memory on the way)
+FOLDED_CHUNK = 64  #: the same with a ``decoder`` (its rows take less memory on the way)
 AUGMENTED_KEPT = 64  #: commands whose augmented maps are kept for the image (240 KB each)
 
 
@@ -29,7 +29,7 @@ class FastRobot(Robot):
 
     ``decoder``: None (``t2p.decode``), or a function ``decoder(feats, h, masks)`` ->
     heatmaps with a ``dtype`` and a ``float32()`` copy that ``sample_heat`` runs the top-down
-    rows through (``fused.fused_decoder``: F_T's path folded).
+    rows through (``folded.folded_decoder``: F_T's path folded).
 
     ``augmented_rows``: None (all), or a function ``(command, vocabulary)`` -> bool
     (1 + questions,) of the ``augmented_maps`` rows that ``sample_heat`` computes with the MC
@@ -117,7 +117,7 @@ class FastRobot(Robot):
     def sample_heats(self, commands: list[str], start: int = 0, stop: int | None = None,
                      exact: bool = False):
         """``sample_heat`` of several commands on the current image, in one batched pass
-        (``exact``: through the float32 decoder, where ``fused`` is bfloat16)."""
+        (``exact``: through the float32 decoder, where the decoder's precision is bfloat16)."""
         masks = self.masks()
         stop = self.samples if stop is None else stop
         if not 0 <= start < stop <= self.samples:
@@ -141,7 +141,7 @@ class FastRobot(Robot):
         decode = self.exact_decoder if exact and self.exact_decoder is not None else self.decoder
         if decode is None:
             decode = lambda f, h, masks: self.t2p.decode(f, h, masks=masks)  # noqa: E731
-        chunk = CHUNK if self.decoder is None else FUSED_CHUNK
+        chunk = CHUNK if self.decoder is None else FOLDED_CHUNK
         at = k * len(commands)  # the MC rows, then the rows without dropout: never one chunk
         heat = torch.cat([decode(feats, rows[i:min(i + chunk, end)], [m[i:min(i + chunk, end)] for m in masks])
                           for begin, end in ((0, at), (at, len(rows))) for i in range(begin, end, chunk)])

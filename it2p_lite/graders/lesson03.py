@@ -12,7 +12,7 @@ from torch import nn
 
 from .. import heatmaps
 from .. import language as L
-from ..evaluate import case_set, score, t2p_predictions
+from ..table import case_set, score, t2p_predictions
 from ..hourglass import ModelConfig, Residual, Text2Pickup, upsample2x
 from ..settings import fast_mode
 from ..training.configs import TrainConfig

@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 
 from .. import data as D
-from ..questions import QuestionNet
+from ..questions import QuestionGenerationNet
 from ..uncertainty import BETA, ucb_map
 from .common import passed, refuse_shortcuts
 
@@ -16,7 +16,7 @@ def check_qgn_input(fn) -> None:
     """``fn(m_p, m_u, image, beta=2.0)`` -> the 4-channel input T of F_Q (Fig. 3): the UCB map
     M_c = M_p + beta * M_u (eq. 6) as channel 0, the image's red, green and blue channels
     (already resized to the heatmap size) as channels 1-3. Batched: m_p, m_u (N, n, n),
-    image (N, 3, n, n) -> (N, 4, n, n), as ``QuestionNet.forward`` builds it."""
+    image (N, 3, n, n) -> (N, 4, n, n), as ``QuestionGenerationNet.forward`` builds it."""
     g = torch.Generator().manual_seed(50)
     cases = []
     for n_batch, side, beta in ((1, 64, 2.0), (3, 64, 2.0), (2, 16, 0.5), (1, 8, 0.0), (2, 32, None)):
@@ -105,13 +105,13 @@ def _cnn_of(net, x):
 
 def check_qgn_forward(fn) -> None:
     """``fn(net, m_c, image, words, lengths)`` -> V_Q (N, 15), F_Q's forward pass (Fig. 3)
-    over the layers of ``net``, a ``questions.QuestionNet``: T = [M_c, image] (4 channels),
+    over the layers of ``net``, a ``questions.QuestionGenerationNet``: T = [M_c, image] (4 channels),
     net.cnn (3 conv + ReLU + 2x2 max-pool), flatten, f2 = ReLU(net.f2(.)), g =
     net.encoder(words, lengths), f3 = ReLU(net.f3([f2, g])), V_Q = net.out(f3 * g); compared
-    with ``QuestionNet.forward`` (in eval mode: no dropout) on 4 batches and 2 sizes."""
-    fn = refuse_shortcuts(fn, QuestionNet.forward)
+    with ``QuestionGenerationNet.forward`` (in eval mode: no dropout) on 4 batches and 2 sizes."""
+    fn = refuse_shortcuts(fn, QuestionGenerationNet.forward)
     torch.manual_seed(54)
-    nets = [QuestionNet(hidden=32, heatmap_size=16).eval(), QuestionNet().eval()]
+    nets = [QuestionGenerationNet(hidden=32, heatmap_size=16).eval(), QuestionGenerationNet().eval()]
     with torch.no_grad():   # larger weights than torch's initialisation: every mistake shows
         for p in (p for net in nets for p in net.parameters()):
             p.mul_(2.0)
@@ -158,9 +158,9 @@ def check_qgn_forward(fn) -> None:
                 if not torch.allclose(again.detach(), got, atol=1e-6):
                     hint = (" (V_Q changes from call to call: dropout on f2 follows the network's mode, "
                             "F.dropout(f2, net.dropout, net.training), and is off in eval mode)")
-        raise AssertionError(f"{where}: V_Q differs from QuestionNet's by up to "
+        raise AssertionError(f"{where}: V_Q differs from QuestionGenerationNet's by up to "
                              f"{float((got - ref).abs().max()):.2e}{hint}")
-    passed("qgn_forward gives QuestionNet's V_Q = FC(ReLU(FC([f2, g])) * g) for 4 batches and 2 network sizes")
+    passed("qgn_forward gives QuestionGenerationNet's V_Q = FC(ReLU(FC([f2, g])) * g) for 4 batches and 2 network sizes")
 
 
 def check_best_valid_question(fn) -> None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import data as D
-from ..interaction.loop import play
+from ..interaction.dialogue import play
 from ..interaction.policy import Policy, one_question
 from ..interaction.simulator import answer, repeats
 from ..vocabulary import QUESTION_WORDS
@@ -124,7 +124,7 @@ def _episode_fields(ep) -> dict:
                 "command": ep.command, "point": tuple(float(v) for v in ep.point),
                 "success": bool(ep.success), "refused": bool(ep.refused)}
     except (AttributeError, TypeError, ValueError):
-        raise AssertionError(f"fn should return a loop.Episode (questions, answers, command, point, "
+        raise AssertionError(f"fn should return a dialogue.Episode (questions, answers, command, point, "
                              f"success, refused), got {type(ep).__name__}") from None
 
 
@@ -178,9 +178,9 @@ class _RepeatFirst:
 
 
 def check_play_one_question(fn, robot, ds, chooser) -> None:
-    """``fn(robot, ds, case, chooser)`` -> the ``loop.Episode`` of the paper's protocol on one
+    """``fn(robot, ds, case, chooser)`` -> the ``dialogue.Episode`` of the paper's protocol on one
     simulator case (one question, its answer, the extended command, F_T once more), compared
-    with ``loop.play(robot, ds, case, policy.one_question(chooser))`` on the 8 cases of
+    with ``dialogue.play(robot, ds, case, policy.one_question(chooser))`` on the 8 cases of
     ``PLAY_CASES``, on case 0 with a chooser that ranks a repeated word first and on case 3
     with one that asks "This one?" first (M_p's argmax is on the intended block there)."""
     fn = refuse_shortcuts(fn, play, Policy.next_question)

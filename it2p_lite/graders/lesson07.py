@@ -25,7 +25,7 @@ def _expected_uncertainty_reference(m_p, answer_maps):
 
 def check_expected_uncertainty(fn) -> None:
     """``fn(m_p, answer_maps)`` -> the look-ahead's expected uncertainty of one question
-    (``dialogue.score_maps``): sum over the answers a of p(a) * (1 - peak_share(map_a)),
+    (``lookahead.score_maps``): sum over the answers a of p(a) * (1 - peak_share(map_a)),
     with p(a) the share of the current M_p's mass (``as_mass``) within 20 px of map_a's
     peak (``near_peak``), normalised over the answers (equal weights if all are 0)."""
     fn = refuse_shortcuts(fn, score_maps)

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from .. import data as D
-from ..evaluate import Row
+from ..table import Row
 from .ask_or_act import AMBIGUOUS_SHARE, LEVEL, act_score
 from .choosers import CombinedChooser, FQChooser, GroundedChooser, LookaheadChooser
 from .impossible import image_impossible_commands
-from .loop import play
+from .dialogue import play
 from .policy import ConfidentStop, Policy, ask_or_act, multi_turn, one_question, with_refusal
 from .simulator import unambiguous_case
 

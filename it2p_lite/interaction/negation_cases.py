@@ -24,7 +24,7 @@ import numpy as np
 from .. import data as D
 from .. import heatmaps
 from .exclusion import hear
-from .loop import play
+from .dialogue import play
 
 #: The negated commands made for each colour C the image has.
 NEGATED = ("pick up the block that is not {c}", "not the {c} one",

@@ -20,12 +20,12 @@ from .. import data as D
 from .. import heatmaps
 from .. import language as L
 from ..baseline import Baseline, summed_word_vectors
-from ..evaluate import unambiguous_accuracy
+from ..table import unambiguous_accuracy
 from ..hourglass import Text2Pickup, images_to_tensor
 from ..interaction.grounded import GroundedNet, allowed
 from ..interaction.simulator import answered_variants
 from ..language import CommandBank
-from ..questions import QuestionNet
+from ..questions import QuestionGenerationNet
 from ..uncertainty import ucb_map
 from ..vocabulary import PAPER, Vocabulary
 from .calibration import split_train_images
@@ -47,7 +47,7 @@ def build_model(cfg: TrainConfig, vocabulary: Vocabulary = PAPER):
     if cfg.model == "baseline":
         return Baseline(cfg.model_config.input_size)
     if cfg.model == "qgn":
-        return QuestionNet(cfg.model_config.heatmap_size)
+        return QuestionGenerationNet(cfg.model_config.heatmap_size)
     if cfg.model == "chooser":
         return GroundedNet(n_questions=len(vocabulary))
     raise ValueError(f"unknown model {cfg.model!r} (choose t2p, baseline, qgn or chooser)")

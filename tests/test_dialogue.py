@@ -1,11 +1,11 @@
-"""The look-ahead, the confident stopping rule and the one loop (``interaction.loop.play``)."""
+"""The look-ahead, the confident stopping rule and the one loop (``interaction.dialogue.play``)."""
 import pytest
 import torch
 
 from it2p_lite import data as D
 from it2p_lite import heatmaps
 from it2p_lite.interaction import lookahead
-from it2p_lite.interaction.loop import play as play_case
+from it2p_lite.interaction.dialogue import play as play_case
 from it2p_lite.interaction.maps import augmented_heatmaps, peak_share
 from it2p_lite.interaction.policy import ConfidentStop, Policy, confident, multi_turn
 from it2p_lite.interaction.robot import Robot

@@ -14,7 +14,7 @@ eqs. 3-5 and the question-extended commands of a turn): the same function as
   addition and ReLU in the same call; the heatmap logits come back in float32.
 
 In float32 it agrees with ``decode`` to rounding; in bfloat16 to about 1e-2 on logits of
-order 1 (``tests/test_fused.py``); ``bench --agreement`` counts the robot's decisions that
+order 1 (``tests/test_folded.py``); ``bench --agreement`` counts the robot's decisions that
 change.
 """
 from __future__ import annotations
@@ -33,19 +33,19 @@ def bfloat16_is_fast() -> bool:
         return False
 
 
-FUSED = ("float32", "bfloat16")  #: the names ``fused_decoder`` takes (``robot.FastRobot(decoder=...)``)
+PRECISIONS = ("float32", "bfloat16")  #: the names ``folded_decoder`` takes (``robot.FastRobot(decoder=...)``)
 
 
-def fused_decoder(model, name: str) -> "FusedDecoder":
+def folded_decoder(model, name: str) -> "FoldedDecoder":
     """``"float32"``: the folded path, the same maps to rounding. ``"bfloat16"``: the MC
     samples of a command (rows sharing it) in bfloat16, the rows of distinct commands (the
     question-extended and canonical maps) in float32; ``Robot`` then recomputes in float32
     every command an early-stop rule sends back for all T samples (its close calls)."""
-    if name not in FUSED:
-        raise ValueError(f"fused must be 'float32' or 'bfloat16', not {name!r}")
+    if name not in PRECISIONS:
+        raise ValueError(f"the precision must be 'float32' or 'bfloat16', not {name!r}")
     if name == "float32":
-        return FusedDecoder(model)
-    return FusedDecoder(model, torch.bfloat16, single_dtype=torch.float32)
+        return FoldedDecoder(model)
+    return FoldedDecoder(model, torch.bfloat16, single_dtype=torch.float32)
 
 
 def _affine(bn) -> tuple[torch.Tensor, torch.Tensor]:
@@ -91,7 +91,7 @@ def _fold(model, dtype: torch.dtype):
     return levels, head
 
 
-class FusedDecoder:
+class FoldedDecoder:
     """``decoder(feats, h, masks)`` == ``model.decode(feats, h, masks=masks)`` (eval mode)
     for the features of one image (``model.encode_image``, batch 1). The folded weights are
     taken from ``model`` when built: build it again after the weights change."""
@@ -99,18 +99,18 @@ class FusedDecoder:
     def __init__(self, model, dtype: torch.dtype = torch.float32, single_dtype: torch.dtype | None = None):
         for dt in (dtype, single_dtype):
             if dt not in (torch.float32, torch.bfloat16, None):
-                raise ValueError(f"FusedDecoder: dtype must be float32 or bfloat16, not {dt}")
+                raise ValueError(f"FoldedDecoder: dtype must be float32 or bfloat16, not {dt}")
         self.model, self.dtype = model, dtype
         self.single_dtype = dtype if single_dtype is None else single_dtype
         self._folded = {dt: _fold(model, dt) for dt in {self.dtype, self.single_dtype}}
         self._image = {"feats": None, "skips": None}  # the image's skip features, converted once
 
-    def float32(self) -> "FusedDecoder":
+    def float32(self) -> "FoldedDecoder":
         """This decoder with every row in float32: the float32 weights folded once and the
         image's converted features shared with it (itself when it is all float32)."""
         if self.dtype == self.single_dtype == torch.float32:
             return self
-        twin = FusedDecoder.__new__(FusedDecoder)
+        twin = FoldedDecoder.__new__(FoldedDecoder)
         twin.model, twin.dtype, twin.single_dtype = self.model, torch.float32, torch.float32
         folded = self._folded.get(torch.float32)
         twin._folded = {torch.float32: folded if folded is not None else _fold(self.model, torch.float32)}

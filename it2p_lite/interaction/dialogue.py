@@ -1,5 +1,5 @@
-"""The interactive loop of IT2P (Sec. III, Fig. 1) on one simulator case, the one loop every
-row of the table plays: predict M_p and M_u, and until the policy stops, ask its question,
+"""One dialogue: the interactive loop of IT2P (Sec. III, Fig. 1) on one simulator case, the
+one loop every row of the table plays: predict M_p and M_u, and until the policy stops, ask its question,
 append the (simulated) answer to the command and run F_T again; then pick M_p's argmax.
 
 Introduced in lesson 06 (``notebooks/06_interactive_loop.ipynb``).
