@@ -8,9 +8,12 @@ from it2p_lite import heatmaps
 from it2p_lite.app.predict import Predictor
 from it2p_lite.interaction import negation_cases as N
 from it2p_lite.interaction import simulator
-from it2p_lite.interaction.exclusion import colour_blocks, disk, hear, split_answers
+from it2p_lite.interaction.exclusion import (blocks_left, colour_blocks, disk, hear, seen_blocks,
+                                             split_answers)
 from it2p_lite.interaction.dialogue import play
+from it2p_lite.interaction.maps import question_labels
 from it2p_lite.interaction.policy import shipped_policy
+from it2p_lite.vocabulary import PAPER
 
 
 @pytest.fixture(scope="module")
@@ -128,3 +131,45 @@ def test_a_colour_is_ruled_out_with_every_block_of_it():
     mask = colour_blocks(torch.from_numpy(heat))
     assert mask[disk(60, 60, 15)].all() and mask[disk(190, 60, 15)].all() and not mask[disk(125, 190)].any()
     assert not colour_blocks(torch.from_numpy(0.3 * heat)).any()   # no block of it at all
+
+
+def test_a_no_that_leaves_one_block_picks_its_centre_without_asking_again(dataset, predictor):
+    """Issue 29: after "Yellow one?" -> "no" one left block is left (the purple one): the robot
+    picks it at once, at the block's centre, not at the edge of the disk ruled out."""
+    for image, command, kept in ((26, "pick up the left block", "purple"),
+                                 (66, "pick up the upper block", "yellow")):
+        path = str(dataset.image_path(image))
+        first = predictor.predict(path, command)
+        assert first["action"] == "ask" and first["question"] != kept
+        r = predictor.predict(path, command, [first["question"]], ["no"])
+        b = N.picked_block(dataset, image, (r["x"], r["y"]))
+        assert r["action"] == "pick" and b is not None and b.colour == kept, r
+        assert np.hypot(r["x"] - b.x, r["y"] - b.y) < 8
+
+
+class _Seen:
+    """A robot whose canonical maps hold the given (colour, x, y, height) blocks."""
+    vocabulary = PAPER
+
+    def __init__(self, blocks):
+        self.maps = np.zeros((len(question_labels(PAPER)), 64, 64), np.float32)
+        for colour, x, y, h in blocks:
+            self.maps[question_labels(PAPER).index(colour)] += h * heatmaps.gaussian_heatmap(x, y)
+
+    def canonical_maps(self):
+        import torch
+        return torch.from_numpy(self.maps)
+
+
+def test_the_blocks_seen_and_their_share_of_what_is_left():
+    import torch
+    robot = _Seen([("red", 60, 60, 1.0), ("blue", 190, 190, 0.9),
+                   ("green", 66, 64, 0.6)])   # green's map finds the red block too: one block
+    seen = seen_blocks(robot)
+    assert [c for _, _, c in seen] == ["red", "blue"]
+    assert all(np.hypot(x - bx, y - by) < 5 for (x, y, _), (bx, by) in zip(seen, [(60, 60), (190, 190)]))
+    m_p = torch.from_numpy(0.9 * heatmaps.gaussian_heatmap(190, 190) + 0.05 * heatmaps.gaussian_heatmap(60, 60))
+    left = blocks_left(robot, m_p)
+    assert [c for *_, c in left] == ["blue", "red"] and left[0][0] > 10 * left[1][0]
+    assert blocks_left(robot, torch.zeros(64, 64)) == []          # nothing left: no block
+    assert seen_blocks(_Seen([])) == []

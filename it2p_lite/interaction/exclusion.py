@@ -146,25 +146,62 @@ def _cell_point(heat: torch.Tensor) -> tuple[float, float]:
     return float(_C[k % heat.shape[-1]]), float(_C[k // heat.shape[-1]])
 
 
-def colour_blocks(canonical_map: torch.Tensor) -> torch.Tensor:
-    """(64, 64) bool: the cells of every block of one colour, from F_T's map of "pick up the
-    <colour> block" (module docstring): disks around its highest cell and around each next
-    highest cell SEPARATION_PX or more from the peaks so far that holds SAME_COLOUR_SHARE of
-    the highest; none when the map peaks below PRESENT."""
+def colour_peaks(canonical_map: torch.Tensor) -> list[tuple[float, float, float]]:
+    """(x, y, height) of every block of one colour, from F_T's map of "pick up the <colour>
+    block" (module docstring): its highest cell and each next highest cell SEPARATION_PX or
+    more from the peaks so far that holds SAME_COLOUR_SHARE of the highest; none when the
+    map peaks below PRESENT."""
     heat = canonical_map.float()
     top = float(heat.max())
-    mask = torch.zeros_like(heat, dtype=torch.bool)
     if top < PRESENT:
-        return mask
-    near = torch.zeros_like(mask)
+        return []
+    near = torch.zeros_like(heat, dtype=torch.bool)
+    peaks = []
     for _ in range(MAX_SAME_COLOUR):
         rest = heat.masked_fill(near, float("-inf"))
-        if float(rest.max()) < SAME_COLOUR_SHARE * top:
+        height = float(rest.max())
+        if height < SAME_COLOUR_SHARE * top:
             break
         x, y = _cell_point(rest)
-        mask |= disk(x, y)
+        peaks.append((x, y, height))
         near |= disk(x, y, SEPARATION_PX)
+    return peaks
+
+
+def colour_blocks(canonical_map: torch.Tensor) -> torch.Tensor:
+    """(64, 64) bool: the cells of every block of one colour (``colour_peaks``), as disks."""
+    mask = torch.zeros(canonical_map.shape[-2:], dtype=torch.bool)
+    for x, y, _ in colour_peaks(canonical_map):
+        mask |= disk(x, y)
     return mask
+
+
+def seen_blocks(robot) -> list[tuple[float, float, str]]:
+    """(x, y, colour) of every block the robot sees: the peaks of each colour's canonical
+    map (``colour_peaks``); of two peaks of different colours closer than SEPARATION_PX
+    (one block both maps find) the higher one is kept."""
+    vocab = robot.vocabulary
+    canonical, labels = robot.canonical_maps(), question_labels(vocab)
+    peaks = sorted(((h, x, y, c) for c in vocab.colours
+                    for x, y, h in colour_peaks(canonical[labels.index(c)])), reverse=True)
+    sep = SEPARATION_PX * D.IMAGE_SIZE / 256  # px at 250, as the peaks are
+    kept = []
+    for h, x, y, c in peaks:
+        if all((x - a) ** 2 + (y - b) ** 2 >= sep * sep for a, b, _ in kept):
+            kept.append((x, y, c))
+    return kept
+
+
+def blocks_left(robot, m_p) -> list[tuple[float, float, float, str]]:
+    """(share, x, y, colour) of each block the robot sees (``seen_blocks``), most first:
+    the share of M_p's positive mass (what is left once blocks are ruled out) within a
+    RULED_OUT_PX disk of it."""
+    m = torch.as_tensor(m_p).float().clamp_min(0)
+    total = float(m.sum())
+    if total <= 0:
+        return []
+    return sorted(((float(m[disk(x, y)].sum()) / total, x, y, c) for x, y, c in seen_blocks(robot)),
+                  reverse=True)
 
 
 def place_label(words: str) -> str:

@@ -24,9 +24,9 @@ from ..vocabulary import PAPER, Vocabulary
 from ..weights import act_threshold, refusal_threshold
 from .ask_or_act import CalibratedStop
 from .choosers import CombinedChooser, FQChooser, GroundedChooser
-from .exclusion import PLACE_LABEL, Heard, ruled_out_maps
+from .exclusion import PLACE_LABEL, Heard, blocks_left, disk, ruled_out_maps
 from .impossible import RefuseAbsentColour, colour_scores, refusal_text
-from .maps import command_kinds, peak_share
+from .maps import command_kinds, peak_share, question_labels
 from .simulator import question_text, repeats
 
 # The confident stopping rule, read from ``lookahead.calibrate()`` on 46 training images:
@@ -37,10 +37,19 @@ CONFIDENT_SHARE = 0.80
 MAX_UNCERTAINTY = 0.12
 MAX_QUESTIONS = 3  #: the multi-turn dialogue's limit
 NOTHING_LEFT = 0.05  #: share of M_p left once blocks are ruled out, below which none is left
-# A "no" says less than a colour, so each earns one more question, up to MAX_AFTER_NO. The
-# yes/no person on 311 training cases (``negation_cases.training_cases``, every 6th) with the
-# shipped policy: up to 3 questions 93.89% (1.56 a case), 4: 95.50% (1.61), 5: 96.78% (1.64).
+# A "no" says less than a colour, so each earns one more question, up to MAX_AFTER_NO. Read on
+# the yes/no person on 311 training cases (``negation_cases.training_cases`` of the training
+# images, every 6th) before ONE_LEFT: up to 3 questions 93.89% (1.56 a case), 4: 95.50%
+# (1.61), 5: 96.78% (1.64).
 MAX_AFTER_NO = 4
+# Once a question was answered "no" (``Policy.respond``), the robot reasons over the blocks
+# it sees (``exclusion.blocks_left``): it picks the block left without asking again once
+# its share of M_p is ONE_LEFT times the next block's, its follow-up after a "no" is the
+# colour whose blocks left hold most of M_p (a yes/no person answers a colour without
+# doubt), and any pick is a block's centre, never M_p's argmax on what the ruled-out disks
+# left. On the same 311 training cases: 99.04% with 1.37 questions (ONE_LEFT 10: 98.07%,
+# 1.29; 5: 96.78%, 1.20). A person who never says "no" (the truthful simulator) is untouched.
+ONE_LEFT = 20.0
 
 
 def confident(m_p, m_u) -> bool:
@@ -183,7 +192,8 @@ class Policy:
         ``decide``, a policy that refuses refuses a command it cannot read, one naming a
         colour no block has, a scene with no blocks, and "the red or blue block" with
         neither; any policy refuses when every block is ruled out; a doubted word ("bed")
-        is asked about first; "yes" to "This one?" picks."""
+        is asked about first; "yes" to "This one?" picks; once a question was answered "no",
+        the robot picks or asks about the blocks left (``_one_left``, ``_colour_left``)."""
         vocab = robot.vocabulary
         if self.refuse is not None:
             said = self._refused_words(robot, heard)
@@ -203,7 +213,49 @@ class Policy:
             if q in vocab and q not in asked and len(asked) < max(self.max_questions, 1) \
                     and self.max_questions:
                 return Decision("ask", q, question_text(q, vocab)), m_p, m_u
-        return self.decide(robot, heard.command, m_p, m_u, asked, heard.denied), m_p, m_u
+        d = self.decide(robot, heard.command, m_p, m_u, asked, heard.denied)
+        if d.action != "refuse" and heard.denied:  # a dialogue with a "no" (``_one_left``)
+            last_no = bool(asked) and asked[-1] in heard.denied
+            if last_no or d.action == "pick":
+                picked = self._one_left(robot, m_p, m_u, must=d.action == "pick")
+                if picked is not None:
+                    return picked
+            if d.action == "ask" and last_no:
+                q = self._colour_left(robot, heard.command, m_p, asked)
+                if q is not None:
+                    return Decision("ask", q, question_text(q, vocab)), m_p, m_u
+        return d, m_p, m_u
+
+    def _colour_left(self, robot, command: str, m_p, asked=()) -> str | None:
+        """After a "no": the colour question whose blocks left hold the most of M_p, when the
+        command names no colour yet and that colour was not asked; else None."""
+        vocab = robot.vocabulary
+        if command_kinds(command, vocab)["colour"]:
+            return None
+        mass = {}
+        for share, _, _, colour in blocks_left(robot, m_p):
+            mass[colour] = mass.get(colour, 0.0) + share
+        free = [(m, c) for c, m in mass.items() if c not in asked and m > 0]
+        return max(free)[1] if free else None
+
+    def _one_left(self, robot, m_p, m_u, must: bool = False):
+        """After a "no": (pick Decision, M_p, M_u) of the block left (``exclusion.blocks_left``)
+        when its share of M_p is ONE_LEFT times the next block's, or when the robot picks
+        anyway (``must``); else None. The pick is that block's centre: M_p becomes F_T's map
+        of "pick up the <its colour> block" within the block's disk (M_u kept to the disk)."""
+        left = blocks_left(robot, m_p)
+        if not left or left[0][0] <= 0:
+            return None
+        second = left[1][0] if len(left) > 1 else 0.0
+        if not must and left[0][0] < ONE_LEFT * second:
+            return None
+        _, x, y, colour = left[0]
+        keep = disk(x, y)
+        canonical = robot.canonical_maps()[question_labels(robot.vocabulary).index(colour)]
+        m_p = canonical.float().clamp_min(0).masked_fill(~keep, 0.0)
+        m_u = torch.as_tensor(m_u).masked_fill(~keep, 0.0)
+        x, y = robot.point(m_p)
+        return Decision("pick", None, pick_text(x, y), point=(x, y)), m_p, m_u
 
     def _refused_words(self, robot, heard: Heard) -> str | None:
         """Why a refusing policy refuses ``heard`` before any map is read, or None."""
