@@ -172,4 +172,8 @@ def test_the_blocks_seen_and_their_share_of_what_is_left():
     left = blocks_left(robot, m_p)
     assert [c for *_, c in left] == ["blue", "red"] and left[0][0] > 10 * left[1][0]
     assert blocks_left(robot, torch.zeros(64, 64)) == []          # nothing left: no block
+    # a block ruled out by a disk a little off its centre keeps some mass at its edge: not left
+    ruled = m_p.masked_fill(disk(186, 186), 0.0)
+    assert float(ruled[disk(190, 190)].sum()) > 0
+    assert [c for *_, c in blocks_left(robot, ruled)] == ["red"]
     assert seen_blocks(_Seen([])) == []

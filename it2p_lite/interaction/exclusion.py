@@ -193,15 +193,20 @@ def seen_blocks(robot) -> list[tuple[float, float, str]]:
 
 
 def blocks_left(robot, m_p) -> list[tuple[float, float, float, str]]:
-    """(share, x, y, colour) of each block the robot sees (``seen_blocks``), most first:
-    the share of M_p's positive mass (what is left once blocks are ruled out) within a
-    RULED_OUT_PX disk of it."""
-    m = torch.as_tensor(m_p).float().clamp_min(0)
+    """(share, x, y, colour) of each block the robot sees (``seen_blocks``) and that is not
+    ruled out, most first: the share of M_p's positive mass (what is left once blocks are
+    ruled out) within a RULED_OUT_PX disk of it. A block whose centre cell ``ruled_out_maps``
+    set to 0 is ruled out, even where its disk still holds some mass."""
+    raw = torch.as_tensor(m_p).float()
+    m = raw.clamp_min(0)
     total = float(m.sum())
     if total <= 0:
         return []
-    return sorted(((float(m[disk(x, y)].sum()) / total, x, y, c) for x, y, c in seen_blocks(robot)),
-                  reverse=True)
+    n = raw.shape[-1]
+    def centre(x, y):
+        return raw[min(n - 1, int((y + 0.5) * n / D.IMAGE_SIZE)), min(n - 1, int((x + 0.5) * n / D.IMAGE_SIZE))]
+    return sorted(((float(m[disk(x, y)].sum()) / total, x, y, c) for x, y, c in seen_blocks(robot)
+                   if float(centre(x, y)) != 0.0), reverse=True)
 
 
 def place_label(words: str) -> str:

@@ -47,8 +47,9 @@ MAX_AFTER_NO = 4
 # its share of M_p is ONE_LEFT times the next block's, its follow-up after a "no" is the
 # colour whose blocks left hold most of M_p (a yes/no person answers a colour without
 # doubt), and any pick is a block's centre, never M_p's argmax on what the ruled-out disks
-# left. On the same 311 training cases: 99.04% with 1.37 questions (ONE_LEFT 10: 98.07%,
-# 1.29; 5: 96.78%, 1.20). A person who never says "no" (the truthful simulator) is untouched.
+# left, nor a block whose centre was ruled out. On the same 311 training cases: 98.71% with 1.37
+# questions (without that last guard 99.04%; ONE_LEFT 10: 98.07%, 1.29; 5: 96.78%, 1.20). A
+# person who never says "no" (the truthful simulator) is untouched.
 ONE_LEFT = 20.0
 
 
