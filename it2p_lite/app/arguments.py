@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 
 from ..infra.printable import printable
+from ..settings import lesson_threads
 
 MAX_SAMPLES = 1000  #: uncertainty.MAX_SAMPLES (not imported here: parsing loads no torch)
 THREADS_HELP = "torch threads (default: IT2P_THREADS, else 2)"
@@ -98,6 +99,5 @@ def command_threads(args) -> int:
     lessons' and the test suite's setting), else 2; kept in ``args.threads``. A command sets
     them (torch's threads are the process's); ``cli.main`` gives the caller's back."""
     if args.threads is None:
-        from ..settings import lesson_threads
         args.threads = lesson_threads()
     return args.threads

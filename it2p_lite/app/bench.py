@@ -13,7 +13,7 @@ import time
 
 from .. import data as D
 from .. import heatmaps
-from ..settings import on_threads
+from ..settings import on_threads, torch_threads
 from .arguments import add_threads, command_threads, mc_samples, positive_int, whole_number
 
 PRECISIONS = ("float32", "bfloat16")  #: fast.folded.PRECISIONS (not imported: bench --ik loads no torch)
@@ -280,7 +280,6 @@ def main(args) -> int:
         print(json.dumps(r))
         return 0 if r["written"] == r["lines"] else 1
     if args.agreement is not None:
-        from ..settings import torch_threads
         from .agreement import agreement, format_agreement
         ds = D.load_dataset()
         cases = None

@@ -146,6 +146,12 @@ def _cell_point(heat: torch.Tensor) -> tuple[float, float]:
     return float(_C[k % heat.shape[-1]]), float(_C[k // heat.shape[-1]])
 
 
+def _cell_of(x: float, y: float) -> tuple[int, int]:
+    """(row, column) of the heatmap cell whose centre is nearest pixel (x, y): the inverse
+    of ``_cell_point``."""
+    return int((_C - y).abs().argmin()), int((_C - x).abs().argmin())
+
+
 def colour_peaks(canonical_map: torch.Tensor) -> list[tuple[float, float, float]]:
     """(x, y, height) of every block of one colour, from F_T's map of "pick up the <colour>
     block" (module docstring): its highest cell and each next highest cell SEPARATION_PX or
@@ -202,11 +208,8 @@ def blocks_left(robot, m_p) -> list[tuple[float, float, float, str]]:
     total = float(m.sum())
     if total <= 0:
         return []
-    n = raw.shape[-1]
-    def centre(x, y):
-        return raw[min(n - 1, int((y + 0.5) * n / D.IMAGE_SIZE)), min(n - 1, int((x + 0.5) * n / D.IMAGE_SIZE))]
     return sorted(((float(m[disk(x, y)].sum()) / total, x, y, c) for x, y, c in seen_blocks(robot)
-                   if float(centre(x, y)) != 0.0), reverse=True)
+                   if float(raw[_cell_of(x, y)]) != 0.0), reverse=True)
 
 
 def place_label(words: str) -> str:

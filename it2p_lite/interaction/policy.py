@@ -218,33 +218,35 @@ class Policy:
         if d.action != "refuse" and heard.denied:  # a dialogue with a "no" (``_one_left``)
             last_no = bool(asked) and asked[-1] in heard.denied
             if last_no or d.action == "pick":
-                picked = self._one_left(robot, m_p, m_u, must=d.action == "pick")
+                left = blocks_left(robot, m_p)
+                picked = self._one_left(robot, left, m_p, m_u, must=d.action == "pick")
                 if picked is not None:
                     return picked
-            if d.action == "ask" and last_no:
-                q = self._colour_left(robot, heard.command, m_p, asked)
-                if q is not None:
-                    return Decision("ask", q, question_text(q, vocab)), m_p, m_u
+                if d.action == "ask":  # here last_no holds
+                    q = self._colour_left(robot, heard.command, left, asked)
+                    if q is not None:
+                        return Decision("ask", q, question_text(q, vocab)), m_p, m_u
         return d, m_p, m_u
 
-    def _colour_left(self, robot, command: str, m_p, asked=()) -> str | None:
-        """After a "no": the colour question whose blocks left hold the most of M_p, when the
-        command names no colour yet and that colour was not asked; else None."""
+    def _colour_left(self, robot, command: str, left, asked=()) -> str | None:
+        """After a "no": the colour question whose blocks ``left`` (``exclusion.blocks_left``)
+        hold the most of M_p, when the command names no colour yet and that colour was not
+        asked; else None."""
         vocab = robot.vocabulary
         if command_kinds(command, vocab)["colour"]:
             return None
         mass = {}
-        for share, _, _, colour in blocks_left(robot, m_p):
+        for share, _, _, colour in left:
             mass[colour] = mass.get(colour, 0.0) + share
         free = [(m, c) for c, m in mass.items() if c not in asked and m > 0]
         return max(free)[1] if free else None
 
-    def _one_left(self, robot, m_p, m_u, must: bool = False):
-        """After a "no": (pick Decision, M_p, M_u) of the block left (``exclusion.blocks_left``)
-        when its share of M_p is ONE_LEFT times the next block's, or when the robot picks
-        anyway (``must``); else None. The pick is that block's centre: M_p becomes F_T's map
-        of "pick up the <its colour> block" within the block's disk (M_u kept to the disk)."""
-        left = blocks_left(robot, m_p)
+    def _one_left(self, robot, left, m_p, m_u, must: bool = False):
+        """After a "no": (pick Decision, M_p, M_u) of the first of the blocks ``left``
+        (``exclusion.blocks_left``) when its share of M_p is ONE_LEFT times the next block's,
+        or when the robot picks anyway (``must``); else None. The pick is that block's centre:
+        M_p becomes F_T's map of "pick up the <its colour> block" within the block's disk
+        (M_u kept to the disk)."""
         if not left or left[0][0] <= 0:
             return None
         second = left[1][0] if len(left) > 1 else 0.0
