@@ -7,8 +7,8 @@ from it2p_lite.table import Row, format_table
 from it2p_lite.interaction import ask_or_act as ask_or_act_module
 from it2p_lite.interaction.choosers import CombinedChooser, FQChooser, GroundedChooser, load_grounded
 from it2p_lite.interaction.evaluation import (ask_or_act_cases, ask_or_act_curve, curve_table,
-                                              evaluate_ask_or_act, interactive_rows, plot_curve,
-                                              table_policies)
+                                              evaluate_ask_or_act, interactive_rows, level_text,
+                                              plot_curve, table_policies)
 from it2p_lite.interaction.dialogue import play
 from it2p_lite.interaction.policy import ask_or_act
 from it2p_lite.interaction.robot import Robot
@@ -148,6 +148,7 @@ def test_the_curve_equals_ask_or_act_played_at_each_levels_threshold(dataset, tm
         assert p.overstep == res.acted_wrong and p.n == 10 and p.n_unambiguous == 5
     assert [p.asked for p in points] == sorted(p.asked for p in points)  # a higher level asks more
     assert "| 0.80 |" in curve_table(points)
+    assert [level_text(v) for v in (0.8, 0.98, 0.985, 0.99)] == ["0.80", "0.98", "0.985", "0.99"]
     assert plot_curve(points, tmp_path / "curve.png").stat().st_size > 5000
 
 

@@ -128,7 +128,7 @@ def test_reproduce_prints_the_new_rows(dataset):
                               cases=cases[:2] + cases[994:996], images=[IMAGE])
     text = "\n".join(blocks)
     for line in ("impossible commands", "unambiguous (false)", "ambiguous (false)",
-                 "Truthful: F_Q x grounded, one question", "Truthful: F_Q x grounded, <=3 questions",
-                 "Truthful: ask or act (shipped policy)", "Yes/no person: ask or act (shipped policy)",
+                 "Truthful: F_Q x grounded, one question", "Truthful: ask or act, <=1 question",
+                 "Truthful: ask or act, <=3 (shipped)", "Yes/no person: ask or act (shipped policy)",
                  "2 ambiguous", "negated (not, but, except, non-, don't)", "answers naming an absent colour"):
         assert line in text

@@ -4,15 +4,16 @@ import pytest
 from it2p_lite.app import demo
 from it2p_lite.app.predict import Predictor
 from it2p_lite.interaction.choosers import CombinedChooser
-from it2p_lite.interaction.policy import Policy, shipped_policy
+from it2p_lite.interaction.policy import MAX_QUESTIONS, Policy, shipped_policy
 from it2p_lite.interaction.robot import Robot
 from it2p_lite.weights import act_threshold
 
 
-def test_the_shipped_policy_is_f_q_x_grounded_with_the_calibrated_stop():
+def test_the_shipped_policy_is_f_q_x_grounded_with_the_calibrated_stop_after_each_answer():
     policy = shipped_policy()
     assert isinstance(policy, Policy) and isinstance(policy.chooser, CombinedChooser)
-    assert policy.stop.tau == act_threshold()["tau"] and policy.max_questions == 1 and policy.confirm
+    assert policy.stop.tau == act_threshold()["tau"] and policy.max_questions == MAX_QUESTIONS
+    assert not policy.confirm and policy.skip_known and policy.refuse is not None
 
 
 @pytest.mark.parametrize("k", [0, 40, 96, 150, 201, 264])

@@ -96,10 +96,13 @@ def test_truthful_rows_on_a_few_cases(dataset):
                          truthful_policies(FQChooser(), GroundedChooser(), tau=0.5, refusal_tau=0.5),
                          cases=few)
     assert [(r.system, r.cases) for r in rows] == [
-        ("it2p-combined", "one question"), ("it2p-combined", "multi-turn"), ("shipped", "ask-or-act")]
-    one, multi, aoa = rows
+        ("it2p-combined", "one question"), ("ask-or-act", "one question at most"),
+        ("shipped", "ask-or-act")]
+    one, once, shipped = rows
     assert all(r.n == 7 and r.n_ambiguous == 4 and r.n_unambiguous == 3 for r in rows)
     assert one.questions_ambiguous == 1.0 and one.asked_unambiguous == 3  # it always asks
-    assert 0 <= multi.questions_ambiguous <= 3 and aoa.questions_ambiguous <= 1
+    assert once.questions_ambiguous <= 1 and 0 <= shipped.questions_ambiguous <= 3
+    # the first decision is the same rule: the same unambiguous commands are asked about
+    assert shipped.asked_unambiguous == once.asked_unambiguous
     text = format_truthful(rows)
-    assert "Truthful: ask or act (shipped policy)" in text and "<=3 questions" in text
+    assert "Truthful: ask or act, <=3 (shipped)" in text and "<=1 question" in text

@@ -19,6 +19,7 @@ from ..interaction.evaluation import (ask_or_act_curve, ask_or_act_row, curve_ta
                                       evaluate_refusal, format_refusal, format_truthful,
                                       interactive_rows, plot_curve, table_policies,
                                       truthful_policies, truthful_rows)
+from ..interaction.ask_or_act import LEVEL
 from ..interaction.impossible import RefuseAbsentColour
 from ..interaction.policy import ask_or_act, one_question, shipped_policy
 from ..interaction.robot import Robot
@@ -31,7 +32,7 @@ from .arguments import (DATA_HELP, MAX_SAMPLES, add_threads, command_threads, le
 from .predict import Predictor
 
 
-def table(ds: D.Dataset, samples: int = 100, level: float = 0.98, figures: Path | None = None,
+def table(ds: D.Dataset, samples: int = 100, level: float = LEVEL, figures: Path | None = None,
           progress: bool = True):
     """(rows, notes, figures written): every row of the README's table."""
     t2p = load_t2p()
@@ -92,8 +93,8 @@ def add_arguments(p) -> None:
     p.add_argument("--data", default=None, help=DATA_HELP)
     p.add_argument("--figures", type=writable_folder, default="figures")
     add_threads(p)
-    p.add_argument("--level", type=level, default=0.98,
-                   help="success level of ask-or-act's acts without a question (default 0.98)")
+    p.add_argument("--level", type=level, default=LEVEL,
+                   help=f"success level of ask-or-act's acts without a question (default {LEVEL})")
     p.add_argument("--through-predict", action="store_true",
                    help="instead: the one-question row played through predict's interface")
 

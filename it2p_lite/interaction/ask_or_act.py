@@ -9,10 +9,10 @@ command is 1 when the robot would act on it and be wrong. That loss can only gro
 tau, so the largest tau with (n * risk(tau) + 1) / (n + 1) <= 1 - level keeps the expected
 rate of wrong picks made without asking at most 1 - level, on new commands drawn like the
 calibration ones. Calibration commands come from training images only, those the chooser
-was not fitted on (``training.calibration.split_train_images``): their unambiguous commands of
-``question_certain`` (wrong = M_p's argmax misses the target) and ambiguous ones of
-``question_ambiguous`` in the test set's proportion (265 : 994), which count as wrong
-whenever the robot acts: it cannot know which of the fitting blocks was meant.
+was not fitted on (``training.calibration.split_train_images``): all their ambiguous
+commands (``script_ambiguous``), which count as wrong whenever the robot acts (it cannot
+know which of the fitting blocks was meant), and unambiguous ones (``train_script``; wrong =
+M_p's argmax misses the target) drawn to the test set's proportion (994 : 265).
 
 Introduced in lesson 07 (``notebooks/07_beyond_the_paper.ipynb``).
 """
@@ -26,7 +26,12 @@ import torch
 from ..vocabulary import PAPER, Vocabulary
 from .grounded import allowed
 
-LEVEL = 0.98  #: default success level of the acts taken without a question
+#: Default success level of the acts taken without a question. Read on training images only:
+#: the 91 calibration images' 3,835 unambiguous commands and 696 ambiguous cases with a known
+#: target, played with the truthful person, the robot asking again after each answer
+#: (success weighted to the test mixture): 0.98 (tau 0.93) 99.16% with 1.0% needless
+#: questions; 0.985 (tau 0.83) 99.33% with 1.8%; 0.99 (tau 0.46) 99.43% with 3.9%.
+LEVEL = 0.985
 #: The test set's mixture: 265 ambiguous simulator cases per 994 unambiguous commands.
 AMBIGUOUS_SHARE = 265 / (265 + 994)
 

@@ -108,8 +108,13 @@ def ask_or_act_row(ds: D.Dataset, robot, policy: Policy, cases=None, level: floa
     return row, res
 
 
+def level_text(level: float) -> str:
+    """A level as the curve prints it: two decimals, three when it has three (0.985)."""
+    return f"{level:.2f}" if round(level, 2) == level else f"{level:.3f}"
+
+
 #: The levels of the ask-or-act curve (KnowNo's and IntroPlan's way of reporting).
-CURVE_LEVELS = (0.80, 0.85, 0.90, 0.93, 0.95, 0.97, 0.98, 0.99)
+CURVE_LEVELS = (0.80, 0.85, 0.90, 0.93, 0.95, 0.97, 0.98, 0.985, 0.99)
 
 
 @dataclass
@@ -176,7 +181,7 @@ def curve_table(points: list[CurvePoint]) -> str:
     lines = ["| level | tau | success | asked (help rate) | needless questions | picked wrong without asking |",
              "|---|---|---|---|---|---|"]
     for p in points:
-        lines.append(f"| {p.level:.2f} | {p.tau:.3f} | {p.success_rate:.2f}% | {p.help_rate:.1f}% | "
+        lines.append(f"| {level_text(p.level)} | {p.tau:.3f} | {p.success_rate:.2f}% | {p.help_rate:.1f}% | "
                      f"{p.needless_rate:.1f}% ({p.needless} of {p.n_unambiguous}) | "
                      f"{p.overstep_rate:.2f}% |")
     return "\n".join(lines)
@@ -190,7 +195,7 @@ def plot_curve(points: list[CurvePoint], path):
     ax = fig.subplots()
     ax.plot([p.help_rate for p in points], [p.success_rate for p in points], "o-")
     for p in points:
-        ax.annotate(f"{p.level:.2f}", (p.help_rate, p.success_rate), xytext=(4, -10),
+        ax.annotate(level_text(p.level), (p.help_rate, p.success_rate), xytext=(4, -10),
                     textcoords="offset points", fontsize=7)
     ax.axvline(100 * AMBIGUOUS_SHARE, color="k", ls=":", lw=1)
     ax.text(100 * AMBIGUOUS_SHARE, ax.get_ylim()[0], " share of ambiguous cases", fontsize=7,
@@ -285,14 +290,14 @@ class TruthfulRow:
 def truthful_policies(fq: FQChooser, grounded: GroundedChooser, tau: float,
                       refusal_tau: float | None = None) -> list[tuple[str, str, Policy]]:
     """(system, dialogue, policy) of the truthful rows, all with F_T x grounded: one question
-    (the paper's protocol), multi-turn (at most 3, stopping when ask-or-act would act at
-    ``tau``) and ask-or-act at ``tau`` refusing impossible commands (the shipped policy;
-    ``refusal_tau`` default the shipped threshold)."""
+    (the paper's protocol); ask-or-act at ``tau``, at most one question; and the shipped
+    policy, ask-or-act at ``tau`` judging again after each answer (at most 3 questions). The
+    last two refuse impossible commands (``refusal_tau``, default the shipped threshold)."""
     combined = CombinedChooser(fq, grounded)
     aoa = ask_or_act(combined, grounded, tau)
     return [("it2p-combined", "one question", one_question(combined)),
-            ("it2p-combined", "multi-turn", multi_turn(combined, aoa.stop)),
-            ("shipped", "ask-or-act", with_refusal(aoa, refusal_tau))]
+            ("ask-or-act", "one question at most", with_refusal(aoa, refusal_tau)),
+            ("shipped", "ask-or-act", with_refusal(multi_turn(combined, aoa.stop), refusal_tau))]
 
 
 def truthful_rows(ds: D.Dataset, robot, policies, cases=None) -> list[TruthfulRow]:
@@ -312,8 +317,8 @@ def truthful_rows(ds: D.Dataset, robot, policies, cases=None) -> list[TruthfulRo
 
 
 TRUTHFUL_NAMES = {("it2p-combined", "one question"): "Truthful: F_Q x grounded, one question",
-                  ("it2p-combined", "multi-turn"): "Truthful: F_Q x grounded, <=3 questions",
-                  ("shipped", "ask-or-act"): "Truthful: ask or act (shipped policy)"}
+                  ("ask-or-act", "one question at most"): "Truthful: ask or act, <=1 question",
+                  ("shipped", "ask-or-act"): "Truthful: ask or act, <=3 (shipped)"}
 
 
 def format_truthful(rows: list[TruthfulRow]) -> str:

@@ -4,10 +4,11 @@ panel, the table's rows, ask-or-act, ``bench``): which question to ask (a choose
 "This one?" may be asked, and whether to skip questions whose answer is already known.
 When it may not ask (the limit is reached or no question is left) it picks M_p's argmax.
 
-``shipped_policy()`` is the default: F_Q x grounded (``CombinedChooser``), asking at most
-one question, and only when ask-or-act's calibrated rule says the command does not name
-one block (``ask_or_act.CalibratedStop`` with the threshold shipped beside the chooser);
-it refuses a command naming a colour it sees no block of (``impossible``, the threshold of
+``shipped_policy()`` is the default: F_Q x grounded (``CombinedChooser``), asking only
+while ask-or-act's calibrated rule says the command does not name one block yet
+(``ask_or_act.CalibratedStop`` with the threshold shipped beside the chooser): it acts at
+once or asks, and after each answer it decides again, up to MAX_QUESTIONS questions; it
+refuses a command naming a colour it sees no block of (``impossible``, the threshold of
 ``weights/refusal.json``), at every turn. ``Policy.decide`` says what the robot does next:
 pick, ask or refuse, and the sentence it says; ``Policy.respond`` does it on a whole
 dialogue as the person said it (``exclusion.Heard``: negations, answers of "no").
@@ -311,23 +312,25 @@ def with_refusal(policy: Policy, tau: float | None = None) -> Policy:
 
 
 def shipped_policy(fq: FQChooser | None = None, grounded: GroundedChooser | None = None) -> Policy:
-    """The default policy, the best measured (README's table): F_Q x grounded with
-    calibrated ask-or-act at the shipped threshold (level 0.98), refusing commands that
-    name a colour it sees no block of (the shipped refusal threshold)."""
+    """The default policy, the best measured (docs/results.md): F_Q x grounded asking while
+    calibrated ask-or-act at the shipped threshold (level 0.985) would not act, the answered
+    command judged again after each answer (``multi_turn``, at most MAX_QUESTIONS), refusing
+    commands that name a colour it sees no block of (the shipped refusal threshold)."""
     grounded = grounded if grounded is not None else GroundedChooser()
     chooser = CombinedChooser(fq if fq is not None else FQChooser(), grounded)
-    return with_refusal(ask_or_act(chooser, grounded, act_threshold()["tau"]))
+    return with_refusal(multi_turn(chooser, CalibratedStop(grounded, act_threshold()["tau"])))
 
 
 #: The policies ``predict --policy`` offers, by name (``named_policy``).
-POLICY_NAMES = ("shipped", "multi-turn", "one-question", "fq", "act")
+POLICY_NAMES = ("shipped", "ask-once", "one-question", "fq", "act")
 
 
 def named_policy(name: str) -> Policy:
-    """``shipped``: the default (``shipped_policy``); ``multi-turn``: F_Q x grounded, up to
-    ``MAX_QUESTIONS`` questions until ask-or-act would act, refusing impossible commands;
-    ``one-question``: the paper's protocol with F_Q x grounded (always one question);
-    ``fq``: the paper's protocol with F_Q alone; ``act``: never asks, never refuses (T2P)."""
+    """``shipped``: the default (``shipped_policy``); ``ask-once``: calibrated ask-or-act
+    with at most one question, refusing impossible commands (the default before follow-up
+    questions); ``one-question``: the paper's protocol with F_Q x grounded (always one
+    question); ``fq``: the paper's protocol with F_Q alone; ``act``: never asks, never
+    refuses (T2P)."""
     if name not in POLICY_NAMES:
         raise ValueError(f"unknown policy {name!r} (choose {', '.join(POLICY_NAMES)})")
     if name == "shipped":
@@ -340,5 +343,4 @@ def named_policy(name: str) -> Policy:
         return one_question(combined)
     if name == "act":
         return Policy(combined, max_questions=0)
-    stop = CalibratedStop(grounded, act_threshold()["tau"])
-    return with_refusal(multi_turn(combined, stop))
+    return with_refusal(ask_or_act(combined, grounded, act_threshold()["tau"]))

@@ -38,31 +38,36 @@ def split_train_images(ds: D.Dataset) -> tuple[list[int], list[int]]:
 @torch.no_grad()
 def calibration_set(ds: D.Dataset, t2p, grounded_net, images=None, seed: int = 0,
                     progress: bool = True) -> Calibration:
-    """Scores of the calibration images' ``question_certain`` commands and of ambiguous
-    commands drawn in the test mixture's proportion (default images: the chooser's
-    held-out training images), with M_p, M_u (T = 100) and the chooser's features from the
-    disk cache (computed when missing)."""
+    """Scores of commands of the calibration images (default: the chooser's held-out
+    training images) in the test set's mixture: every ``script_ambiguous`` command, and
+    ``train_script`` commands (each naming one block) drawn so that the ambiguous ones are
+    AMBIGUOUS_SHARE of the set. An unambiguous command is wrong when M_p's argmax misses
+    its block, an ambiguous one whenever the robot acts. M_p, M_u (T = 100) and the
+    chooser's features come from the disk cache (computed when missing)."""
     ids = split_train_images(ds)[1] if images is None else list(images)
     if set(ids) & set(ds.test_ids):
         raise ValueError("calibration must use training images only")
     rng = np.random.default_rng(seed)
-    certain = [(i, c) for i in ids for c in ds.questions("certain", i)]
-    ambiguous = [(i, c) for i in ids for c in ds.questions("ambiguous", i)]
-    n_amb = min(len(ambiguous), round(len(certain) * AMBIGUOUS_SHARE / (1 - AMBIGUOUS_SHARE)))
+    ambiguous = [(i, c) for i in ids for c in dict.fromkeys(ds.ambiguous.get(i, []))]
+    certain = [(i, c) for i in ids for c in ds.commands.get(i, [])
+               if c.text not in ds.ambiguous.get(i, [])]
+    n_certain = min(len(certain), round(len(ambiguous) * (1 - AMBIGUOUS_SHARE) / AMBIGUOUS_SHARE))
+    n_amb = min(len(ambiguous), round(n_certain * AMBIGUOUS_SHARE / (1 - AMBIGUOUS_SHARE)))
+    certain = [certain[k] for k in sorted(rng.choice(len(certain), n_certain, replace=False))]
     ambiguous = [ambiguous[k] for k in sorted(rng.choice(len(ambiguous), n_amb, replace=False))]
     grounded_net.eval()
-    keys = certain + ambiguous
+    keys = [(i, c.text) for i, c in certain] + ambiguous
     maps = heatmap_cache(t2p, ds, keys, progress=progress)
     feats = feature_cache(t2p, ds, keys, maps, progress=progress)
-    targets = {(c.image, c.text): (c.x, c.y) for i in ids for c in ds.commands.get(i, [])}
+    targets = [(c.x, c.y) for _, c in certain] + [None] * len(ambiguous)
     scores, wrong = [], []
-    amb = np.r_[np.zeros(len(certain), bool), np.ones(len(ambiguous), bool)]
-    for (i, c), is_amb in zip(keys, amb):
-        f, g = feats[(i, c)]
-        scores.append(act_score(grounded_net(f[None], g[None])[0], c))
-        m_p = maps[(i, c)][0].float()
-        hit = not is_amb and heatmaps.is_success(*heatmaps.heatmap_argmax(m_p.numpy()), *targets[(i, c)])
+    for key, target in zip(keys, targets):
+        f, g = feats[key]
+        scores.append(act_score(grounded_net(f[None], g[None])[0], key[1]))
+        hit = target is not None and heatmaps.is_success(
+            *heatmaps.heatmap_argmax(maps[key][0].float().numpy()), *target)
         wrong.append(not hit)
+    amb = np.r_[np.zeros(len(certain), bool), np.ones(len(ambiguous), bool)]
     return Calibration(np.array(scores), np.array(wrong), amb)
 
 
