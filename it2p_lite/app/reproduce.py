@@ -57,11 +57,11 @@ def table(ds: D.Dataset, samples: int = 100, level: float = LEVEL, figures: Path
         notes.append(
             f"Ask or act: threshold {res.tau:.3f} on 1 - P(\"This one?\") of the grounded chooser, "
             f"from {res.n_calibration} commands of held-out training images "
-            f"for a {100 * res.level:.0f}% level; asked on {res.asked_ambiguous} of "
+            f"for a {100 * res.level:g}% level; asked on {res.asked_ambiguous} of "
             f"{res.n_ambiguous} ambiguous cases and {res.asked_unambiguous} of "
             f"{res.n_unambiguous} unambiguous commands ({res.needless_rate:.1f}% needless); "
             f"{res.acted_wrong} of the {res.n} cases picked without asking missed "
-            f"({100 * res.acted_wrong / res.n:.2f}%, the level allows {100 * (1 - res.level):.0f}%).")
+            f"({100 * res.acted_wrong / res.n:.2f}%, the level allows {100 * (1 - res.level):.3g}%).")
         points = ask_or_act_curve(robot, ds, policy.chooser, grounded, calibration)
         notes.append("Ask or act as a curve (thresholds from the same calibration commands; success on all "
                      f"{points[0].n} test cases):\n" + curve_table(points))
