@@ -122,6 +122,22 @@ def test_the_yes_no_person_and_negated_commands_never_get_an_excluded_block(data
     assert yn.success >= paper - 2
 
 
+def test_every_place_said_no_to_leaves_nothing_to_pick(dataset, predictor):
+    """Image 15's three blocks are the upper, lower, left and right one: "no" to all four
+    leaves none. A spurious second peak of the purple map, beside the purple block, used to
+    count as a block left, and the forced pick landed on the purple block said no to."""
+    image = str(dataset.image_path(15))
+    places = ["upper", "lower", "left", "right"]
+    r = predictor.predict(image, "pick up the block", places, ["no"] * 4)
+    assert r["action"] == "refuse" and r["say"] == "Every block I see is one you ruled out.", r
+    for k in range(1, 4):   # fewer "no"s: whatever it does, no block said no to
+        r = predictor.predict(image, "pick up the block", places[:k], ["no"] * k)
+        if r["action"] == "pick":
+            ruled = {predictor.predict(image, f"pick up the block {p}")["x"] for p in places[:k]}
+            b = N.picked_block(dataset, 15, (r["x"], r["y"]))
+            assert b is not None and all(abs(b.x - x) > 20 for x in ruled), (k, r)
+
+
 def test_a_colour_is_ruled_out_with_every_block_of_it():
     heat = np.zeros((64, 64), np.float32)
     heat += heatmaps.gaussian_heatmap(60, 60)

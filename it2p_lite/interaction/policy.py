@@ -25,7 +25,7 @@ from ..vocabulary import PAPER, Vocabulary
 from ..weights import act_threshold, refusal_threshold
 from .ask_or_act import CalibratedStop
 from .choosers import CombinedChooser, FQChooser, GroundedChooser
-from .exclusion import PLACE_LABEL, Heard, blocks_left, disk, ruled_out_maps
+from .exclusion import PLACE_LABEL, Heard, blocks_left, disk, ruled_out_maps, seen_blocks
 from .impossible import RefuseAbsentColour, colour_scores, refusal_text
 from .maps import command_kinds, peak_share, question_labels
 from .simulator import question_text, repeats
@@ -38,6 +38,7 @@ CONFIDENT_SHARE = 0.80
 MAX_UNCERTAINTY = 0.12
 MAX_QUESTIONS = 3  #: the multi-turn dialogue's limit
 NOTHING_LEFT = 0.05  #: share of M_p left once blocks are ruled out, below which none is left
+ALL_RULED_OUT = "Every block I see is one you ruled out."  #: what the robot says then
 # A "no" says less than a colour, so each earns one more question, up to MAX_AFTER_NO. Read on
 # the yes/no person on 311 training cases (``negation_cases.training_cases`` of the training
 # images, every 6th) before ONE_LEFT: up to 3 questions 93.89% (1.56 a case), 4: 95.50%
@@ -206,7 +207,7 @@ class Policy:
                 heard = replace(heard, command=f"{heard.command} {there[0]}", alternatives=())
         m_p, m_u, left = ruled_out_maps(robot, heard)
         if left < NOTHING_LEFT:
-            return Decision("refuse", None, "Every block I see is one you ruled out."), m_p, m_u
+            return Decision("refuse", None, ALL_RULED_OUT), m_p, m_u
         if heard.confirmed:
             x, y = robot.point(m_p)
             return Decision("pick", None, pick_text(x, y), point=(x, y)), m_p, m_u
@@ -246,17 +247,25 @@ class Policy:
         """After a "no": (pick Decision, M_p, M_u) of the first of the blocks ``left``
         (``exclusion.blocks_left``) when its share of M_p is ONE_LEFT times the next block's,
         or when the robot picks anyway (``must``); else None. The pick is that block's centre:
-        M_p becomes F_T's map of "pick up the <its colour> block" within the block's disk
-        (M_u kept to the disk)."""
+        M_p becomes F_T's map of "pick up the <its colour> block" within the block's disk and
+        outside every ruled-out cell (M_u kept to the same cells). When it must pick but no
+        block holds NOTHING_LEFT of what is left of M_p (the rest lies off every block), or
+        no cell is left to pick, it refuses; a robot that sees no block at all
+        (``exclusion.seen_blocks``) picks M_p's argmax as before."""
+        nothing = Decision("refuse", None, ALL_RULED_OUT), m_p, m_u
         if not left or left[0][0] <= 0:
-            return None
+            return nothing if must and seen_blocks(robot) else None
         second = left[1][0] if len(left) > 1 else 0.0
         if not must and left[0][0] < ONE_LEFT * second:
             return None
+        if left[0][0] < NOTHING_LEFT:
+            return nothing
         _, x, y, colour = left[0]
-        keep = disk(x, y)
+        keep = disk(x, y) & (torch.as_tensor(m_p) != 0)  # ruled-out cells hold exactly 0
         canonical = robot.canonical_maps()[question_labels(robot.vocabulary).index(colour)]
         m_p = canonical.float().clamp_min(0).masked_fill(~keep, 0.0)
+        if float(m_p.max()) <= 0:
+            return nothing
         m_u = torch.as_tensor(m_u).masked_fill(~keep, 0.0)
         x, y = robot.point(m_p)
         return Decision("pick", None, pick_text(x, y), point=(x, y)), m_p, m_u
