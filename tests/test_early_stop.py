@@ -9,7 +9,7 @@ import torch
 from it2p_lite import data as D
 from it2p_lite import heatmaps
 from it2p_lite.interaction import maps as M
-from it2p_lite.fast.early_stop import EarlyStop, pixel_z, question_lead
+from it2p_lite.fast.early_stop import EarlyStop, askable_masks, pixel_z, question_lead
 from it2p_lite.fast.robot import FastRobot
 from it2p_lite.interaction.robot import Robot
 from it2p_lite.uncertainty import dropout_masks, mc_dropout_heatmaps, mean_and_std
@@ -148,6 +148,27 @@ def test_question_lead_skips_questions_that_repeat_the_command():
     s[PAPER.index("yellow")], s[PAPER.index("red")], s[PAPER.index("this")] = 9.0, 2.0, 1.5
     assert question_lead(s, COMMAND, PAPER) == pytest.approx(0.5)  # "yellow" repeats it
     assert question_lead(s, "pick up the block", PAPER) == pytest.approx(7.0)
+
+
+def test_the_question_lead_is_over_the_questions_the_policy_may_ask():
+    """The shipped policy never asks "This one?" nor a colour once the command names one:
+    the lead is read among the others (a lead over "This one?" settles nothing)."""
+    from it2p_lite.interaction.policy import shipped_policy, one_question
+    from it2p_lite.vocabulary import PAPER
+    shipped = shipped_policy()
+    s = torch.zeros(len(PAPER))
+    s[PAPER.index("this")], s[PAPER.index("upper")], s[PAPER.index("lower")] = 9.0, 3.0, 2.5
+    s[PAPER.index("green")] = 2.8
+    (mask,) = askable_masks(shipped, "pick up the red block", PAPER)
+    assert not mask[PAPER.index("this")] and not mask[PAPER.index("green")] and mask[PAPER.index("upper")]
+    assert question_lead(s, "pick up the red block", PAPER, mask) == pytest.approx(0.5)
+    assert question_lead(s, "pick up the red block", PAPER) == pytest.approx(6.0)  # "this" first
+    (paper,) = askable_masks(one_question(shipped.chooser), "pick up the red block", PAPER)
+    assert paper[PAPER.index("this")] and paper[PAPER.index("green")]
+    # a command naming a place may hold a position answer: a second mask without positions
+    masks = askable_masks(shipped, "pick up the upper block", PAPER)
+    assert len(masks) == 2 and masks[1][PAPER.index("green")] and not masks[1][PAPER.index("lower")]
+    assert min(question_lead(s, "pick up the upper block", PAPER, m) for m in masks) == pytest.approx(0.3)
 
 
 def test_the_early_stop_refuses_a_policy_it_cannot_read(t2p, image):

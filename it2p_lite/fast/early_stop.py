@@ -5,8 +5,10 @@ policy's three decisions stand clear of what the rest could change:
 - the pick: M_p's argmax beats every other cell by ``PIXEL_Z`` standard errors of the
   difference between the K-sample and the T-sample means of (sample at the argmax - sample
   at the cell): std over the K samples x sqrt(1/K - 1/T);
-- act or ask: ask-or-act's ``act_score`` lies ``ACT_MARGIN`` or more from its threshold tau;
-- the question: the chooser's best allowed question leads the next by ``QUESTION_LEAD``.
+- act or ask: ask-or-act's ``act_score`` lies ``ACT_MARGIN`` or more from its threshold tau
+  on the logit scale (a score is a probability: near tau = 0.83 the room above is small);
+- the question: the chooser's best question of those the policy may ask (``askable_masks``)
+  leads the next by ``QUESTION_LEAD``.
 
 Otherwise it draws the other T - K samples (the same masks: the maps are then exactly the
 T-sample ones). ``python -m it2p_lite bench --agreement`` checks the decisions against T = 100
@@ -20,7 +22,8 @@ import torch
 
 from ..interaction.ask_or_act import CalibratedStop, act_score
 from ..interaction.grounded import allowed
-from ..interaction.policy import NeverStop, Policy
+from ..interaction.maps import command_kinds
+from ..interaction.policy import NeverStop, Policy, known_kinds
 
 FIRST_SAMPLES = 25    #: K, the samples drawn first
 # Read from 371 training cases (3 unambiguous and 3 ambiguous commands on every 7th
@@ -29,8 +32,17 @@ FIRST_SAMPLES = 25    #: K, the samples drawn first
 # with answered variants (K = 25): act margin 0.1 / 0.2 / 0.3 kept 60.6% / 59.3% / 56.3%
 # early with 4 / 2 / 1 decisions unlike T = 100's.
 PIXEL_Z = 3.0         #: standard errors by which M_p's argmax must lead every other cell
-ACT_MARGIN = 0.3      #: |act_score - tau| needed to trust act-or-ask
+# The act margin was read as 0.3 in act_score at tau 0.416; on the logit scale that is 1.26
+# above tau and 1.69 below. At the shipped tau 0.830 a margin of 0.3 above tau would settle
+# no "ask" (it needs a score of 1.13), so every asked turn drew all T samples.
+ACT_MARGIN = 1.25     #: |logit(act_score) - logit(tau)| needed to trust act-or-ask
 QUESTION_LEAD = 1.0  #: lead (log-probability) of the best allowed question over the next
+
+
+def _logit(p: float) -> float:
+    """log(p / (1 - p)), kept finite (scores of exactly 0 or 1, a tau of -inf or inf)."""
+    p = min(max(float(p), 1e-6), 1 - 1e-6)
+    return math.log(p / (1 - p))
 
 
 def pixel_z(heat: torch.Tensor, samples: int) -> float:
@@ -53,13 +65,36 @@ def pixel_z(heat: torch.Tensor, samples: int) -> float:
     return float(z.min())
 
 
-def question_lead(scores: torch.Tensor, command: str, vocabulary) -> float:
-    """The best allowed question's score minus the next one's (inf if one is allowed)."""
-    s = torch.as_tensor(scores).double().masked_fill(~allowed(command, vocabulary), -math.inf)
+def question_lead(scores: torch.Tensor, command: str, vocabulary, askable=None) -> float:
+    """The best allowed question's score minus the next one's (inf if one is allowed);
+    ``askable``: a mask of the questions the policy may ask (default: those ``allowed``)."""
+    mask = allowed(command, vocabulary) if askable is None else askable
+    s = torch.as_tensor(scores).double().masked_fill(~mask, -math.inf)
     top2 = torch.topk(s, 2).values
     if not math.isfinite(float(top2[1])):
         return math.inf
     return float(top2[0] - top2[1])
+
+
+def askable_masks(policy: Policy, command: str, vocabulary) -> list[torch.Tensor]:
+    """Masks of the questions ``policy`` may ask next on ``command``: those ``allowed``,
+    without "This one?" unless it ``confirm``s, and with ``skip_known`` without a colour
+    question once the command names a colour. A position question is skipped once one was
+    answered, which a command naming a place does not tell (an answer is appended to it), so
+    then a second mask leaves position questions out: the question is settled when it leads
+    in both."""
+    mask = allowed(command, vocabulary).clone()
+    if not policy.confirm:
+        mask[vocabulary.index("this")] = False
+    if not policy.skip_known:
+        return [mask]
+    kinds = [vocabulary.kind(q) for q in vocabulary.labels]
+    for k, kind in enumerate(kinds):
+        if kind in known_kinds(command, (), vocabulary):
+            mask[k] = False
+    if not command_kinds(command, vocabulary)["position"]:
+        return [mask]
+    return [mask, mask & torch.tensor([kind != "position" for kind in kinds])]
 
 
 class EarlyStop:
@@ -74,7 +109,7 @@ class EarlyStop:
         self.pixel, self.act, self.question = pixel, act, question
 
     def margins(self, robot, command: str, m_p, m_u, heat) -> dict:
-        """{"pixel": z, "act": |act_score - tau|, "question": lead} of the maps of the k
+        """{"pixel": z, "act": |logit act_score - logit tau|, "question": lead} of the maps of the k
         samples ``heat`` (None where the policy's part is not one this rule reads)."""
         policy, stop = self.policy, self.policy.stop
         out = {"pixel": pixel_z(heat, robot.samples), "act": None, "question": None}
@@ -82,10 +117,11 @@ class EarlyStop:
             out["act"] = math.inf
         elif isinstance(stop, CalibratedStop):
             a = act_score(stop.grounded.scores(robot, command, m_p, m_u), command, robot.vocabulary)
-            out["act"] = abs(a - stop.tau)
+            out["act"] = abs(_logit(a) - _logit(stop.tau))
         if hasattr(policy.chooser, "scores"):
-            out["question"] = question_lead(policy.chooser.scores(robot, command, m_p, m_u),
-                                            command, robot.vocabulary)
+            scores = policy.chooser.scores(robot, command, m_p, m_u)
+            out["question"] = min(question_lead(scores, command, robot.vocabulary, mask)
+                                  for mask in askable_masks(policy, command, robot.vocabulary))
         return out
 
     def __call__(self, robot, command: str, m_p, m_u, heat) -> bool:
