@@ -89,9 +89,8 @@ def askable_masks(policy: Policy, command: str, vocabulary) -> list[torch.Tensor
     if not policy.skip_known:
         return [mask]
     kinds = [vocabulary.kind(q) for q in vocabulary.labels]
-    for k, kind in enumerate(kinds):
-        if kind in known_kinds(command, (), vocabulary):
-            mask[k] = False
+    known = known_kinds(command, (), vocabulary)
+    mask &= torch.tensor([kind not in known for kind in kinds])
     if not command_kinds(command, vocabulary)["position"]:
         return [mask]
     return [mask, mask & torch.tensor([kind != "position" for kind in kinds])]
