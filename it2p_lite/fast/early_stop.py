@@ -23,7 +23,7 @@ import torch
 from ..interaction.ask_or_act import CalibratedStop, act_score
 from ..interaction.grounded import allowed
 from ..interaction.maps import command_kinds
-from ..interaction.policy import NeverStop, Policy, known_kinds
+from ..interaction.policy import NeverStop, Policy
 
 FIRST_SAMPLES = 25    #: K, the samples drawn first
 # Read from 371 training cases (3 unambiguous and 3 ambiguous commands on every 7th
@@ -77,23 +77,16 @@ def question_lead(scores: torch.Tensor, command: str, vocabulary, askable=None) 
 
 
 def askable_masks(policy: Policy, command: str, vocabulary) -> list[torch.Tensor]:
-    """Masks of the questions ``policy`` may ask next on ``command``: those ``allowed``,
-    without "This one?" unless it ``confirm``s, and with ``skip_known`` without a colour
-    question once the command names a colour. A position question is skipped once one was
-    answered, which a command naming a place does not tell (an answer is appended to it), so
-    then a second mask leaves position questions out: the question is settled when it leads
-    in both."""
-    mask = allowed(command, vocabulary).clone()
-    if not policy.confirm:
-        mask[vocabulary.index("this")] = False
-    if not policy.skip_known:
-        return [mask]
-    kinds = [vocabulary.kind(q) for q in vocabulary.labels]
-    known = known_kinds(command, (), vocabulary)
-    mask &= torch.tensor([kind not in known for kind in kinds])
-    if not command_kinds(command, vocabulary)["position"]:
-        return [mask]
-    return [mask, mask & torch.tensor([kind != "position" for kind in kinds])]
+    """Masks of the questions ``policy`` may ask next on ``command`` (``Policy.may_ask``).
+    With ``skip_known`` a position question is skipped once one was answered, which a
+    command naming a place does not tell (an answer is appended to it), so then a second
+    mask, as if a position was answered: the question is settled when it leads in both."""
+    def mask(answered):
+        return torch.tensor([policy.may_ask(q, command, vocabulary, answered)
+                             for q in vocabulary.labels])
+    if policy.skip_known and command_kinds(command, vocabulary)["position"]:
+        return [mask(()), mask(vocabulary.positions[:1])]
+    return [mask(())]
 
 
 class EarlyStop:

@@ -198,18 +198,24 @@ def seen_blocks(robot) -> list[tuple[float, float, str]]:
     return kept
 
 
+def kept_cells(m_p) -> torch.Tensor:
+    """(64, 64) bool: the cells ``ruled_out_maps`` kept in M_p (it sets those it rules out to
+    exactly 0)."""
+    return torch.as_tensor(m_p) != 0
+
+
 def blocks_left(robot, m_p) -> list[tuple[float, float, float, str]]:
     """(share, x, y, colour) of each block the robot sees (``seen_blocks``) and that is not
     ruled out, most first: the share of M_p's positive mass (what is left once blocks are
     ruled out) within a RULED_OUT_PX disk of it. A block whose centre cell ``ruled_out_maps``
     set to 0 is ruled out, even where its disk still holds some mass."""
-    raw = torch.as_tensor(m_p).float()
-    m = raw.clamp_min(0)
+    m = torch.as_tensor(m_p).float().clamp_min(0)
     total = float(m.sum())
     if total <= 0:
         return []
+    kept = kept_cells(m_p)
     return sorted(((float(m[disk(x, y)].sum()) / total, x, y, c) for x, y, c in seen_blocks(robot)
-                   if float(raw[_cell_of(x, y)]) != 0.0), reverse=True)
+                   if kept[_cell_of(x, y)]), reverse=True)
 
 
 def place_label(words: str) -> str:

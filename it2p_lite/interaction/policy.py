@@ -25,7 +25,8 @@ from ..vocabulary import PAPER, Vocabulary
 from ..weights import act_threshold, refusal_threshold
 from .ask_or_act import CalibratedStop
 from .choosers import CombinedChooser, FQChooser, GroundedChooser
-from .exclusion import PLACE_LABEL, Heard, blocks_left, disk, ruled_out_maps, seen_blocks
+from .exclusion import (PLACE_LABEL, Heard, blocks_left, disk, kept_cells, ruled_out_maps,
+                        seen_blocks)
 from .impossible import RefuseAbsentColour, colour_scores, refusal_text
 from .maps import command_kinds, peak_share, question_labels
 from .simulator import question_text, repeats
@@ -150,24 +151,24 @@ class Policy:
         return min(self.max_questions + len(denied), max(self.max_questions, MAX_AFTER_NO)) \
             if self.max_questions else 0
 
+    def may_ask(self, q: str, command: str, vocabulary: Vocabulary = PAPER, answered=()) -> bool:
+        """May the policy ask ``q`` on ``command`` (whatever was asked before)? "This one?"
+        only if it ``confirm``s; another question only if it repeats no command word and,
+        with ``skip_known``, is of no kind whose answer is known (``known_kinds`` of the
+        questions ``answered``)."""
+        if q == "this":
+            return self.confirm
+        skip = known_kinds(command, answered, vocabulary) if self.skip_known else set()
+        return not repeats(q, command, vocabulary) and vocabulary.kind(q) not in skip
+
     def next_question(self, robot, command: str, m_p, m_u, asked=(), answered=None) -> str | None:
-        """The best question to ask now: never one that repeats a command word, was
-        ``asked`` already, is of a kind whose answer is known (with ``skip_known``; from the
-        questions ``answered``, default ``asked``), nor "This one?" unless ``confirm``; None
-        if none is left."""
-        vocab = robot.vocabulary
-        skip = (known_kinds(command, asked if answered is None else answered, vocab)
-                if self.skip_known else set())
-        for q in self.ranking(robot, command, m_p, m_u):
-            if q in asked:
-                continue
-            if q == "this":
-                if self.confirm:
-                    return q
-                continue
-            if not repeats(q, command, vocab) and vocab.kind(q) not in skip:
-                return q
-        return None
+        """The best question to ask now: one the policy ``may_ask`` (the questions
+        ``answered``, default ``asked``, say which kinds are known) and not ``asked``
+        already; None if none is left."""
+        answered = asked if answered is None else answered
+        return next((q for q in self.ranking(robot, command, m_p, m_u)
+                     if q not in asked and self.may_ask(q, command, robot.vocabulary, answered)),
+                    None)
 
 
     def decide(self, robot, command: str, m_p, m_u, asked=(), denied=()) -> Decision:
@@ -261,7 +262,7 @@ class Policy:
         if left[0][0] < NOTHING_LEFT:
             return nothing
         _, x, y, colour = left[0]
-        keep = disk(x, y) & (torch.as_tensor(m_p) != 0)  # ruled-out cells hold exactly 0
+        keep = disk(x, y) & kept_cells(m_p)
         canonical = robot.canonical_maps()[question_labels(robot.vocabulary).index(colour)]
         m_p = canonical.float().clamp_min(0).masked_fill(~keep, 0.0)
         if float(m_p.max()) <= 0:
