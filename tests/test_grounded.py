@@ -52,6 +52,27 @@ def test_targets_leave_out_this_on_ambiguous_commands():
     assert targets("pick up the red block", ["this"], ambiguous=False)[0] == 1
 
 
+def test_clear_commands_join_the_question_lists_as_this_one(dataset):
+    """``train chooser --clear-every N``: every Nth clear command of an image (never one of
+    its ambiguous commands, never one its lists already hold) is a case "This one?" settles."""
+    from it2p_lite.training.calibration import split_train_images
+    from it2p_lite.training.tasks import chooser_rows, clear_commands
+    i = split_train_images(dataset)[0][0]
+    clear = clear_commands(dataset, i)
+    ambiguous = set(dataset.ambiguous[i])
+    assert clear and ambiguous and not ambiguous & set(clear)
+    assert set(clear) == {c.text for c in dataset.commands[i]} - ambiguous
+    assert clear_commands(dataset, i, 4) == clear[::4] and len(set(clear)) == len(clear)
+    listed = chooser_rows(dataset, dataset.questions, [i])
+    assert len(listed) == sum(len(dataset.questions(k, i)) for k in ("ambiguous", "certain"))
+    more = chooser_rows(dataset, dataset.questions, [i], clear_every=1)
+    assert more[:len(listed)] == listed
+    added = more[len(listed):]
+    assert added and all(labels == ["this"] and not amb for _, _, labels, amb in added)
+    assert {c for _, c, _, _ in added} == set(clear) - {c for _, c, _, _ in listed}
+    assert len(chooser_rows(dataset, dataset.questions, [i], clear_every=3)) < len(more)
+
+
 @pytest.mark.slow
 def test_chooser_trains_with_the_common_loop(dataset, tmp_path, monkeypatch):
     from it2p_lite.training.loop import TrainConfig, train

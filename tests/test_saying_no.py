@@ -150,13 +150,14 @@ def test_a_colour_is_ruled_out_with_every_block_of_it():
 
 
 def test_a_no_that_leaves_one_block_picks_its_centre_without_asking_again(dataset, predictor):
-    """Issue 29: after "Yellow one?" -> "no" one left block is left (the purple one): the robot
+    """Issue 29: after "Yellow one?" -> "no" one of the two blocks meant is left: the robot
     picks it at once, at the block's centre, not at the edge of the disk ruled out."""
-    for image, command, kept in ((26, "pick up the left block", "purple"),
-                                 (66, "pick up the upper block", "yellow")):
+    for image, command, candidates in ((26, "pick up the left block", {"yellow", "purple"}),
+                                       (66, "pick up the upper block", {"yellow", "blue"})):
         path = str(dataset.image_path(image))
         first = predictor.predict(path, command)
-        assert first["action"] == "ask" and first["question"] != kept
+        assert first["action"] == "ask" and first["question"] in candidates, first
+        (kept,) = candidates - {first["question"]}
         r = predictor.predict(path, command, [first["question"]], ["no"])
         b = N.picked_block(dataset, image, (r["x"], r["y"]))
         assert r["action"] == "pick" and b is not None and b.colour == kept, r

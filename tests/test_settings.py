@@ -99,4 +99,6 @@ def test_each_networks_training_defaults_live_in_its_config(monkeypatch):
         if model in shipped:
             assert all(shipped[model]["config"][k] == v for k, v in differs.items()), model
     assert train_config(parse_args(["train", "chooser", "--lr", "0.1"])).lr == 0.1
+    assert train_config(parse_args(["train", "chooser", "--clear-every", "0"])).clear_every == 0
+    assert train_config(parse_args(["train", "qgn"])).clear_every == 0
     assert training_defaults("t2p", "paper")["epochs"] == 300

@@ -85,7 +85,9 @@ def test_a_bf16_training_step_keeps_float32_master_weights(dataset, tmp_path, mo
     (["--lr", "nan"], "lr must be a positive number"),
     (["--epochs", "0"], None),  # argparse: "expected at least 1"
     (["--held-out"], "held_out: only qgn has the choice"),
-], ids=["fp16-on-cpu", "negative-eval-every", "nan-lr", "zero-epochs", "held-out-t2p"])
+    (["--clear-every", "2"], "clear_every: only the chooser"),
+], ids=["fp16-on-cpu", "negative-eval-every", "nan-lr", "zero-epochs", "held-out-t2p",
+        "clear-every-t2p"])
 def test_bad_training_settings_get_a_one_line_error_before_any_work(argv, message, capsys, tmp_path):
     if message is None:
         with pytest.raises(SystemExit) as e:

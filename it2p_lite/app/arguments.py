@@ -41,6 +41,11 @@ def positive_int(text: str) -> int:
     return whole_number(text)
 
 
+def whole_number_or_zero(text: str) -> int:
+    """argparse type: a whole number of at least 0."""
+    return whole_number(text, 0)
+
+
 def mc_samples(text: str) -> int:
     """argparse type: a number of MC-dropout samples T, 1 to MAX_SAMPLES."""
     return whole_number(text, 1, MAX_SAMPLES)

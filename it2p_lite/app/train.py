@@ -7,12 +7,12 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .arguments import add_threads, command_threads, positive_int, share
+from .arguments import add_threads, command_threads, positive_int, share, whole_number_or_zero
 
 MODELS = ("t2p", "baseline", "qgn", "chooser")
 #: The flags that replace a default of the model's config when given.
 OVERRIDES = ("epochs", "images_per_batch", "commands_per_image", "lr", "max_train_images",
-             "eval_every")
+             "eval_every", "clear_every")
 
 
 def add_arguments(p) -> None:
@@ -54,6 +54,10 @@ def add_arguments(p) -> None:
                    help="qgn: train on the chooser's training images only, keeping its "
                         "calibration images (every 5th) out, where `calibrate --compare-qgn` "
                         "compares runs")
+    p.add_argument("--clear-every", type=whole_number_or_zero, default=None, metavar="N",
+                   help="chooser: every Nth clear (not ambiguous) command of each training "
+                        "image also teaches \"This one?\" (0: only the question lists; the "
+                        "shipped chooser: 1, all)")
 
 
 def train_config(args):

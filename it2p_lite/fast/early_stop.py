@@ -6,7 +6,8 @@ policy's three decisions stand clear of what the rest could change:
   difference between the K-sample and the T-sample means of (sample at the argmax - sample
   at the cell): std over the K samples x sqrt(1/K - 1/T);
 - act or ask: ask-or-act's ``act_score`` lies ``ACT_MARGIN`` or more from its threshold tau
-  on the logit scale (a score is a probability: near tau = 0.83 the room above is small);
+  on the logit scale (a score is a probability: near a tau of 0.8 or 0.1 the room on one
+  side is small);
 - the question: the chooser's best question of those the policy may ask (``askable_masks``)
   leads the next by ``QUESTION_LEAD``.
 
@@ -33,8 +34,8 @@ FIRST_SAMPLES = 25    #: K, the samples drawn first
 # early with 4 / 2 / 1 decisions unlike T = 100's.
 PIXEL_Z = 3.0         #: standard errors by which M_p's argmax must lead every other cell
 # The act margin was read as 0.3 in act_score at tau 0.416; on the logit scale that is 1.26
-# above tau and 1.69 below. At the shipped tau 0.830 a margin of 0.3 above tau would settle
-# no "ask" (it needs a score of 1.13), so every asked turn drew all T samples.
+# above tau and 1.69 below. At a tau of 0.830 a margin of 0.3 above tau would settle no
+# "ask" (it needs a score of 1.13), so every asked turn drew all T samples.
 ACT_MARGIN = 1.25     #: |logit(act_score) - logit(tau)| needed to trust act-or-ask
 QUESTION_LEAD = 1.0  #: lead (log-probability) of the best allowed question over the next
 

@@ -29,8 +29,9 @@ from .grounded import allowed
 #: Default success level of the acts taken without a question. Read on training images only:
 #: the 91 calibration images' 3,835 unambiguous commands and 696 ambiguous cases with a known
 #: target, played with the truthful person, the robot asking again after each answer
-#: (success weighted to the test mixture): 0.98 (tau 0.93) 99.16% with 1.0% needless
-#: questions; 0.985 (tau 0.83) 99.33% with 1.8%; 0.99 (tau 0.46) 99.43% with 3.9%.
+#: (success weighted to the test mixture), with the chooser fitted also on the clear
+#: commands (``train chooser --clear-every 1``): 0.98 (tau 0.51) 99.14% with 0.8% needless
+#: questions; 0.985 (tau 0.31) 99.31% with 1.25%; 0.99 (tau 0.08) 99.43% with 3.1%.
 LEVEL = 0.985
 #: The test set's mixture: 265 ambiguous simulator cases per 994 unambiguous commands.
 AMBIGUOUS_SHARE = 265 / (265 + 994)

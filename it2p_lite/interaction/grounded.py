@@ -1,6 +1,7 @@
 """Past the paper: a question chooser grounded in F_T. For each of the 15 questions it asks
 F_T what the question would do, and a small network fitted on the training images'
-lists of valid questions turns those answers into a score.
+lists of valid questions (and their clear commands, for which "This one?" is the valid
+question: ``train chooser --clear-every``) turns those answers into a score.
 
 What F_T says about a colour or position question q, on the current image and command C
 (all maps deterministic, in one batch with the look-ahead's; ``maps``):

@@ -41,6 +41,7 @@ class TrainConfig:
     amp: str = "auto"                #: mixed precision: "auto" (bf16 or fp16 on CUDA, off on CPU), "off", "bf16", "fp16"
     answered: float = 0.0            #: F_T: share of commands trained as a shorter command + its answer
     held_out: bool = False           #: F_Q: keep the calibration images out, as the chooser does
+    clear_every: int = 0             #: chooser: every Nth clear command also teaches "This one?" (0: none)
 
     @property
     def model_config(self):
@@ -55,7 +56,7 @@ PAPER_TRAINING = {"epochs": 300, "images_per_batch": 8, "commands_per_image": 1,
 #: Each network's training where it differs from ``TrainConfig``'s (F_T's lite run): the
 #: shipped weights were trained so (their manifest records each run's whole config).
 MODEL_TRAINING = {"t2p": {}, "baseline": {"epochs": 150}, "qgn": {"epochs": 30},
-                  "chooser": {"epochs": 40, "lr": 5e-3}}
+                  "chooser": {"epochs": 40, "lr": 5e-3, "clear_every": 1}}
 #: What fast mode (``IT2P_FAST``) shrinks a ``train`` command to.
 FAST_TRAINING = {"epochs": 1, "max_train_images": 16}
 
@@ -86,6 +87,10 @@ def check_config(cfg: TrainConfig):
         raise ValueError(f"answered must be a share between 0 and 1, got {cfg.answered!r}")
     if cfg.answered and cfg.model != "t2p":
         raise ValueError("answered: only t2p trains on commands extended by an answer")
+    if not isinstance(cfg.clear_every, int) or cfg.clear_every < 0:
+        raise ValueError(f"clear_every must be 0 (none) or more, got {cfg.clear_every!r}")
+    if cfg.clear_every and cfg.model != "chooser":
+        raise ValueError("clear_every: only the chooser learns from the clear commands")
     if cfg.held_out and cfg.model != "qgn":
         raise ValueError("held_out: only qgn has the choice (the chooser always keeps the "
                          "calibration images out; t2p and baseline train on all)")

@@ -249,11 +249,36 @@ def label_swap(horizontal: bool, vertical: bool, vocabulary: Vocabulary = PAPER)
                          for q in vocabulary.labels])
 
 
+def clear_commands(ds: D.Dataset, i: int, every: int = 1) -> list[str]:
+    """Every ``every``-th clear command of image ``i``: its ``train_script`` commands, less
+    those its ``script_ambiguous`` list holds (one block fits each, so pointing settles it)."""
+    ambiguous = set(ds.ambiguous.get(i, []))
+    return list(dict.fromkeys([c.text for c in ds.commands.get(i, [])
+                               if c.text not in ambiguous][::every]))
+
+
+def chooser_rows(ds: D.Dataset, questions, ids, clear_every: int = 0) -> list[tuple]:
+    """(image, command, labels, ambiguous) of each image's question lists
+    (``questions(kind, image)``), then, with ``clear_every``, of its ``clear_commands``
+    that the lists do not hold, labelled "this"."""
+    rows = []
+    for i in ids:
+        listed = {kind: questions(kind, i) for kind in ("ambiguous", "certain")}
+        rows += [(i, c, labels, kind == "ambiguous") for kind, lists in listed.items()
+                 for c, labels in lists.items()]
+        if clear_every:
+            rows += [(i, c, ["this"], False) for c in clear_commands(ds, i, clear_every)
+                     if c not in listed["ambiguous"] and c not in listed["certain"]]
+    return rows
+
+
 class GroundedTask:
     """Batches and loss for ``GroundedNet`` in ``loop.train``: -log of the probability
     of the questions that settle the case (module docstring), over the ``question_ambiguous``
     and ``question_certain`` commands of the training images outside the calibration split
-    (``split_train_images``); mirrored at random (position labels swapped).
+    (``split_train_images``); mirrored at random (position labels swapped). With
+    ``cfg.clear_every`` = N, every Nth clear ``train_script`` command of those images joins
+    them as a case "This one?" settles (``clear_commands``): the lists hold few clear ones.
 
     ``vocabulary`` and ``questions(kind, image) -> {command: labels}`` (default: the dataset's
     lists, ``ds.questions``) let it learn a vocabulary with more questions (lesson 07)."""
@@ -266,17 +291,14 @@ class GroundedTask:
         ids = split_train_images(ds)[0]
         ids = ids[: cfg.max_train_images] if cfg.max_train_images else ids
         test_ids = ds.test_ids[:4] if cfg.max_train_images else ds.test_ids
-        self.train_rows, self.test_rows = self._rows(ids), self._rows(test_ids)
+        self.train_rows = chooser_rows(ds, self.questions, ids, cfg.clear_every)
+        self.test_rows = chooser_rows(ds, self.questions, test_ids)
         keys = [(i, c) for i, c, _, _ in self.train_rows + self.test_rows]
         maps = heatmap_cache(t2p, ds, keys, progress=progress)
         self.feats = feature_cache(t2p, ds, keys, maps, vocabulary, progress=progress)
         self.batch = cfg.images_per_batch * cfg.commands_per_image
         self.steps_per_epoch = max(1, len(self.train_rows) // self.batch)
         self.train_tensors, self.test_tensors = self.tensors(self.train_rows), self.tensors(self.test_rows)
-
-    def _rows(self, ids):
-        return [(i, c, labels, kind == "ambiguous") for i in ids for kind in ("ambiguous", "certain")
-                for c, labels in self.questions(kind, i).items()]
 
     def tensors(self, rows):
         f = torch.stack([self.feats[(i, c)][0] for i, c, _, _ in rows])
