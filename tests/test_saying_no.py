@@ -138,6 +138,18 @@ def test_every_place_said_no_to_leaves_nothing_to_pick(dataset, predictor):
             assert b is not None and all(abs(b.x - x) > 20 for x in ruled), (k, r)
 
 
+def test_a_pick_on_a_negated_command_is_a_block_left(dataset, predictor):
+    """Test image 422, "pick up any block except the yellow one": the robot picks at once.
+    With the yellow block ruled out, M_p's argmax lay between blocks, on none; the pick is
+    now the centre of a block left, as after a "no"."""
+    for command in ("pick up any block except the yellow one",
+                    "pick up a block other than the yellow block"):
+        r = predictor.predict(str(dataset.image_path(422)), command)
+        b = N.picked_block(dataset, 422, (r["x"], r["y"]))
+        assert r["action"] == "pick" and b is not None and b.colour != "yellow", r
+        assert np.hypot(r["x"] - b.x, r["y"] - b.y) < 8
+
+
 def test_a_colour_is_ruled_out_with_every_block_of_it():
     heat = np.zeros((64, 64), np.float32)
     heat += heatmaps.gaussian_heatmap(60, 60)

@@ -197,7 +197,8 @@ class Policy:
         colour no block has, a scene with no blocks, and "the red or blue block" with
         neither; any policy refuses when every block is ruled out; a doubted word ("bed")
         is asked about first; "yes" to "This one?" picks; once a question was answered "no",
-        the robot picks or asks about the blocks left (``_one_left``, ``_colour_left``)."""
+        the robot picks or asks about the blocks left (``_one_left``, ``_colour_left``), and
+        a pick on a command that rules blocks out ("not the blue one") is a block left's."""
         vocab = robot.vocabulary
         if self.refuse is not None:
             said = self._refused_words(robot, heard)
@@ -218,7 +219,7 @@ class Policy:
                     and self.max_questions:
                 return Decision("ask", q, question_text(q, vocab)), m_p, m_u
         d = self.decide(robot, heard.command, m_p, m_u, asked, heard.denied)
-        if d.action != "refuse" and heard.denied:  # a dialogue with a "no" (``_one_left``)
+        if d.action != "refuse" and (heard.denied or heard.excluded):  # blocks ruled out
             last_no = bool(asked) and asked[-1] in heard.denied
             if last_no or d.action == "pick":
                 left = blocks_left(robot, m_p)
@@ -245,7 +246,7 @@ class Policy:
         return max(free)[1] if free else None
 
     def _one_left(self, robot, left, m_p, m_u, must: bool = False):
-        """After a "no": (pick Decision, M_p, M_u) of the first of the blocks ``left``
+        """Once blocks are ruled out: (pick Decision, M_p, M_u) of the first of the blocks ``left``
         (``exclusion.blocks_left``) when its share of M_p is ONE_LEFT times the next block's,
         or when the robot picks anyway (``must``); else None. The pick is that block's centre:
         M_p becomes F_T's map of "pick up the <its colour> block" within the block's disk and
