@@ -284,6 +284,12 @@ class Dataset:
                 votes[(c.x, c.y)][colour] += 1
         return [Block(x, y, v.most_common(1)[0][0]) for (x, y), v in sorted(votes.items()) if v]
 
+    def clear_commands(self, i: int) -> list[Command]:
+        """Image ``i``'s ``train_script`` commands that its ``script_ambiguous`` list does not
+        hold: one block fits each."""
+        ambiguous = set(self.ambiguous.get(i, []))
+        return [c for c in self.commands.get(i, []) if c.text not in ambiguous]
+
     def test_commands(self) -> list[Command]:
         return [c for i in self.test_ids for c in self.commands.get(i, [])]
 

@@ -48,9 +48,8 @@ def calibration_set(ds: D.Dataset, t2p, grounded_net, images=None, seed: int = 0
     if set(ids) & set(ds.test_ids):
         raise ValueError("calibration must use training images only")
     rng = np.random.default_rng(seed)
-    listed = {i: dict.fromkeys(ds.ambiguous.get(i, [])) for i in ids}   # ordered, once each
-    ambiguous = [(i, c) for i in ids for c in listed[i]]
-    certain = [(i, c) for i in ids for c in ds.commands.get(i, []) if c.text not in listed[i]]
+    ambiguous = [(i, c) for i in ids for c in dict.fromkeys(ds.ambiguous.get(i, []))]
+    certain = [(i, c) for i in ids for c in ds.clear_commands(i)]
     n_certain = min(len(certain), round(len(ambiguous) * (1 - AMBIGUOUS_SHARE) / AMBIGUOUS_SHARE))
     n_amb = min(len(ambiguous), round(n_certain * AMBIGUOUS_SHARE / (1 - AMBIGUOUS_SHARE)))
     certain = [certain[k] for k in sorted(rng.choice(len(certain), n_certain, replace=False))]

@@ -250,11 +250,9 @@ def label_swap(horizontal: bool, vertical: bool, vocabulary: Vocabulary = PAPER)
 
 
 def clear_commands(ds: D.Dataset, i: int, every: int = 1) -> list[str]:
-    """Every ``every``-th clear command of image ``i``: its ``train_script`` commands, less
-    those its ``script_ambiguous`` list holds (one block fits each, so pointing settles it)."""
-    ambiguous = set(ds.ambiguous.get(i, []))
-    return list(dict.fromkeys([c.text for c in ds.commands.get(i, [])
-                               if c.text not in ambiguous][::every]))
+    """The texts of every ``every``-th of image ``i``'s ``Dataset.clear_commands``, once
+    each: pointing settles them."""
+    return list(dict.fromkeys([c.text for c in ds.clear_commands(i)][::every]))
 
 
 def chooser_rows(ds: D.Dataset, questions, ids, clear_every: int = 0) -> list[tuple]:
