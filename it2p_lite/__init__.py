@@ -31,8 +31,9 @@ LAYERS = (
     "weights",                          # the shipped networks
     "interaction.simulator", "interaction.maps", "interaction.robot",  # 06-07
     "interaction.lookahead", "interaction.grounded", "interaction.choosers",
-    "interaction.ask_or_act", "interaction.impossible", "interaction.exclusion", "interaction.policy",
-    "interaction.dialogue", "interaction.negation_cases",
+    "interaction.ask_or_act", "interaction.impossible", "interaction.exclusion",
+    "interaction.relations", "interaction.policy",
+    "interaction.dialogue", "interaction.negation_cases", "interaction.phrasing_cases",
     "interaction.evaluation", "interaction.panel",
     "fast.folded", "fast.early_stop", "fast.robot",  # predict's and bench's fast path
     "pick.kinematics", "pick.server", "pick.page", "pick.scene",  # 08
@@ -40,7 +41,7 @@ LAYERS = (
     "training.tasks", "training.loop",
     "app.arguments",                    # the programs' shared argument types
     "app.fetch", "app.check_data", "app.predict", "app.agreement", "app.calibrate",
-    "app.train", "app.reproduce", "app.demo", "app.bench",
+    "app.train", "app.reproduce", "app.demo", "app.bench", "app.phrasing",
     "app.sandbox", "app.notebook_runner", "app.tampering", "app.submissions",  # grading a class
     "app.assignments", "app.release", "app.grade", "app.lesson_times", "app.site",
     "app.cli",                          # the dispatcher: python -m it2p_lite COMMAND

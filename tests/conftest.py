@@ -97,7 +97,7 @@ LESSON_FILES = {
                  "test_policy.py"),
     "lesson07": ("07_", "test_checks_07.py", "test_ask_or_act.py", "test_grounded.py", "test_impossible.py",
                  "test_truthful.py", "test_panel.py", "test_panel_browser.py", "test_negation.py",
-                 "test_saying_no.py", "test_reading.py"),
+                 "test_saying_no.py", "test_reading.py", "test_relations.py", "test_phrasing.py"),
     "lesson08": ("08_", "test_checks_08.py", "test_scene.py", "test_page.py", "test_demo.py",
                  "test_panel_browser.py"),
 }
@@ -107,7 +107,7 @@ BROWSER_FILES = ("test_panel_browser.py", "test_scene.py", "test_site.py")
 #: grading whole classes, training, subprocesses of the command line, every notebook.
 SLOW_FILES = ("test_assignments.py", "test_hostile_class.py", "test_train_scale.py", "test_distributed.py",
               "test_kill_resume.py", "test_demo.py", "test_streaming.py", "test_wheel.py", "test_cli.py",
-              "test_panel_browser.py", "test_early_stop.py", "test_site.py")
+              "test_panel_browser.py", "test_early_stop.py", "test_site.py", "test_phrasing.py")
 
 
 def pytest_collection_modifyitems(config, items):

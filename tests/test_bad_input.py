@@ -65,10 +65,8 @@ FLOAT = np.float32
 API_ERRORS = [
     # id, call, error type, what the one-line message must name
     error_row("empty command", lambda c: c.predict(c.image, ""), ValueError, "the command ''", "no words"),
-    error_row("whitespace/punctuation-only command", lambda c: c.predict(c.image, "  ?!, ... "),
-        ValueError, "'  ?!, ... '", "no words"),
-    error_row("only unknown words", lambda c: c.predict(c.image, "xqzv blorf"), ValueError,
-        "no word of the command", "xqzv, blorf"),
+    error_row("whitespace-only command", lambda c: c.predict(c.image, "  \t  "),
+        ValueError, "'  \\t  '", "no words"),
     error_row("10,000-word command", lambda c: c.predict(c.image, " ".join(["block"] * 10_000)),
         ValueError, "the command has 10000 words; at most 64 are allowed"),
     error_row("command None", lambda c: c.predict(c.image, None), TypeError, "command must be a str", "NoneType"),

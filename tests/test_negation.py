@@ -4,6 +4,7 @@ import random
 import pytest
 
 from it2p_lite import language as L
+from it2p_lite.interaction.exclusion import heard_command, with_answer
 from it2p_lite.negation import read_answer, split_negation
 from it2p_lite.reading import _ATTRIBUTES, read_command
 
@@ -34,7 +35,8 @@ def test_corrections_win_and_alternatives_are_kept_apart():
     assert r.text == "pick up the block right"
     r = read_command("pick up the red or blue block")
     assert (r.text, r.alternatives) == ("pick up the block", ["red", "blue"])
-    assert read_command("pick up the left or right block").text == "pick up the left block"
+    left_or_right = read_command("pick up the left or right block")  # no choice to guess
+    assert left_or_right.unread == ["left", "or", "right"] and not left_or_right.understood
 
 
 def test_no_command_of_the_dataset_is_read_as_a_negation(dataset):
@@ -105,3 +107,77 @@ def test_one_slip_commands_are_still_read(dataset):
             read += r.text == c.text
             doubted += any(a == words[k] for _, a in r.doubtful)
     assert n > 300 and read / n >= 0.95 and (read + doubted) / n >= 0.98, (n, read, doubted)
+
+
+@pytest.mark.parametrize("typed, read, excluded", [
+    ("avoid the yellow block", "pick up the block", ["yellow"]),
+    ("skip the red one", "pick up the block", ["red"]),
+    ("I don't want the green block", "pick up the block", ["green"]),
+    ("stay away from the blue block", "pick up the block", ["blue"]),
+    ("pick up the block that isn't green", "pick up the block", ["green"]),
+    ("pick up neither the red nor the blue block", "pick up the block", ["red", "blue"]),
+    ("not red, not blue", "pick up the block", ["red", "blue"]),
+    ("pick up a block, no red blocks and no blue blocks", "pick up the block", ["red", "blue"]),
+    ("pick up a block but not the green one", "pick up the block", ["green"]),
+    ("grab a block. just not the red one", "pick up the block", ["red"]),
+    ("pick up the red block instead of the blue one", "pick up the red block", ["blue"]),
+    ("not the blue block but the red block", "pick up the red block", ["blue"]),
+])
+def test_exclusions_in_the_forms_people_use(typed, read, excluded):
+    r = read_command(typed)
+    assert (r.text, r.excluded, r.understood) == (read, excluded, True), r
+
+
+@pytest.mark.parametrize("typed, read", [
+    ("pick up the blue block. scratch that, pick up the red block", "pick up the block red"),
+    ("pick up the blue block, sorry, I mean the red block", "pick up the block red"),
+    ("pick up the left block, no, the right one", "pick up the block right"),
+])
+def test_corrections_in_the_forms_people_use(typed, read):
+    r = read_command(typed)
+    assert (r.text, r.excluded, r.understood) == (read, [], True), r
+
+
+@pytest.mark.parametrize("typed", [
+    "avoid the yellow block, whatever you do",       # words the robot does not know
+    "the red one is nice. pick up the blue one",      # a clause before the command
+    "pick up the blue block instead of",              # a construction with nothing after it
+    "pick up the red block, or not",
+    "pick up the red blue block",                     # two colours for one block
+])
+def test_what_is_not_read_whole_is_not_understood(typed):
+    assert not read_command(typed).understood
+
+
+@pytest.mark.parametrize("answer, kind, polarity, words, unknown", [
+    ("of course", "colour", "yes", (), ()),
+    ("mhm", "colour", "yes", (), ()),
+    ("you got it", "position", "yes", (), ()),
+    ("that's right", "position", "yes", (), ()),
+    ("right", "colour", "yes", (), ()),           # "right" is a yes to a colour question ...
+    ("right", "position", None, ("right",), ()),   # ... and a place to a place question
+    ("the other one", "colour", "no", (), ()),
+    ("not that one, the blue one", "colour", "no", ("blue",), ()),
+    ("no, the navy one", "colour", "no", ("blue",), ()),
+    ("I don't know", "colour", None, (), ("don", "t", "know")),
+    ("neither", "colour", None, (), ("neither",)),
+    ("both", "colour", None, (), ("both",)),
+    ("yes, the one next to the red one", "colour", "yes", ("red",), ("next", "to")),
+])
+def test_answers_as_people_give_them(answer, kind, polarity, words, unknown):
+    a = read_answer(L.tokenize(answer), kind)
+    assert (a.polarity, a.words, a.unknown) == (polarity, words, unknown), a
+
+
+def test_an_answer_naming_a_colour_no_block_has_is_kept_for_the_refusal():
+    assert read_answer(L.tokenize("the orange one"), "colour").other_colours == ("orange",)
+    heard = with_answer(heard_command("pick up the upper block"), "yellow", "pink")
+    assert heard.other_colours == ("pink",)
+
+
+def test_an_answer_not_followed_counts_for_nothing():
+    before = heard_command("pick up the upper block")
+    for said in ("I don't know", "both", "yes, the one next to the red one"):
+        heard = with_answer(before, "yellow", said)
+        assert heard.unanswered and heard.command == before.command and not heard.excluded
+    assert not with_answer(before, "yellow", "nope").unanswered

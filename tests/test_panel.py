@@ -90,8 +90,8 @@ def test_a_typed_command_is_read_and_the_robot_says_what_it_guessed():
     assert said == ("I read 'bule' as blue. I read 'blok' as block. I left out 'Could you' and "
                     "'please'. Upper one?")  # colour known
     assert c.turns[0].command == "pick up the blue block"
-    with pytest.raises(ConversationError, match="no words"):
-        c.command("?!")
+    with pytest.raises(ConversationError, match="type a command"):
+        c.command("   ")
 
 
 def test_the_shipped_policy_refuses_a_colour_the_image_has_not(dataset):

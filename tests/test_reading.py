@@ -2,7 +2,7 @@ import pytest
 
 from it2p_lite import table
 from it2p_lite import language as L
-from it2p_lite.reading import KNOWN, correct_slip, read_command, slips
+from it2p_lite.reading import SHAPES_FILE, known_shape, training_shapes, KNOWN, correct_slip, read_command, slips
 
 
 def test_known_words_are_the_training_commands_words(dataset):
@@ -31,13 +31,14 @@ def test_every_command_of_the_dataset_reads_as_itself(dataset):
     ("I'd like you to take the box at the uper left corner. Thanks!",
      "pick up the block at the upper left corner",
      ["I read 'uper' as upper.", "I left out 'I'd like you to' and 'Thanks'."]),
-    ("pick up the purpel blocks", "pick up the purple blocks", ["I read 'purpel' as purple."]),
-    ("seize the purple tile", "pick up the purple block",
-     ["I read 'seize' as pick up.", "I read 'tile' as block."]),
+    ("pick up the purpel blocks", "pick up the purple blocks",
+     ["I read 'purpel' as purple.", "I don't follow 'pick up the purple blocks'."]),
+    ("seize the purple tile", "the purple block",
+     ["I read 'tile' as block.", "I don't know the word 'seize'."]),
     ("pick up the tile between two yellow squares", "pick up the block between two yellow",
-     ["I read 'tile' as block.", "I don't know the word 'squares'; I left it out."]),
+     ["I read 'tile' as block.", "I don't know the word 'squares'."]),
     ("pick up the purple block gently", "pick up the purple block",
-     ["I don't know the word 'gently'; I left it out."]),
+     ["I don't know the word 'gently'."]),
 ])
 def test_typed_commands_are_read_in_the_datasets_phrasing(typed, read, notes):
     r = read_command(typed)
@@ -50,7 +51,8 @@ def test_polite_words_inside_the_command_and_alone_are_kept():
     assert r.text == "pick up the block"  # said in the order typed (issue 29: say names them)
     assert r.notes == ["I left out 'hey robot', 'could you please' and 'for me please'."]
     with pytest.raises(ValueError, match="no words"):
-        read_command("?!")
+        read_command("  ")
+    assert read_command("?!").nothing_read and not read_command("?!").understood
 
 
 def _reference_slips(a, b):
@@ -111,3 +113,35 @@ def test_reading_brings_typed_commands_back_to_the_datasets_accuracy(dataset):
     for kind, r in read.items():
         assert r.system == "t2p-read" and r.accuracy >= 95, (kind, r.accuracy)
     assert raw["typed: slip"].accuracy < 85 < read["typed: slip"].accuracy
+
+
+def test_the_shipped_shapes_are_the_training_commands_shapes(dataset):
+    from importlib import resources
+    shipped = resources.files("it2p_lite").joinpath(SHAPES_FILE).read_text(encoding="utf-8")
+    lines = [line for line in shipped.splitlines() if line and not line.startswith("#")]
+    assert lines == training_shapes(dataset)
+    # every test command is in a shape the training commands have
+    for t in [c.text for c in dataset.test_commands()] + [c.text for c in dataset.simulator_cases()]:
+        assert known_shape(t.split()), t
+
+
+@pytest.mark.parametrize("typed, read, note", [
+    ("pick up the navy block", "pick up the blue block", "I read 'navy' as blue."),
+    ("grab the crimson cube", "pick up the red block", "I read 'crimson' as red."),
+    ("pick up the lime one", "pick up the green block", "I read 'lime' as green."),
+])
+def test_shades_read_as_the_colour_they_name(typed, read, note):
+    r = read_command(typed)
+    assert r.text == read and note in r.notes and r.understood
+
+
+@pytest.mark.parametrize("typed", ["拿起红色的方块", "🟥➡️🤖", "?!", "123"])
+def test_a_command_with_no_word_is_read_as_nothing(typed):
+    r = read_command(typed)
+    assert r.nothing_read and r.foreign and not r.understood
+
+
+def test_an_unknown_verb_is_not_read_as_pick_up():
+    r = read_command("seize the purple block")
+    assert r.unread == ["seize"] and not r.understood
+    assert read_command("pikc up the purple block").understood  # a slip of it is

@@ -27,6 +27,8 @@ PROGRAMS = {
                                "the weights' manifest"),
     "predict": ("predict", "predict a JSONL file of {image, command} cases"),
     "bench": ("bench", "time one interaction turn"),
+    "phrasing": ("phrasing", "the robot on people's phrasing, one row a family of commands "
+                             "and answers"),
     "release": ("release", "the student version of the lessons (nbgrader): solutions "
                            "replaced by stubs, graders locked, no outputs"),
     "grade": ("grade", "autograde a folder of submissions (nbgrader): points per student and "

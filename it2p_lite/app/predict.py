@@ -167,8 +167,8 @@ class Predictor:
         d = None
         if self.policy is not None:
             d, ruled_p, ruled_u = self.policy.respond(self.robot, heard, asked=asked)
-            if heard.excluded or heard.alternatives or heard.denied:  # what was ruled out
-                maps = (ruled_p, ruled_u)
+            if heard.excluded or heard.alternatives or heard.denied or d.point is not None:
+                maps = (ruled_p, ruled_u)  # what was ruled out, or the block it picks
         x, y = (round(float(v), 2) for v in heatmaps.heatmap_argmax(maps[0].numpy(), size))
         pick = {"action": "pick", "question": None, "say": pick_text(x, y)}
         if d is not None and d.action != "pick":

@@ -58,23 +58,52 @@ class Heard:
     foreign: bool = False       #: no word the robot reads
     unknown: tuple = ()         #: words of a foreign command
     notes: tuple = ()
+    unread: tuple = ()          #: what the robot did not follow in the command (``reading``)
+    guess: "Heard | None" = None  #: the command as read were every word followed
+    unanswered: bool = False    #: the last answer was not understood (it counts for nothing)
+    relation: object = None     #: a ``reading.Relation``: the block named through others
+
+
+#: What F_T reads of a command the robot did not follow: nothing about which block.
+NOTHING_SAID = "pick up the block"
 
 
 def heard_command(typed: str) -> Heard:
-    """A typed command, read (``reading.read_command``)."""
+    """A typed command, read (``reading.read_command``). A command with words the robot did
+    not follow (``Reading.unread``) is heard as saying nothing about which block
+    (NOTHING_SAID): its reading is kept only as the ``guess`` the robot asks about first."""
     r = read_command(typed)
-    return Heard(r.text, tuple((w, r.text) for w in r.excluded), tuple(r.alternatives),
-                 doubtful=tuple(r.doubtful), other_colours=tuple(r.other_colours),
-                 foreign=r.foreign, unknown=tuple(r.unknown), notes=tuple(r.notes))
+    heard = Heard(r.text, tuple((w, r.text) for w in r.excluded), tuple(r.alternatives),
+                  doubtful=tuple(r.doubtful), other_colours=tuple(r.other_colours),
+                  foreign=r.foreign, unknown=tuple(r.unknown), notes=tuple(r.notes),
+                  relation=r.relation)
+    if r.understood and r.relation is not None:  # F_T reads the target; answers add to it
+        colour = r.relation.colour
+        return replace(heard, command=f"pick up the {colour} block" if colour else NOTHING_SAID)
+    if r.understood:
+        return heard
+    if r.foreign:  # nothing to read: F_T is not shown the words (the robot refuses them)
+        return replace(heard, command=NOTHING_SAID, unread=tuple(r.unknown or r.unreadable))
+    return Heard(NOTHING_SAID, other_colours=heard.other_colours, notes=tuple(r.word_notes),
+                 unread=tuple(r.unread), guess=heard)
 
 
 def with_answer(heard: Heard, question: str, typed: str, vocabulary: Vocabulary = PAPER) -> Heard:
     """``heard`` after the person answered ``question`` with ``typed``: "yes" adds the
     question's words (or confirms "This one?"), "no" rules out what was asked, and the
-    colour and place words said are added ("no, the purple one")."""
-    a = read_answer(tokenize(typed))
+    colour and place words said are added ("no, the purple one"). An answer with a word
+    the robot does not follow counts for nothing (``Heard.unanswered``); one naming a
+    colour no block has is kept for the refusal."""
+    a = read_answer(tokenize(typed), vocabulary.kind(question) if question in vocabulary else None)
     command, excluded, notes = heard.command, list(heard.excluded), list(heard.notes)
     denied, confirmed = heard.denied, heard.confirmed
+    if a.other_colours:
+        return replace(heard, other_colours=heard.other_colours + a.other_colours,
+                       unanswered=False)
+    if a.unknown or (a.polarity is None and not a.words and not a.excluded):
+        said = f" ({', '.join(repr(w) for w in a.unknown)})" if a.unknown else ""
+        notes.append(f"I did not understand the answer {typed[:40]!r}{said}.")
+        return replace(heard, notes=tuple(notes), unanswered=True)
     if a.polarity == "yes":
         if question == "this":
             confirmed = True
@@ -91,12 +120,8 @@ def with_answer(heard: Heard, question: str, typed: str, vocabulary: Vocabulary 
                                         and w in vocabulary.words(question))]
     if words:
         command = " ".join([command, *words])
-    if a.polarity is None and not a.words and not a.excluded:
-        notes.append(f"I did not understand the answer {typed[:40]!r}.")
-    elif a.unknown:
-        notes.append(f"I don't know {', '.join(repr(w) for w in a.unknown)} in your answer.")
     return replace(heard, command=command, excluded=tuple(excluded), denied=denied,
-                   confirmed=confirmed, notes=tuple(notes))
+                   confirmed=confirmed, notes=tuple(notes), unanswered=False)
 
 
 def split_answers(typed: str, asked) -> tuple[str, list[str]]:
@@ -152,7 +177,8 @@ def _cell_of(x: float, y: float) -> tuple[int, int]:
     return int((_C - y).abs().argmin()), int((_C - x).abs().argmin())
 
 
-def colour_peaks(canonical_map: torch.Tensor) -> list[tuple[float, float, float]]:
+def colour_peaks(canonical_map: torch.Tensor,
+                 share: float = SAME_COLOUR_SHARE) -> list[tuple[float, float, float]]:
     """(x, y, height) of every block of one colour, from F_T's map of "pick up the <colour>
     block" (module docstring): its highest cell and each next highest cell SEPARATION_PX or
     more from the peaks so far that holds SAME_COLOUR_SHARE of the highest; none when the
@@ -166,7 +192,7 @@ def colour_peaks(canonical_map: torch.Tensor) -> list[tuple[float, float, float]
     for _ in range(MAX_SAME_COLOUR):
         rest = heat.masked_fill(near, float("-inf"))
         height = float(rest.max())
-        if height < SAME_COLOUR_SHARE * top:
+        if height < share * top:
             break
         x, y = _cell_point(rest)
         peaks.append((x, y, height))
@@ -182,14 +208,15 @@ def colour_blocks(canonical_map: torch.Tensor) -> torch.Tensor:
     return mask
 
 
-def seen_blocks(robot) -> list[tuple[float, float, str]]:
+def seen_blocks(robot, share: float = SAME_COLOUR_SHARE) -> list[tuple[float, float, str]]:
     """(x, y, colour) of every block the robot sees: the peaks of each colour's canonical
-    map (``colour_peaks``); of two peaks of different colours closer than SEPARATION_PX
-    (one block both maps find) the higher one is kept."""
+    map (``colour_peaks``, a second one holding ``share`` of the first); of two peaks of
+    different colours closer than SEPARATION_PX (one block both maps find) the higher one
+    is kept."""
     vocab = robot.vocabulary
     canonical, labels = robot.canonical_maps(), question_labels(vocab)
     peaks = sorted(((h, x, y, c) for c in vocab.colours
-                    for x, y, h in colour_peaks(canonical[labels.index(c)])), reverse=True)
+                    for x, y, h in colour_peaks(canonical[labels.index(c)], share)), reverse=True)
     sep = SEPARATION_PX * D.IMAGE_SIZE / 256  # px at 250, as the peaks are
     kept = []
     for h, x, y, c in peaks:

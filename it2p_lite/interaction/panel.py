@@ -87,8 +87,8 @@ class Conversation:
             raise ConversationError("the robot is not asking anything now; type a command")
         label = text.strip().lower().replace(" ", "")
         said = " ".join(PAPER.words(label)) if label in PAPER and label != "this" else text
-        read = read_answer(tokenize(said))
-        if read.polarity is None and not read.words and not read.excluded:
+        read = read_answer(tokenize(said), PAPER.kind(q) if q in PAPER else None)
+        if read.polarity is None and not read.words and not read.excluded and not read.other_colours:
             raise ConversationError(f"answer one of: yes, no, {', '.join(ANSWERS[2:])}")
         self.turns[-1].answer = text.strip()
         notes = len(self._heard.notes)

@@ -9,7 +9,8 @@ while ask-or-act's calibrated rule says the command does not name one block yet
 (``ask_or_act.CalibratedStop`` with the threshold shipped beside the chooser): it acts at
 once or asks, and after each answer it decides again, up to MAX_QUESTIONS questions; it
 refuses a command naming a colour it sees no block of (``impossible``, the threshold of
-``weights/refusal.json``), at every turn. ``Policy.decide`` says what the robot does next:
+``weights/refusal.json``), at every turn; it never picks on words it did not follow
+(``reading``: it asks first). ``Policy.decide`` says what the robot does next:
 pick, ask or refuse, and the sentence it says; ``Policy.respond`` does it on a whole
 dialogue as the person said it (``exclusion.Heard``: negations, answers of "no").
 
@@ -25,10 +26,11 @@ from ..vocabulary import PAPER, Vocabulary
 from ..weights import act_threshold, refusal_threshold
 from .ask_or_act import CalibratedStop
 from .choosers import CombinedChooser, FQChooser, GroundedChooser
-from .exclusion import (PLACE_LABEL, Heard, blocks_left, disk, kept_cells, ruled_out_maps,
-                        seen_blocks)
+from .exclusion import (PLACE_LABEL, SEPARATION_PX, Heard, blocks_left, disk, kept_cells,
+                        ruled_out_maps, seen_blocks)
 from .impossible import RefuseAbsentColour, colour_scores, refusal_text
 from .maps import command_kinds, peak_share, question_labels
+from .relations import distinct_blocks, resolve
 from .simulator import question_text, repeats
 
 # The confident stopping rule, read from ``lookahead.calibrate()`` on 46 training images:
@@ -40,6 +42,9 @@ MAX_UNCERTAINTY = 0.12
 MAX_QUESTIONS = 3  #: the multi-turn dialogue's limit
 NOTHING_LEFT = 0.05  #: share of M_p left once blocks are ruled out, below which none is left
 ALL_RULED_OUT = "Every block I see is one you ruled out."  #: what the robot says then
+#: What the robot says when it may ask no more and did not follow the command or the answer.
+NOT_FOLLOWED = "I can't follow that. Say it like 'pick up the red block'."
+UNCLEAR = "I can't tell which block you mean. Say its colour."  #: a relation naming no one block
 # A "no" says less than a colour, so each earns one more question, up to MAX_AFTER_NO. Read on
 # the yes/no person on 311 training cases (``negation_cases.training_cases`` of the training
 # images, every 6th) before ONE_LEFT: up to 3 questions 93.89% (1.56 a case), 4: 95.50%
@@ -194,11 +199,15 @@ class Policy:
         M_u), the maps with what the person ruled out removed (``exclusion``; a refusal
         gives the command's own). Besides
         ``decide``, a policy that refuses refuses a command it cannot read, one naming a
-        colour no block has, a scene with no blocks, and "the red or blue block" with
-        neither; any policy refuses when every block is ruled out; a doubted word ("bed")
-        is asked about first; "yes" to "This one?" picks; once a question was answered "no",
-        the robot picks or asks about the blocks left (``_one_left``, ``_colour_left``), and
-        a pick on a command that rules blocks out ("not the blue one") is a block left's."""
+        colour no block has (in the command or an answer), a scene with no blocks, and "the
+        red or blue block" with neither; any policy refuses when every block is ruled out; a
+        doubted word ("bed") is asked about first; a command with words it did not follow
+        (``Heard.unread``) gets a question before any pick, as does an answer it did not
+        follow (``_ask_instead``); a block named through others or by rank is resolved over
+        the blocks it sees (``_relation_step``); "yes" to "This one?" picks; once a question
+        was answered "no", the robot picks or asks about the blocks left (``_one_left``,
+        ``_colour_left``), and a pick on a command that rules blocks out ("not the blue
+        one") is a block left's."""
         vocab = robot.vocabulary
         if self.refuse is not None:
             said = self._refused_words(robot, heard)
@@ -218,6 +227,10 @@ class Policy:
             if q in vocab and q not in asked and len(asked) < max(self.max_questions, 1) \
                     and self.max_questions:
                 return Decision("ask", q, question_text(q, vocab)), m_p, m_u
+        if (heard.unread and not asked) or heard.unanswered:  # nothing unread decides a pick
+            return self._ask_instead(robot, heard, m_p, m_u, asked), m_p, m_u
+        if heard.relation is not None:
+            return self._relation_step(robot, heard, m_p, m_u, asked)
         d = self.decide(robot, heard.command, m_p, m_u, asked, heard.denied)
         if d.action != "refuse" and (heard.denied or heard.excluded):  # blocks ruled out
             last_no = bool(asked) and asked[-1] in heard.denied
@@ -231,6 +244,33 @@ class Policy:
                     if q is not None:
                         return Decision("ask", q, question_text(q, vocab)), m_p, m_u
         return d, m_p, m_u
+
+    def _ask_instead(self, robot, heard: Heard, m_p, m_u, asked=()) -> Decision:
+        """The step on a command the robot did not follow (``Heard.unread``), before any
+        answer, or after an answer it did not follow (``Heard.unanswered``): it asks, never
+        picks. First the colour of the block its ``guess`` points at ("Green one?": a yes
+        names the block, a no rules it out), else its chooser's next question; it refuses
+        (NOT_FOLLOWED) when it may ask no more."""
+        if len(asked) >= self.question_limit(heard.denied):
+            return Decision("refuse", None, NOT_FOLLOWED)
+        q = self._guessed_colour(robot, heard.guess, asked) if heard.guess is not None else None
+        if q is None:
+            q = self.next_question(robot, heard.command, m_p, m_u, asked=asked,
+                                   answered=[a for a in asked if a not in heard.denied])
+        if q is None:
+            return Decision("refuse", None, NOT_FOLLOWED)
+        return Decision("ask", q, question_text(q, robot.vocabulary))
+
+    def _guessed_colour(self, robot, guess: Heard, asked=()) -> str | None:
+        """The colour of the block nearest M_p's argmax for ``guess`` (what the command said
+        were every word read), if the robot sees blocks and did not ask it yet."""
+        blocks = seen_blocks(robot)
+        g_p, _, left = ruled_out_maps(robot, guess)
+        if not blocks or left <= 0 or float(g_p.max()) <= 0:
+            return None
+        x, y = robot.point(g_p)
+        _, colour = min(((bx - x) ** 2 + (by - y) ** 2, c) for bx, by, c in blocks)
+        return colour if colour in robot.vocabulary and colour not in asked else None
 
     def _colour_left(self, robot, command: str, left, asked=()) -> str | None:
         """After a "no": the colour question whose blocks ``left`` (``exclusion.blocks_left``)
@@ -263,14 +303,29 @@ class Policy:
         if left[0][0] < NOTHING_LEFT:
             return nothing
         _, x, y, colour = left[0]
-        keep = disk(x, y) & kept_cells(m_p)
-        canonical = robot.canonical_maps()[question_labels(robot.vocabulary).index(colour)]
-        m_p = canonical.float().clamp_min(0).masked_fill(~keep, 0.0)
-        if float(m_p.max()) <= 0:
-            return nothing
-        m_u = torch.as_tensor(m_u).masked_fill(~keep, 0.0)
-        x, y = robot.point(m_p)
-        return Decision("pick", None, pick_text(x, y), point=(x, y)), m_p, m_u
+        return _block_pick(robot, x, y, colour, m_p, m_u) or nothing
+
+    def _relation_step(self, robot, heard: Heard, m_p, m_u, asked=()):
+        """(Decision, M_p, M_u) on a command naming its block through others or by rank
+        (``relations.resolve`` over ``exclusion.seen_blocks``, with the colours the command
+        and the answers want and those ruled out): the block's centre when one block fits;
+        else the colour of a block in question, while colours tell them apart and the robot
+        may ask; else a refusal saying why."""
+        vocab = robot.vocabulary
+        wanted = [w for w in heard.command.split() if w in vocab.colours]
+        excluded = [w for w, _ in heard.excluded if w in vocab.colours]
+        found = resolve(heard.relation, distinct_blocks(robot), wanted, excluded)
+        if found.block is not None:
+            x, y, colour = found.block  # within half the blocks' spacing: its own peak
+            picked = _block_pick(robot, x, y, colour, m_p, m_u, SEPARATION_PX / 2)
+            if picked is not None:
+                return picked
+        colours = list(dict.fromkeys(c for _, _, c in found.candidates))
+        if len(colours) > 1 and len(asked) < self.question_limit(heard.denied):
+            q = next((c for c in colours if c in vocab and c not in asked), None)
+            if q is not None:
+                return Decision("ask", q, question_text(q, vocab)), m_p, m_u
+        return Decision("refuse", None, found.reason or UNCLEAR), m_p, m_u
 
     def _refused_words(self, robot, heard: Heard) -> str | None:
         """Why a refusing policy refuses ``heard`` before any map is read, or None."""
@@ -290,6 +345,21 @@ class Policy:
         sees no block of (``impossible``), else None."""
         colour = self.refuse.absent(robot, command) if self.refuse is not None else None
         return Decision("refuse", None, refusal_text(colour), colour=colour) if colour else None
+
+
+def _block_pick(robot, x: float, y: float, colour: str, m_p, m_u, radius_px: float | None = None):
+    """(pick Decision, M_p, M_u) at the centre of the seen block at (x, y) of ``colour``:
+    M_p becomes F_T's map of "pick up the <colour> block" within the block's disk (of
+    ``radius_px``, default ``exclusion.RULED_OUT_PX``) and outside every ruled-out cell (M_u
+    kept to the same cells); None when no cell is left."""
+    keep = disk(x, y, radius_px) & kept_cells(m_p)
+    canonical = robot.canonical_maps()[question_labels(robot.vocabulary).index(colour)]
+    m_p = canonical.float().clamp_min(0).masked_fill(~keep, 0.0)
+    if float(m_p.max()) <= 0:
+        return None
+    m_u = torch.as_tensor(m_u).masked_fill(~keep, 0.0)
+    x, y = robot.point(m_p)
+    return Decision("pick", None, pick_text(x, y), point=(x, y)), m_p, m_u
 
 
 def pick_text(x: float, y: float) -> str:
@@ -340,8 +410,8 @@ def named_policy(name: str) -> Policy:
     """``shipped``: the default (``shipped_policy``); ``ask-once``: calibrated ask-or-act
     with at most one question, refusing impossible commands (the default before follow-up
     questions); ``one-question``: the paper's protocol with F_Q x grounded (always one
-    question); ``fq``: the paper's protocol with F_Q alone; ``act``: never asks, never
-    refuses (T2P)."""
+    question); ``fq``: the paper's protocol with F_Q alone; ``act``: never asks, and
+    refuses only a command it did not follow (T2P)."""
     if name not in POLICY_NAMES:
         raise ValueError(f"unknown policy {name!r} (choose {', '.join(POLICY_NAMES)})")
     if name == "shipped":
