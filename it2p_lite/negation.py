@@ -111,6 +111,7 @@ def _correct(words: list[str], notes: list[str], unread: list[str]) -> list[str]
                                                           for w in head):
                 continue
             unread += [w for w in tail if not attribute(w) and w not in _RESTATED]
+            head = _correct(head, notes, unread)  # "X, no Y, no wait, X": the earlier one first
             kinds = {attribute(w) for w in said}
             dropped = [w for w in head if attribute(w) in kinds]
             head = [w for w in head if attribute(w) not in kinds]
@@ -121,11 +122,22 @@ def _correct(words: list[str], notes: list[str], unread: list[str]) -> list[str]
 
 
 def _scope(words: list[str], k: int) -> int:
-    """The end of the scope that starts at ``k``: colours, places and their small words."""
-    end = k
+    """The end of the scope that starts at ``k``: colours, places and their small words, up
+    to the end of its block ("not the red one, the blue one": the blue one is wanted) or a
+    second colour with no "or", "nor" or "and" before it ("not red, blue")."""
+    end, colour = k, False
     while end < len(words) and (attribute(words[end]) or words[end] in _SCOPE
                                 or words[end] in ("or", "nor", "and")):
+        w = words[end]
+        if attribute(w) == "colour":
+            if colour:
+                break
+            colour = True
+        elif w in ("or", "nor", "and"):
+            colour = False
         end += 1
+        if w.startswith("block") and words[end:end + 1] not in (["or"], ["nor"], ["and"]):
+            break
     while end > k and words[end - 1] in ("or", "nor", "and"):
         end -= 1
     return end
@@ -243,7 +255,8 @@ def read_answer(words: list[str], kind: str | None = None) -> AnswerWords:
     "yes", "yeah, the left one" (yes + left), "of course", "no", "nope", "not that one",
     "the other one", "no, the purple one" (no + purple), "not that one, the purple one"
     (no + purple), "purple", "not the left one" (left excluded). Every other word is
-    ``unknown``: the robot does not act on an answer it did not follow."""
+    ``unknown``, and so is a second yes or no ("yes no"): the robot does not act on an
+    answer it did not follow."""
     words = list(words)
     polarity = None
     if words[:1] and words[0] in YES:
@@ -254,8 +267,12 @@ def read_answer(words: list[str], kind: str | None = None) -> AnswerWords:
         polarity, words = "no", words[len(p):]
     elif (p := _opening(words, YES_PHRASES)) is not None and (p != ("right",) or kind != "position"):
         polarity, words = "yes", words[len(p):]
-    elif words[:1] == ["not"] and not [w for w in words[1:] if attribute(w)]:
-        polarity, words = "no", []  # "not it"
+    elif words[:1] == ["not"] and all(w in _FILLER for w in words[1:]):
+        polarity, words = "no", []  # "not it"; "not sure" is no "no"
+    if polarity == "no":  # "no, the other yellow one": "other" says the same as the "no"
+        words = [w for w in words if w != "other"]
+    if polarity is not None and any(w in YES or w in NO for w in words):
+        return AnswerWords(polarity, unknown=tuple(w for w in words if w in YES or w in NO))
     words = [SHADES.get(w, w) for w in words]
     other = tuple(w for w in words if w in OTHER_COLOURS)
     neg = split_negation(words)

@@ -11,8 +11,8 @@ dataset's phrasing before F_T reads it, and says what it guessed:
 4. a word the training commands never use, within one or two typing slips (letters
    swapped, missing, extra or wrong) of one they do, is read as that word, and the robot
    says so ("I read 'bule' as blue.");
-5. a word never seen in training where the dataset has its object is read as "block"
-   ("I read 'tile' as block.").
+5. a word never seen in training where the dataset has its object is read as "block" for the
+   robot's first guess, and asked about ("the tile" may be a block; "the third" is not).
 
 A word is not read as a slip when it is a word of its own (one of GloVe's
 ``REAL_WORD_RANK`` most frequent: "read", "blew", "stop"), nor in a command with no
@@ -319,9 +319,10 @@ def read_command(typed: str) -> Reading:
         return Reading(typed, " ".join(out or words), corrected, neg.excluded, neg.alternatives,
                        doubtful, unknown, other, unreadable, neg.notes, polite,
                        unread=unknown + neg.unread)
-    _fill_object(out, corrected)
+    guessed = _fill_object(out)
     relation = read_relation(out)  # understood, and resolved apart from F_T (which reads
     unknown = [] if relation else [w for w in out if w not in KNOWN]  # its known words)
+    unknown += guessed  # a guessed object may not be a block at all ("the third")
     out = [w for w in out if w in KNOWN] or ["pick", "up", "the", "block"]
     unread = unknown + neg.unread
     if not unread and not relation and not known_shape(out):
@@ -336,17 +337,17 @@ SHAPES_FILE = "command_shapes.txt"
 
 
 def command_shape(words) -> str:
-    """A command's words with each run of colour and place words that names at most one
-    colour as ``A`` (a run with two colours keeps them as ``C``): "pick up the upper left
-    red block" -> "pick up the A block"."""
+    """A command's words with each run of colour and place words as one token: ``P`` (places
+    only), ``C`` (one colour), ``PC`` (places and one colour), ``CC`` (two colours, which no
+    block has): "pick up the upper left red block" -> "pick up the PC block"."""
     out, run = [], []
     for w in [*words, ""]:
         if w in COLOURS or w in PLACES:
             run.append(w)
             continue
         if run:
-            out += ["A"] if sum(x in COLOURS for x in run) <= 1 else ["C" if x in COLOURS else "A"
-                                                                      for x in run]
+            colours = sum(x in COLOURS for x in run)
+            out.append("CC" if colours > 1 else ("P" if colours < len(run) else "") + ("C" if colours else ""))
             run = []
         if w:
             out.append(w)
@@ -361,28 +362,39 @@ def training_shapes(ds) -> list[str]:
     return sorted({command_shape(t.split()) for t in texts})
 
 
-def _bare(shape: str) -> str:
-    """A shape without its optional parts: the attributes before a block word, and the
-    attributes appended at the end (an answer's words)."""
+#: Words standing for each run token when shapes are spelt out (``known_shapes``).
+_SPELT = {"P": ["left"], "C": ["red"], "PC": ["left", "red"]}
+
+
+def _variants(shape: str) -> set[str]:
+    """A training shape, and the same with its target's colour and place words left out
+    ("pick up the PC block" -> "pick up the block"), each also with an answer's words
+    appended (a colour, a place, or both: the paper's C + answer)."""
     t = shape.split()
-    while t and t[-1] == "A":
-        t.pop()
-    return " ".join(w for k, w in enumerate(t)
-                    if not (w == "A" and k + 1 < len(t) and t[k + 1].startswith("block")))
+    first = next((k for k, w in enumerate(t) if w.startswith("block")), None)
+    forms = [t]
+    if first and t[first - 1] in _SPELT:
+        forms.append(t[:first - 1] + t[first:])
+    out = set()
+    for form in forms:
+        words = [x for w in form for x in _SPELT.get(w, [w])]
+        for answer in ([], ["blue"], ["upper"], ["upper", "blue"]):
+            out.add(command_shape(words + answer))
+    return out
 
 
 @lru_cache(maxsize=1)
 def known_shapes() -> frozenset[str]:
-    """The shapes of the training commands (``SHAPES_FILE``), without their optional parts."""
+    """The shapes of the training commands (``SHAPES_FILE``) and their ``_variants``."""
     text = resources.files(__package__).joinpath(SHAPES_FILE).read_text(encoding="utf-8")
-    return frozenset(_bare(line.strip()) for line in text.splitlines()
-                     if line.strip() and not line.startswith("#"))
+    return frozenset(v for line in text.splitlines() if line.strip() and not line.startswith("#")
+                     for v in _variants(line.strip()))
 
 
 def known_shape(words) -> bool:
     """Are ``words`` in an order the training commands use (``command_shape``), perhaps with
-    fewer attributes, or with an answer's attribute words appended?"""
-    return _bare(command_shape(words)) in known_shapes()
+    the target's colour and place words left out, or an answer's words appended?"""
+    return command_shape(words) in known_shapes()
 
 
 def _attribute_slot(words: list[str], k: int) -> bool:
@@ -394,17 +406,18 @@ def _attribute_slot(words: list[str], k: int) -> bool:
         or before in ("the",) or before in _ATTRIBUTES
 
 
-def _fill_object(words: list[str], corrected: list) -> None:
+def _fill_object(words: list[str]) -> list[str]:
     """In a command with some of the training words, a word never seen in training where
     the dataset's commands have their object (the first unknown word after "the", when no
-    "block" is named) is read as "block". An unknown verb is not guessed: it may say the
-    opposite of "pick up" ("avoid")."""
+    "block" is named) is read as "block" for F_T's guess; the words so guessed, which the
+    robot then asks about rather than trusts ("the third" is no block). An unknown verb is
+    not guessed: it may say the opposite of "pick up" ("avoid")."""
     if not KNOWN.intersection(words):
-        return  # not the dataset's language at all: nothing to place the words by
+        return []  # not the dataset's language at all: nothing to place the words by
     if "block" not in words and "blocks" not in words and "the" in words:
         for k in range(words.index("the") + 1, len(words)):
             if words[k] not in KNOWN:
                 noun = "blocks" if words[k].endswith("s") and words[k - 1] in ("two", "other") else "block"
-                corrected.append((words[k], noun))
-                words[k] = noun
-                break
+                guessed, words[k] = words[k], noun
+                return [guessed]
+    return []

@@ -33,10 +33,9 @@ def test_every_command_of_the_dataset_reads_as_itself(dataset):
      ["I read 'uper' as upper.", "I left out 'I'd like you to' and 'Thanks'."]),
     ("pick up the purpel blocks", "pick up the purple blocks",
      ["I read 'purpel' as purple.", "I don't follow 'pick up the purple blocks'."]),
-    ("seize the purple tile", "the purple block",
-     ["I read 'tile' as block.", "I don't know the word 'seize'."]),
+    ("seize the purple tile", "the purple block", ["I don't know the words 'seize' and 'tile'."]),
     ("pick up the tile between two yellow squares", "pick up the block between two yellow",
-     ["I read 'tile' as block.", "I don't know the word 'squares'."]),
+     ["I don't know the words 'squares' and 'tile'."]),
     ("pick up the purple block gently", "pick up the purple block",
      ["I don't know the word 'gently'."]),
 ])

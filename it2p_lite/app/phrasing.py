@@ -59,7 +59,7 @@ def family_table(ds: D.Dataset, predictor: Predictor, cases, errors=None) -> lis
 
 def add_arguments(p) -> None:
     p.add_argument("--images", choices=("test", "train"), default="test",
-                   help="the test images (default) or every 5th training image, to tune on")
+                   help="the test images (default) or every 15th training image, to tune on")
     p.add_argument("--policy", choices=POLICY_NAMES, default="shipped")
     p.add_argument("--samples", type=int, default=100)
     p.add_argument("--every", type=int, default=1, help="keep every Nth answer case")
@@ -71,7 +71,7 @@ def add_arguments(p) -> None:
 
 def main(args) -> int:
     ds = D.load_dataset(args.data)
-    images = ds.test_ids if args.images == "test" else ds.train_ids[::5]
+    images = ds.test_ids if args.images == "test" else ds.train_ids[::15]
     sims = [c for c in ds.simulator_cases()] if args.images == "test" else None
     if sims is None:
         from ..interaction.negation_cases import training_cases

@@ -25,7 +25,7 @@ import torch
 from .. import data as D
 from .. import heatmaps
 from ..language import tokenize
-from ..negation import NO, YES, read_answer
+from ..negation import NO, YES, attribute, read_answer
 from ..reading import read_command
 from ..vocabulary import PAPER, Vocabulary
 from .maps import augmented_heatmaps, question_labels
@@ -61,6 +61,7 @@ class Heard:
     unread: tuple = ()          #: what the robot did not follow in the command (``reading``)
     guess: "Heard | None" = None  #: the command as read were every word followed
     unanswered: bool = False    #: the last answer was not understood (it counts for nothing)
+    not_answered: tuple = ()    #: every question whose answer was not understood
     relation: object = None     #: a ``reading.Relation``: the block named through others
 
 
@@ -100,10 +101,15 @@ def with_answer(heard: Heard, question: str, typed: str, vocabulary: Vocabulary 
     if a.other_colours:
         return replace(heard, other_colours=heard.other_colours + a.other_colours,
                        unanswered=False)
-    if a.unknown or (a.polarity is None and not a.words and not a.excluded):
+    kind = vocabulary.kind(question) if question in vocabulary and question != "this" else None
+    said_else = a.polarity == "yes" and kind is not None and any(  # "yes, the green one" to red
+        (attribute(w) == "colour") == (kind == "colour") and w not in vocabulary.words(question)
+        for w in a.words)
+    if a.unknown or said_else or (a.polarity is None and not a.words and not a.excluded):
         said = f" ({', '.join(repr(w) for w in a.unknown)})" if a.unknown else ""
         notes.append(f"I did not understand the answer {typed[:40]!r}{said}.")
-        return replace(heard, notes=tuple(notes), unanswered=True)
+        return replace(heard, notes=tuple(notes), unanswered=True,
+                       not_answered=heard.not_answered + (question,))
     if a.polarity == "yes":
         if question == "this":
             confirmed = True

@@ -176,19 +176,23 @@ class Policy:
                     None)
 
 
-    def decide(self, robot, command: str, m_p, m_u, asked=(), denied=()) -> Decision:
+    def decide(self, robot, command: str, m_p, m_u, asked=(), denied=(), unanswered=(),
+               ruled_out=()) -> Decision:
         """The next step on ``command`` (M_p, M_u its maps on the robot's image), after
-        the questions ``asked`` (those ``denied`` answered "no"): refuse the command if
-        it names a colour the robot sees no block of (at every turn); else ask
-        ``next_question`` unless the policy stops (``wants_to_stop``); else pick M_p's argmax."""
+        the questions ``asked`` (those ``denied`` answered "no", those ``unanswered`` with
+        an answer it did not follow; the colours ``ruled_out`` are not asked about): refuse
+        the command if it names a colour the robot sees no block of (at every turn); else
+        ask ``next_question`` unless the policy stops (``wants_to_stop``); else pick M_p's
+        argmax."""
         if not isinstance(command, str) or not command.strip():
             raise ValueError(f"a command must be a non-empty str, got {command!r}")
         refused = self.refusal(robot, command)
         if refused is not None:
             return refused
         if not self.wants_to_stop(robot, command, m_p, m_u, asked, denied):
-            q = self.next_question(robot, command, m_p, m_u, asked=asked,
-                                   answered=[a for a in asked if a not in denied])
+            q = self.next_question(robot, command, m_p, m_u, asked=(*asked, *ruled_out),
+                                   answered=[a for a in asked if a not in denied
+                                             and a not in unanswered])
             if q is not None:
                 return Decision("ask", q, question_text(q, robot.vocabulary))
         x, y = robot.point(m_p)
@@ -231,7 +235,8 @@ class Policy:
             return self._ask_instead(robot, heard, m_p, m_u, asked), m_p, m_u
         if heard.relation is not None:
             return self._relation_step(robot, heard, m_p, m_u, asked)
-        d = self.decide(robot, heard.command, m_p, m_u, asked, heard.denied)
+        d = self.decide(robot, heard.command, m_p, m_u, asked, heard.denied, heard.not_answered,
+                        [w for w, _ in heard.excluded if w in vocab.colours])
         if d.action != "refuse" and (heard.denied or heard.excluded):  # blocks ruled out
             last_no = bool(asked) and asked[-1] in heard.denied
             if last_no or d.action == "pick":
@@ -256,7 +261,8 @@ class Policy:
         q = self._guessed_colour(robot, heard.guess, asked) if heard.guess is not None else None
         if q is None:
             q = self.next_question(robot, heard.command, m_p, m_u, asked=asked,
-                                   answered=[a for a in asked if a not in heard.denied])
+                                   answered=[a for a in asked if a not in heard.denied
+                                             and a not in heard.not_answered])
         if q is None:
             return Decision("refuse", None, NOT_FOLLOWED)
         return Decision("ask", q, question_text(q, robot.vocabulary))

@@ -7,8 +7,8 @@ learnt most of these forms:
 
 - an anchor is the one seen block of its colour (none: refuse; two: ask which);
 - "left of", "right of", "above", "below": the nearest block whose centre lies more than
-  TIE_PX that way, and more that way than CONE times across; "next to", "closest to": the
-  nearest block; "farthest from": the farthest;
+  TIE_PX that way, and more that way than CONE times across (a block near that edge and
+  nearer is a tie); "next to", "closest to": the nearest block; "farthest from": the farthest;
 - "between A and B": the block nearest the middle of A and B, within BETWEEN_SHARE of half
   their distance from it;
 - a rank: the blocks sorted along the side's axis, from that side.
@@ -27,7 +27,8 @@ from ..reading import Relation
 from .exclusion import seen_blocks
 
 TIE_PX = 12.0        #: two blocks closer than this in the relation's measure are a tie
-TIE_SHARE = 0.15     #: ... or whose distances differ by less than this share of the best
+TIE_SHARE = 0.25     #: ... or whose distances differ by less than this share of the best
+#                      (the blocks' centres the robot sees are a few pixels off)
 BETWEEN_SHARE = 0.6  #: "between": within this share of half the anchors' distance from the middle
 CONE = 0.5           #: "left of": at least this share as far left as it is up or down (63 degrees)
 # A second peak of a colour's map is a second block of that colour when it holds this share of
@@ -108,11 +109,20 @@ def resolve(relation: Relation, blocks, wanted=(), excluded=()) -> Resolved:
     anchor = anchors[0]
     dx = lambda b: b[0] - anchor[0]
     dy = lambda b: b[1] - anchor[1]
-    if kind in ("left", "right"):  # that way by TIE_PX, and more that way than across
-        way = -1 if kind == "left" else 1
-        cands = [b for b in cands if way * dx(b) > max(TIE_PX, CONE * abs(dy(b)))]
-    elif kind in ("above", "below"):
-        way = -1 if kind == "above" else 1
-        cands = [b for b in cands if way * dy(b) > max(TIE_PX, CONE * abs(dx(b)))]
+    if kind in ("left", "right", "above", "below"):
+        # that way by TIE_PX, and more that way than CONE times across; a block within
+        # TIE_PX / 2 of that edge may or may not be meant: nearer than the best, it is a tie
+        way = -1 if kind in ("left", "above") else 1
+        along, across = (dx, dy) if kind in ("left", "right") else (dy, dx)
+        margin = lambda b: way * along(b) - max(TIE_PX, CONE * abs(across(b)))
+        inside = [b for b in cands if margin(b) > TIE_PX / 2]
+        edge = [b for b in cands if abs(margin(b)) <= TIE_PX / 2]
+        found = _best((_distance(b, anchor), b) for b in inside)
+        near_edge = [b for b in edge if found.block is None or
+                     _distance(b, anchor) < _distance(found.block, anchor)]
+        if near_edge:
+            return Resolved(candidates=(*found.candidates, *([found.block] if found.block else []),
+                                        *near_edge))
+        return found
     sign = -1.0 if kind == "far" else 1.0
     return _best((sign * _distance(b, anchor), b) for b in cands)
