@@ -70,6 +70,19 @@ def _best(scored) -> Resolved:
     return Resolved(block=scored[0][1])
 
 
+def _with_edge(found: Resolved, edge, score) -> Resolved:
+    """``found``, unless a block on the edge of the relation (``edge``: it may or may not be
+    meant) scores better or within the tie margins: then every one of them is in question."""
+    if found.block is None:
+        near = list(edge)
+    else:
+        best = score(found.block)
+        near = [b for b in edge if score(b) - best < max(TIE_PX, TIE_SHARE * abs(best))]
+    if not near:
+        return found
+    return Resolved(candidates=(*found.candidates, *([found.block] if found.block else []), *near))
+
+
 def resolve(relation: Relation, blocks, wanted=(), excluded=()) -> Resolved:
     """``relation`` over ``blocks`` ((x, y, colour) each, as ``exclusion.seen_blocks``
     gives them): the target must have the relation's colour, or one of ``wanted`` (the
@@ -102,10 +115,13 @@ def resolve(relation: Relation, blocks, wanted=(), excluded=()) -> Resolved:
                 Resolved(candidates=tuple(tied))
         return Resolved(block=ranked[k]) if ranked[k] in cands else \
             Resolved(reason="The block that way is one you ruled out.")
-    if kind == "between":
+    if kind == "between":  # near the middle; a block just outside that and as near is a tie
         (ax, ay, _), (bx, by, _) = anchors
         mid, half = ((ax + bx) / 2, (ay + by) / 2), _distance(anchors[0], anchors[1]) / 2
-        return _best((_distance(b, mid), b) for b in cands if _distance(b, mid) < BETWEEN_SHARE * half)
+        inside = [b for b in cands if _distance(b, mid) < BETWEEN_SHARE * half]
+        edge = [b for b in cands if 0 <= _distance(b, mid) - BETWEEN_SHARE * half < TIE_PX]
+        return _with_edge(_best((_distance(b, mid), b) for b in inside), edge,
+                          lambda b: _distance(b, mid))
     anchor = anchors[0]
     dx = lambda b: b[0] - anchor[0]
     dy = lambda b: b[1] - anchor[1]
@@ -117,12 +133,7 @@ def resolve(relation: Relation, blocks, wanted=(), excluded=()) -> Resolved:
         margin = lambda b: way * along(b) - max(TIE_PX, CONE * abs(across(b)))
         inside = [b for b in cands if margin(b) > TIE_PX / 2]
         edge = [b for b in cands if abs(margin(b)) <= TIE_PX / 2]
-        found = _best((_distance(b, anchor), b) for b in inside)
-        near_edge = [b for b in edge if found.block is None or
-                     _distance(b, anchor) < _distance(found.block, anchor)]
-        if near_edge:
-            return Resolved(candidates=(*found.candidates, *([found.block] if found.block else []),
-                                        *near_edge))
-        return found
+        return _with_edge(_best((_distance(b, anchor), b) for b in inside), edge,
+                          lambda b: _distance(b, anchor))
     sign = -1.0 if kind == "far" else 1.0
     return _best((sign * _distance(b, anchor), b) for b in cands)
