@@ -233,6 +233,7 @@ def test_students_graded_at_once_share_the_cores_torch_threads(monkeypatch, tmp_
         return sandbox.Outcome(1, 0.0, "not started by the test")
 
     monkeypatch.setattr(A.sandbox, "run", spy)
+    monkeypatch.setattr(A, "_preflight", lambda *a: None)  # its own run is not a student's
     for student in ("alice", "bob"):
         submit(LESSONS[0], tmp_path, student)
     grades = A.grade(tmp_path / "submitted", "notebooks", tmp_path / "g.csv", tmp_path / "fb",

@@ -238,6 +238,36 @@ def test_grade_refuses_without_a_sandbox_and_names_the_flag(monkeypatch, tmp_pat
         A.grade(tmp_path / "s", "notebooks", tmp_path / "g.csv", tmp_path / "fb", only=["00"])
 
 
+def test_grade_refuses_in_one_line_when_the_sandbox_cannot_import_the_package(monkeypatch, tmp_path):
+    """A sandbox that cannot import the package would grade the whole class 0 (a checkout other
+    than the one installed, say): grade runs a known notebook in the sandbox first, and refuses
+    in one line naming the cause; no grades are written."""
+    (tmp_path / "s" / "alice").mkdir(parents=True)
+    (tmp_path / "s" / "alice" / SOURCE.name).write_text(SOURCE.read_text())
+    shown, package = sandbox.readable_paths, sandbox.package_dir()
+    monkeypatch.setattr(sandbox, "readable_paths",
+                        lambda extra=(): [p for p in shown(extra) if p != package])
+    with pytest.raises(A.AssignmentError) as e:
+        A.grade(tmp_path / "s", "notebooks", tmp_path / "g.csv", tmp_path / "fb", only=["00"])
+    message = str(e.value)
+    assert "\n" not in message and "no one was graded" in message, message
+    assert "No module named 'it2p_lite'" in message, message
+    assert not (tmp_path / "g.csv").exists() and not (tmp_path / "fb").exists()
+
+
+def test_the_runners_own_error_is_in_the_note(monkeypatch, tmp_path):
+    (tmp_path / "s" / "alice").mkdir(parents=True)
+    (tmp_path / "s" / "alice" / SOURCE.name).write_text(SOURCE.read_text())
+    monkeypatch.setattr(A, "_preflight", lambda *a: None)
+    monkeypatch.setattr(A.sandbox, "run", lambda *a, **k: sandbox.Outcome(
+        1, 0.0, "Traceback (most recent call last):\nOSError: [Errno 28] No space left on device"))
+    grades = A.grade(tmp_path / "s", "notebooks", tmp_path / "g.csv", tmp_path / "fb", only=["00"],
+                     sandboxed=False)
+    auto = [g for g in grades if g.graded == "autograded"]
+    assert auto and all("the runner failed (exit 1): OSError: [Errno 28] No space left on device"
+                        in g.note for g in auto), auto
+
+
 @pytest.mark.parametrize("code, why", [
     ("import sys\nsys.setprofile(None)", "setprofile"),
     ("from sys import setprofile", "setprofile"),
@@ -311,6 +341,7 @@ def test_a_fault_on_one_hand_in_leaves_the_rest_of_the_class_graded(monkeypatch,
         return prepare(hand_in, release)
 
     monkeypatch.setattr(A.submissions, "prepare", faulty)
+    monkeypatch.setattr(A, "_preflight", lambda *a: None)
     monkeypatch.setattr(A.sandbox, "run", lambda *a, **k: sandbox.Outcome(1, 0.0, "stopped"))
     grades = A.grade(tmp_path / "s", "notebooks", tmp_path / "g.csv", tmp_path / "fb", only=["00"],
                      sandboxed=False)
@@ -318,7 +349,8 @@ def test_a_fault_on_one_hand_in_leaves_the_rest_of_the_class_graded(monkeypatch,
     alice = [g for g in grades if g.student == "alice"]
     assert len(bob) == len(alice) == 4
     assert all(g.points == 0 and "grading failed here: KeyError" in g.note for g in bob), bob
-    assert all("the run left no notebook" in g.note for g in alice if not g.exercise.startswith("inv"))
+    assert all("the runner failed (exit 1): stopped" in g.note for g in alice
+               if not g.exercise.startswith("inv"))
     assert len(list(csv.DictReader(open(tmp_path / "g.csv")))) == 8
 
 

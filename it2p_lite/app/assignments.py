@@ -158,6 +158,9 @@ def _sandbox_env(threads: int | None, sandboxed: bool, home: str) -> tuple[dict,
            "MPLCONFIGDIR": f"{home}/.matplotlib", "IPYTHONDIR": f"{home}/.ipython",
            "JUPYTER_RUNTIME_DIR": f"{home}/.jupyter/runtime", "JUPYTER_PLATFORM_DIRS": "1",
            "TMPDIR": "/tmp" if sandboxed else home}
+    # the package this process grades with, ahead of any other install: a checkout that is not
+    # the one installed in editable mode is still the one the sandbox shows and imports
+    env["PYTHONPATH"] = os.path.dirname(os.path.abspath(sandbox.package_dir()))
     threads = threads or settings.threads_set()  # the user's, when grade chose none
     if threads:
         env.update(IT2P_THREADS=str(threads), OMP_NUM_THREADS=str(threads))
@@ -177,6 +180,59 @@ def _sandbox_env(threads: int | None, sandboxed: bool, home: str) -> tuple[dict,
     else:
         env["IT2P_CACHE"] = f"{home}/.cache/it2p-lite"
     return env, readable, overlays
+
+
+#: What the sandbox must run, as a lesson would, before any student's notebook is graded.
+_PREFLIGHT = "import it2p_lite.graders.common\nprint('passed: it2p_lite imports in the sandbox')"
+PREFLIGHT_LIMITS = Limits(cell_s=120, notebook_s=300)
+
+
+def _runner(inside: str, cell_s: float) -> list[str]:
+    """The command that runs ``inside/in.ipynb`` into ``inside/out.ipynb`` (``notebook_runner``)."""
+    return [sys.executable, "-m", "it2p_lite.app.notebook_runner", f"{inside}/in.ipynb",
+            f"{inside}/out.ipynb", f"{cell_s:g}"]
+
+
+def _runner_failed(run) -> str:
+    """Why the notebook runner itself failed, from its exit code and its last line of stderr
+    ("" when it ended well or at its time limit)."""
+    if run.returncode in (0, None):
+        return ""
+    last = (run.stderr_tail.strip().splitlines() or [""])[-1]
+    return f"the runner failed (exit {run.returncode}): {printable(last)[:200]}"
+
+
+def _preflight(tmp: Path, run_env, sandboxed: bool, limits: Limits) -> None:
+    """Refuse before anyone is graded when the sandbox cannot run a notebook that imports the
+    package (a class of zeros for a fault of ours): one line, naming the cause."""
+    import nbformat
+    exchange = tmp / "preflight"
+    exchange.mkdir(parents=True)
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(_PREFLIGHT)])
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    (exchange / "in.ipynb").write_text(nbformat.writes(nb))
+    env, readable, overlays = run_env
+    if not sandboxed:
+        env = {**env, "HOME": str(exchange)}
+    check = Limits(PREFLIGHT_LIMITS.cell_s, PREFLIGHT_LIMITS.notebook_s, limits.memory_bytes,
+                   limits.file_bytes, limits.disk_bytes, limits.processes)
+    run = sandbox.run(_runner(sandbox.EXCHANGE if sandboxed else str(exchange), check.cell_s),
+                      exchange, env, check, readable, overlays, sandboxed)
+    cause = _runner_failed(run) or ("it ran past its time" if run.timed_out else "")
+    try:
+        out = submissions.read_notebook(exchange / "out.ipynb", limits.file_bytes)
+        outputs = out["cells"][0].get("outputs", [])
+    except (ValueError, KeyError, IndexError) as e:
+        out, outputs = {}, []
+        cause = cause or f"it left no notebook ({e})"
+    if any("passed: " in "".join(o.get("text", "")) for o in outputs):
+        return
+    error = next((o for o in outputs if o.get("output_type") == "error"), None)
+    stopped = out.get("metadata", {}).get("it2p_grading", {}).get("stopped", "") if out else ""
+    cause = (f"{error.get('ename')}: {error.get('evalue')}" if error else "") or stopped or cause \
+        or "it printed no pass line"
+    raise AssignmentError(f"the sandbox cannot run the package, so no one was graded: "
+                          f"{printable(cause)[:300]}")
 
 
 def _feedback(path: Path, hand_in, rows: list[Grade], nb) -> None:
@@ -256,6 +312,7 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
     kept = _kept_by_hand(Path(csv_path))
     run_env = _sandbox_env(threads, sandboxed, sandbox.HOME)  # the same for every sandbox
     with tempfile.TemporaryDirectory() as tmp:
+        _preflight(Path(tmp), run_env, sandboxed, limits)
         releases = _releases(Path(tmp) / "course", chosen)
 
         def grade_one(k_and_hand_in) -> list[Grade]:
@@ -279,11 +336,11 @@ def grade(submitted: str | os.PathLike, source: str | os.PathLike = "notebooks",
                 env, readable, overlays = run_env
                 if not sandboxed:  # each run's own folder
                     env = _sandbox_env(threads, sandboxed, str(exchange / "home"))[0]
-                run = sandbox.run([sys.executable, "-m", "it2p_lite.app.notebook_runner",
-                                   f"{inside}/in.ipynb", f"{inside}/out.ipynb", f"{limits.cell_s:g}"],
-                                  exchange, env, limits, readable, overlays, sandboxed)
+                run = sandbox.run(_runner(inside, limits.cell_s), exchange, env, limits, readable,
+                                  overlays, sandboxed)
                 if run.timed_out:
                     why = f"the notebook ran past its {limits.notebook_s:g} s"
+                why = why or _runner_failed(run)
                 try:
                     executed = submissions.read_notebook(exchange / "out.ipynb", limits.file_bytes)
                 except ValueError as e:

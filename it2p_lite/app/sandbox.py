@@ -89,16 +89,21 @@ def bwrap() -> str | None:
     return found if probe.returncode == 0 else None
 
 
+def package_dir() -> str:
+    """The folder of the package ``it2p_lite`` this process runs: what a sandbox shows of it."""
+    import it2p_lite
+    return str(Path(it2p_lite.__file__).parent)
+
+
 def readable_paths(extra=()) -> list[str]:
     """The paths a sandbox shows read-only: the system's, Python's and its packages', the
     package itself (also when installed in editable mode from a checkout: only its own folder,
     not the checkout's notebooks) and ``extra``; none inside another."""
-    import it2p_lite
     python = {sys.prefix, sys.base_prefix, sys.exec_prefix, *site.getsitepackages()}
     user_site = site.getusersitepackages()
     if os.path.isdir(user_site):
         python.add(user_site)
-    paths = [*SYSTEM_PATHS, *sorted(python), str(Path(it2p_lite.__file__).parent), *extra]
+    paths = [*SYSTEM_PATHS, *sorted(python), package_dir(), *extra]
     out: list[str] = []
     for p in paths:
         if os.path.exists(p) and not any(p == q or p.startswith(q.rstrip("/") + "/") for q in out):
