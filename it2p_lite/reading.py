@@ -40,7 +40,6 @@ import re
 
 from .language import MAX_WORDS, glove, plain_letters, tokenize
 from .negation import COLOURS, OTHER_COLOURS, PLACES, SHADES, WORDS as NEGATION_WORDS, split_negation
-from .vocabulary import PAPER
 
 #: Every word of the dataset's training commands (``tests/test_reading.py`` checks the list).
 KNOWN = frozenset("""above among and another at below beneath between block blocks blue bottom
@@ -74,8 +73,7 @@ _READ = KNOWN | NEGATION_WORDS | set(OBJECTS) | set(SHADES) | {w for k in VERBS 
 REAL_WORD_RANK = 20_000  #: a word among GloVe's this many most frequent is a word of its own
 
 #: Words a slip is read as first: the colours and positions, which decide the block.
-_ATTRIBUTES = frozenset([*PAPER.colours, "left", "right", "upper", "lower", "top", "bottom",
-                         "middle", "center", "leftmost", "rightmost"])
+_ATTRIBUTES = frozenset(COLOURS) | PLACES
 
 
 @dataclass

@@ -12,6 +12,7 @@ from collections import Counter, defaultdict
 
 from .. import data as D
 from ..settings import torch_threads
+from ..interaction.negation_cases import training_cases
 from ..interaction.phrasing_cases import OUTCOMES, build_cases, outcome
 from ..interaction.policy import POLICY_NAMES, named_policy
 from .arguments import DATA_HELP, add_threads, command_threads
@@ -72,10 +73,7 @@ def add_arguments(p) -> None:
 def main(args) -> int:
     ds = D.load_dataset(args.data)
     images = ds.test_ids if args.images == "test" else ds.train_ids[::15]
-    sims = [c for c in ds.simulator_cases()] if args.images == "test" else None
-    if sims is None:
-        from ..interaction.negation_cases import training_cases
-        sims = training_cases(ds, images)[::4]
+    sims = ds.simulator_cases() if args.images == "test" else training_cases(ds, images)[::4]
     cases = build_cases(ds, images, sims, every=args.every)
     if args.write:
         with open(args.write, "w", encoding="utf-8") as f:

@@ -95,14 +95,14 @@ def with_answer(heard: Heard, question: str, typed: str, vocabulary: Vocabulary 
     colour and place words said are added ("no, the purple one"). An answer with a word
     the robot does not follow counts for nothing (``Heard.unanswered``); one naming a
     colour no block has is kept for the refusal."""
-    a = read_answer(tokenize(typed), vocabulary.kind(question) if question in vocabulary else None)
+    kind = vocabulary.kind(question) if question in vocabulary else None
+    a = read_answer(tokenize(typed), kind)
     command, excluded, notes = heard.command, list(heard.excluded), list(heard.notes)
     denied, confirmed = heard.denied, heard.confirmed
     if a.other_colours:
         return replace(heard, other_colours=heard.other_colours + a.other_colours,
                        unanswered=False)
-    kind = vocabulary.kind(question) if question in vocabulary and question != "this" else None
-    said_else = a.polarity == "yes" and kind is not None and any(  # "yes, the green one" to red
+    said_else = a.polarity == "yes" and kind in ("colour", "position") and any(  # "yes, green" to red
         (attribute(w) == "colour") == (kind == "colour") and w not in vocabulary.words(question)
         for w in a.words)
     if a.unknown or said_else or (a.polarity is None and not a.words and not a.excluded):

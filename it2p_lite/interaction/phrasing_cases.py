@@ -21,8 +21,8 @@ from typing import Callable
 import numpy as np
 
 from .. import data as D
-from .. import heatmaps
 from ..vocabulary import PAPER
+from .negation_cases import picked_block
 
 #: A shade word for each colour: the robot should read it as the colour.
 SHADES = {"navy": "blue", "crimson": "red", "scarlet": "red", "lime": "green",
@@ -120,7 +120,7 @@ def mention_cases(image: int, blocks) -> list[Case]:
     return out
 
 
-def _nearest(blocks, k, candidates, key):
+def _nearest(blocks, candidates, key):
     """The candidates best by ``key`` (smallest first), with any within TIE_PX of the best."""
     scored = sorted((key(blocks[j]), j) for j in candidates)
     if not scored:
@@ -151,7 +151,7 @@ def relation_cases(image: int, blocks) -> list[Case]:
             "farthest from": (others, lambda b: -dist(b)),
         }
         for rel, (cands, key) in sides.items():
-            meant = _nearest(blocks, a, cands, key)
+            meant = _nearest(blocks, cands, key)
             if meant:
                 out.append(Case("relations", image, f"pick up the block {rel} the {d} block",
                                 meant, frozenset({a})))
@@ -161,7 +161,7 @@ def relation_cases(image: int, blocks) -> list[Case]:
         half = np.hypot(blocks[a].x - blocks[b].x, blocks[a].y - blocks[b].y) / 2
         cands = [j for j in range(len(blocks)) if j not in (a, b)
                  and np.hypot(blocks[j].x - mid[0], blocks[j].y - mid[1]) < 0.6 * half]
-        meant = _nearest(blocks, a, cands, lambda q: float(np.hypot(q.x - mid[0], q.y - mid[1])))
+        meant = _nearest(blocks, cands, lambda q: float(np.hypot(q.x - mid[0], q.y - mid[1])))
         if meant:
             out.append(Case("relations", image,
                             f"pick up the block between the {d} block and the {e} block",
@@ -271,11 +271,10 @@ OUTCOMES = ("right", "wrong", "asked", "refused")
 
 
 def picked(ds: D.Dataset, image: int, point) -> int | None:
-    """The index of the block (``Dataset.blocks``) the pixel ``point`` picks, or None."""
-    blocks = ds.blocks(image)
-    near = [(np.hypot(b.x - point[0], b.y - point[1]), k) for k, b in enumerate(blocks)
-            if heatmaps.is_success(point[0], point[1], b.x, b.y)]
-    return min(near)[1] if near else None
+    """The index of the block (``Dataset.blocks``) the pixel ``point`` picks
+    (``negation_cases.picked_block``), or None."""
+    block = picked_block(ds, image, point)
+    return None if block is None else ds.blocks(image).index(block)
 
 
 def outcome(ds: D.Dataset, case: Case, result: dict, answered: bool = True) -> tuple[str, bool]:

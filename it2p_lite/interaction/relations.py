@@ -58,16 +58,18 @@ def _distance(a, b) -> float:
     return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
+def _ties(score: float, best: float) -> bool:
+    """Is ``score`` within the tie margins of the ``best`` one (TIE_PX, TIE_SHARE)?"""
+    return score - best < max(TIE_PX, TIE_SHARE * abs(best))
+
+
 def _best(scored) -> Resolved:
     """The lowest-scored candidate, unless the next one is within the tie margins."""
     scored = sorted(scored, key=lambda sb: sb[0])
     if not scored:
         return Resolved(reason="I see no block placed that way.")
-    if len(scored) > 1:
-        (s0, _), (s1, _) = scored[0], scored[1]
-        if s1 - s0 < max(TIE_PX, TIE_SHARE * abs(s0)):
-            return Resolved(candidates=tuple(b for s, b in scored if s - s0 < max(TIE_PX, TIE_SHARE * abs(s0))))
-    return Resolved(block=scored[0][1])
+    tied = tuple(b for s, b in scored if _ties(s, scored[0][0]))
+    return Resolved(block=scored[0][1]) if len(tied) == 1 else Resolved(candidates=tied)
 
 
 def _with_edge(found: Resolved, edge, score) -> Resolved:
@@ -76,8 +78,7 @@ def _with_edge(found: Resolved, edge, score) -> Resolved:
     if found.block is None:
         near = list(edge)
     else:
-        best = score(found.block)
-        near = [b for b in edge if score(b) - best < max(TIE_PX, TIE_SHARE * abs(best))]
+        near = [b for b in edge if _ties(score(b), score(found.block))]
     if not near:
         return found
     return Resolved(candidates=(*found.candidates, *([found.block] if found.block else []), *near))
