@@ -156,6 +156,8 @@ def split_negation(words: list[str]) -> Negation:
         second = next((j for j in range(1, len(rest)) if rest[j] == "pick"), None)
         part, after = (rest, []) if second is None else (rest[:second], rest[second:])
         excluded += [w for w in part if attribute(w)]
+        if after:  # the part left out is read, not dropped: "don't you dare not pick ..."
+            unread += [w for w in part if not attribute(w) and w not in _RESTATED]
         kept = after or [w for w in part if not attribute(w)]
         words = words[:k] + kept
     # "not X", "anything but X", "except X", "non-X", "other than X"

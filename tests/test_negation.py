@@ -144,6 +144,8 @@ def test_corrections_in_the_forms_people_use(typed, read):
     "pick up the blue block instead of",              # a construction with nothing after it
     "pick up the red block, or not",
     "pick up the red blue block",                     # two colours for one block
+    "don't you dare not pick the red block on the left",  # what "don't" covers, unread
+    "don't not pick the yellow block on the top",
 ])
 def test_what_is_not_read_whole_is_not_understood(typed):
     assert not read_command(typed).understood
